@@ -1,0 +1,1 @@
+"""Benchmark support: an independent shortest-path reference and the navigation metrics."""
