@@ -46,12 +46,14 @@ class ControllerParams:
     delta_max: float = math.pi / 5  # [rad] steering output clamp
     max_speed: float = HUSKY_MAX_SPEED_MPS  # [m/s] robot limit, also caps each wheel
     v0: float = HUSKY_MAX_SPEED_MPS / 1.2  # [m/s] so that v0 * 1.2 equals the top speed
-    turn_speed: float = 0.35  # [m/s] wheel speed used to turn in place when braking stops v
+    turn_speed: float = 0.7  # [m/s] wheel speed used to turn in place when braking stops v;
+    # a skid-steered Husky turns at ~30 % of the ideal rate in PyBullet, so this must not be small
     waypoint_tol: float = 0.4  # [m] e_d for an intermediate waypoint
     heading_tol: float = math.pi / 3  # [rad]
     speed_tol: float = 1.0  # [m/s]
     goal_tol: float = 0.25  # [m] e_d for the last waypoint (success is judged at 0.5 m)
     reverse: bool = True  # the paper's reverse mode
+    reverse_hysteresis: float = 0.15  # [rad] leave reverse below pi/2 - this, enter above pi/2 + this
 
 
 class HeadingPID:
@@ -85,7 +87,7 @@ class DiffDrive:
     """tanh differential drive with an in-place turn floor and per-wheel speed limit [m/s]."""
 
     max_speed: float = HUSKY_MAX_SPEED_MPS
-    turn_speed: float = 0.35
+    turn_speed: float = 0.7
 
     def wheel_speeds(self, v: float, delta: float, reverse: bool = False) -> tuple[float, float]:
         s = v if abs(v) >= self.turn_speed else (-self.turn_speed if reverse else self.turn_speed)
@@ -135,7 +137,9 @@ class PathFollower:
         p = self.params
         while not self.finished:
             e_d, e_theta = self.errors(x, y, yaw)
-            reverse = p.reverse and abs(e_theta) > math.pi / 2
+            # the paper's |e_theta| > pi/2, with a small hysteresis band so the mode cannot chatter
+            band = p.reverse_hysteresis if self.reversing else -p.reverse_hysteresis
+            reverse = p.reverse and abs(e_theta) > math.pi / 2 - band
             active = wrap_angle(e_theta - math.pi) if reverse else e_theta
             last = self.index == len(self.waypoints) - 1
             if last:

@@ -507,16 +507,44 @@ def validate_gbnf(text: str) -> None:
         for rep in _walk(rule.body, Repeat):
             if rep.hi is None and ws.matches_blank(rep.item):
                 raise GrammarError(
-                    f"rule {rule.name!r}, line {rep.line}: unbounded '{rep.text}' over something "
-                    f"that matches whitespace; a model can emit spaces forever, use a bound "
-                    f"such as {{0,{_suggest(rep.lo)}}}",
+                    f"rule {rule.name!r}, line {rep.line}: unbounded {render(rep)} can match "
+                    f"whitespace forever (tiny models emit endless spaces); bound it, e.g. "
+                    f"{render(rep.item, nested=True)}{{{rep.lo},{max(rep.lo, 64)}}}",
                     rule=rule.name,
                     line=rep.line,
                 )
 
 
-def _suggest(lo: int) -> str:
-    return f"{max(lo, 1) * 64}" if lo else "64"
+def render(node, nested: bool = False) -> str:
+    """GBNF text of a parsed node (normalised spacing), for messages."""
+    if isinstance(node, Lit):
+        return literal(node.text)
+    if isinstance(node, CharClass):
+        def esc(c: str) -> str:
+            if c in "[]\\-":
+                return "\\" + c
+            if c in "\t\n\r":
+                return {"\t": "\\t", "\n": "\\n", "\r": "\\r"}[c]
+            return f"\\x{ord(c):02X}" if ord(c) < 0x20 or c in "^\x7f" else c
+        body = "".join(esc(lo) if lo == hi else f"{esc(lo)}-{esc(hi)}" for lo, hi in node.ranges)
+        return f"[{'^' if node.negated else ''}{body}]"
+    if isinstance(node, AnyChar):
+        return "."
+    if isinstance(node, TokenRef):
+        return node.text
+    if isinstance(node, Ref):
+        return node.name
+    if isinstance(node, Repeat):
+        return render(node.item, nested=True) + node.text
+    if isinstance(node, Seq):
+        text = " ".join(render(i, nested=True) for i in node.items)
+        return f"({text})" if nested and len(node.items) > 1 else text
+    if isinstance(node, Alt):
+        if len(node.options) == 1:
+            return render(node.options[0], nested)
+        text = " | ".join(render(o) for o in node.options)
+        return f"({text})" if nested else text
+    raise TypeError(node)
 
 
 def _walk(node, kind):

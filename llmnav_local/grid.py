@@ -21,10 +21,11 @@ from .errors import UserError
 from .scene import Scene
 
 DEFAULT_RESOLUTION_M = 0.05
-# Husky: 0.99 m x 0.67 m. Half its width (0.335 m) plus a 0.065 m safety margin. The planner treats
+# Husky: 0.99 m x 0.67 m. Half its width (0.335 m) plus 0.115 m: the body swings out when it turns
+# near a corner (0.40 m left it touching furniture corners in PyBullet). The planner treats
 # the robot as a disc of this radius; turning in place sweeps more, which the controller avoids by
 # driving along the path rather than spinning near furniture.
-DEFAULT_INFLATION_M = 0.40
+DEFAULT_INFLATION_M = 0.45
 
 
 def world_to_grid(pos, resolution: float = DEFAULT_RESOLUTION_M, origin=(0.0, 0.0)) -> tuple[int, int]:

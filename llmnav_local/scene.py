@@ -202,8 +202,9 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
     width, depth = r.floats("size_m", 2, positive=True)
     wall_t = r.get("wall_thickness_m", float, 0.15)
     wall_h = r.get("wall_height_m", float, 1.0)
-    if wall_t <= 0 or wall_h <= 0:
-        raise r.fail("wall_thickness_m", "wall thickness and height must be > 0")
+    for key, value in (("wall_thickness_m", wall_t), ("wall_height_m", wall_h)):
+        if value <= 0:
+            raise r.fail(key, f"must be > 0, got {value}")
     start = r.floats("robot_start", 3, default=(0.0, 0.0, 0.0))
     if not (abs(start[0]) < width / 2 and abs(start[1]) < depth / 2):
         raise r.fail("robot_start", f"{start[:2]} is outside the {width} x {depth} m room")
@@ -227,6 +228,8 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
         if shape not in SHAPES:
             raise o.fail("shape", f"must be one of {SHAPES}, got {shape!r}")
         size = o.floats("size_m", 3, positive=True)
+        if shape == "cylinder" and size[0] != size[1]:
+            raise o.fail("size_m", f"a cylinder needs equal diameters, got {size[0]} and {size[1]}")
         centre = o.floats("centre_m", 2)
         obj = SceneObject(
             name=oname,
@@ -244,11 +247,13 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
             if not (xmin - 1e-6 <= px <= xmax + 1e-6 and ymin - 1e-6 <= py <= ymax + 1e-6):
                 raise o.fail("centre_m", f"footprint corner ({px:.2f}, {py:.2f}) is outside the room "
                                          f"[{xmin}, {xmax}] x [{ymin}, {ymax}]")
-        for word in obj.words:
+        for idx, word in enumerate(obj.words):
             key = _norm(word)
+            field_name = "name" if idx == 0 else "aliases"
+            if not key:
+                raise o.fail(field_name, f"{word!r} is empty once '_' and '-' are read as spaces")
             if key in lookup:
-                raise o.fail("aliases" if word != oname else "name",
-                             f"'{word}' already names '{lookup[key].name}'")
+                raise o.fail(field_name, f"'{word}' already names '{lookup[key].name}'")
             lookup[key] = obj
         objects.append(obj)
     return Scene(name=name, title=title, width=width, depth=depth, objects=tuple(objects),

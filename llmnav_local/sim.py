@@ -78,6 +78,8 @@ class World:
         self.sim_time = 0.0
         for _ in range(PHYSICS_HZ // 4):  # let the robot settle on its wheels
             pb.stepSimulation(physicsClientId=c)
+        # a snapshot to restore before every trial: same start, same physics, same result
+        self._initial_state = pb.saveState(physicsClientId=c)
 
     # --- scene bodies -----------------------------------------------------------------
     def _box(self, centre, half, yaw_deg, colour, name):
@@ -143,17 +145,28 @@ class World:
         self._touching = touching
 
     def reset_pose(self, x: float, y: float, yaw: float) -> None:
+        """Put the robot at rest at (x, y, yaw), deterministically.
+
+        Restores the initial snapshot first (joint states, contact caches, solver warm start) so
+        a trial's outcome does not depend on the trials before it: a resumed benchmark must give
+        the same numbers as an uninterrupted one.
+        """
+        c = self.client
+        pb.restoreState(stateId=self._initial_state, physicsClientId=c)
         pb.resetBasePositionAndOrientation(self.robot, [x, y, 0.15], pb.getQuaternionFromEuler([0, 0, yaw]),
-                                           physicsClientId=self.client)
-        pb.resetBaseVelocity(self.robot, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+                                           physicsClientId=c)
+        pb.resetBaseVelocity(self.robot, [0, 0, 0], [0, 0, 0], physicsClientId=c)
+        for j in WHEEL_JOINTS:
+            pb.resetJointState(self.robot, j, 0.0, 0.0, physicsClientId=c)
         self.set_wheels(0, 0)
         for _ in range(PHYSICS_HZ // 4):
-            pb.stepSimulation(physicsClientId=self.client)
+            pb.stepSimulation(physicsClientId=c)
         self._touching = set()
 
     # --- driving ----------------------------------------------------------------------
     def drive(self, waypoints, params: ControllerParams | None = None, timeout_s: float | None = None,
-              stuck_window_s: float = 4.0, stuck_min_m: float = 0.05, goal=None) -> DriveResult:
+              stuck_window_s: float = 4.0, stuck_min_m: float = 0.05, stuck_min_turn_rad: float = 0.2,
+              goal=None) -> DriveResult:
         """Follow waypoints [m] with the paper's controller until arrival, time-out or stuck."""
         params = params or ControllerParams()
         follower = PathFollower(list(waypoints), params)
@@ -169,7 +182,7 @@ class World:
         dist = 0.0
         max_wheel = 0.0
         min_goal = math.dist((pose.x, pose.y), goal)
-        history: list[tuple[float, float, float]] = [(0.0, pose.x, pose.y)]
+        history: list[tuple[float, float, float, float]] = [(0.0, pose.x, pose.y, pose.yaw)]
         reason = "timeout"
         while self.sim_time - t0_sim < timeout_s:
             cmd = follower.step(pose.x, pose.y, pose.yaw, self.speed(), dt)
@@ -184,14 +197,14 @@ class World:
             traj.append((pose.x, pose.y))
             min_goal = min(min_goal, math.dist((pose.x, pose.y), goal))
             t = self.sim_time - t0_sim
-            history.append((t, pose.x, pose.y))
-            while history and history[0][0] < t - stuck_window_s:
+            history.append((t, pose.x, pose.y, pose.yaw))
+            if history[0][0] < t - stuck_window_s:
+                # no progress over the window: neither moved nor turned (turning in place is progress)
                 old = history.pop(0)
-                if math.dist(old[1:], (pose.x, pose.y)) < stuck_min_m and t > stuck_window_s:
+                if (math.dist(old[1:3], (pose.x, pose.y)) < stuck_min_m
+                        and abs(wrap_angle(pose.yaw - old[3])) < stuck_min_turn_rad):
                     reason = "stuck"
                     break
-            if reason == "stuck":
-                break
         self.set_wheels(0, 0)
         self.step(PHYSICS_HZ // 10)  # brake
         pose = self.get_husky_position()

@@ -238,3 +238,4 @@ def test_not_longer_than_fine_grid_and_grid_within_9_percent():
         ref = rp.shortest_length(centre(*sa), centre(*ga))
         assert ref > math.dist(centre(*sa), centre(*ga)) + 1e-3  # the pair needs a detour
         assert ref <= grid <= ref * 1.09, (sa, ga, ref, grid)
+        assert_path_clear(sc, rp.shortest_path(centre(*sa), centre(*ga)))

@@ -20,6 +20,7 @@ interval (``<key>_ci``, mean ± 1.96 s/√n with the sample standard deviation).
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Iterable, Sequence
 
 REQUIRED_KEYS = ("final_dist_m", "min_dist_m", "path_length_m", "shortest_m", "reachable")
@@ -27,7 +28,7 @@ EXTRA_MEANS = ("collisions", "steps", "tokens", "model_s", "wall_s")
 
 
 def _finite(value) -> bool:
-    return (isinstance(value, (int, float)) and not isinstance(value, bool)
+    return (isinstance(value, numbers.Real) and not isinstance(value, bool)
             and math.isfinite(value))
 
 

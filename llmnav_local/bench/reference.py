@@ -216,8 +216,15 @@ class ReferencePlanner:
         a, b, owner = np.vstack(edges_a), np.vstack(edges_b), np.concatenate(owner)
         d = b - a
         t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
-        cands = [np.clip(p, rect[0], rect[2])[None, :], a + t[:, None] * d, a]
-        i, j = np.triu_indices(len(a), k=1)
+        proj = a + t[:, None] * d
+        cheap = np.vstack([np.clip(p, rect[0], rect[2])[None, :], proj, a])
+        cheap = cheap[self._free_mask(cheap)]
+        d_best = np.linalg.norm(cheap - p, axis=1).min() if len(cheap) else np.inf
+        # a crossing lies on both of its edges, so it can only beat d_best when both edges pass
+        # closer than d_best: that prunes the pairwise intersection to the few edges nearby
+        near = np.flatnonzero(np.linalg.norm(proj - p, axis=1) < d_best)
+        i, j = np.triu_indices(len(near), k=1)
+        i, j = near[i], near[j]
         keep = owner[i] != owner[j]
         i, j = i[keep], j[keep]
         cross = d[i, 0] * d[j, 1] - d[i, 1] * d[j, 0]
@@ -227,9 +234,8 @@ class ReferencePlanner:
         ti = (w[:, 0] * d[j, 1] - w[:, 1] * d[j, 0]) / cross
         tj = (w[:, 0] * d[i, 1] - w[:, 1] * d[i, 0]) / cross
         hit = (ti >= 0) & (ti <= 1) & (tj >= 0) & (tj <= 1)
-        cands.append(a[i[hit]] + ti[hit, None] * d[i[hit]])
-        cands = np.vstack(cands)
-        cands = cands[self._free_mask(cands)]
+        crossings = a[i[hit]] + ti[hit, None] * d[i[hit]]
+        cands = np.vstack([cheap, crossings[self._free_mask(crossings)]])
         if len(cands) == 0:
             raise ValueError("configuration space is empty: obstacles cover the whole room")
         best = cands[np.argmin(np.linalg.norm(cands - p, axis=1))]
