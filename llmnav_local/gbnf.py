@@ -297,6 +297,17 @@ class CharClass:
         inside = any(lo <= ch <= hi for lo, hi in self.ranges)
         return inside != self.negated
 
+    def producible(self) -> bool:
+        """Whether some token can match: llama.cpp never lets a token starting with NUL through."""
+        if not self.negated:
+            return any(hi > "\x00" for _, hi in self.ranges)
+        covered = 1  # code points below this are excluded by the class (NUL never counts)
+        for lo, hi in sorted((ord(lo), ord(hi)) for lo, hi in self.ranges):
+            if lo > covered:
+                return True
+            covered = max(covered, hi + 1)
+        return covered <= 0x10FFFF
+
 
 @dataclass(frozen=True)
 class AnyChar:
@@ -501,6 +512,18 @@ def validate_gbnf(text: str) -> None:
                     f"rule {rule.name!r}, line {ref.line}: references undefined rule {ref.name!r}",
                     rule=rule.name,
                     line=ref.line,
+                )
+    for rule in rules:
+        for node in _walk(rule.body, (Lit, CharClass)):
+            # a required character no token can produce leaves llama.cpp with nothing to
+            # sample; it then accepts a forbidden token and aborts the process
+            if (isinstance(node, Lit) and "\x00" in node.text) or (
+                isinstance(node, CharClass) and not node.producible()
+            ):
+                raise GrammarError(
+                    f"rule {rule.name!r}: {render(node)} can never be produced (llama.cpp "
+                    f"rejects NUL and a class must match some other character)",
+                    rule=rule.name,
                 )
     ws = _whitespace_facts(defined)
     for rule in rules:

@@ -15,10 +15,16 @@ Traps in llama-cpp-python 0.3.36 / its llama.cpp that this module guards against
   *accept* a token the grammar does not allow, an end-of-generation token before the grammar
   is complete included. `Llama.generate` applies the grammar before sampling, and the apply
   step masks EOG tokens until some grammar stack is empty (grammar complete), so sampling
-  cannot pick them; a max_tokens cut-off only stops accepting. Our own walker
-  (`GrammarCursor`) checks every token against the apply mask before accepting it.
+  cannot pick them; a max_tokens cut-off only stops accepting. The one way in through
+  `generate` is a grammar state where *no* token is allowed (a required NUL, a class that
+  matches nothing, a character the vocab cannot spell): every logit is -inf, greedy takes
+  token 0 (often an EOG token) and the accept aborts. `validate_gbnf` rejects the first two.
+  Our own walker (`GrammarCursor`) checks every token against the apply mask before accepting.
 - `seed=0` passed to `Llama` becomes `LLAMA_DEFAULT_SEED` (random); we always call
   `set_seed` with an explicit value before generating.
+- Logits depend on how the prompt was split into batches (up to ~0.5 logit on SmolLM2), so a
+  reused KV prefix can change a sampled (or near-tie greedy) continuation; same seed and same
+  cache history give the same text.
 - `_internals.LlamaModel.token_to_piece` pads to 32 NUL bytes and `detokenize` mangles pieces
   longer than 32 bytes; we decode pieces ourselves.
 """
@@ -135,10 +141,10 @@ def _set_verbose(verbose: bool) -> None:
 
 
 def _log_errors() -> str:
-    """The last error-looking lines llama.cpp logged, for messages."""
+    """The last error lines llama.cpp logged since the load began, as a suffix for messages."""
     lines = "".join(_LOG_TAIL).splitlines()
     errors = [ln.strip() for ln in lines if "error" in ln.lower() or "failed" in ln.lower()]
-    return "; ".join(errors[-3:])
+    return f" (llama.cpp: {'; '.join(errors[-3:])})" if errors else ""
 
 
 @contextlib.contextmanager
@@ -304,6 +310,7 @@ class Vocab:
         self.path = path
         self.n_tokens = llama_cpp.llama_vocab_n_tokens(self.ptr)
         self._pieces: list[bytes] | None = None
+        self._eog: frozenset[int] | None = None
         self._buf = ctypes.create_string_buffer(64)
 
     @classmethod
@@ -314,10 +321,11 @@ class Vocab:
         _set_verbose(verbose)
         params = llama_cpp.llama_model_default_params()
         params.vocab_only = True
+        _LOG_TAIL.clear()
         try:
             handle = _llama_internals.LlamaModel(path_model=str(path), params=params, verbose=verbose)
         except (ValueError, RuntimeError, OSError) as err:
-            raise ModelError(f"cannot load vocabulary from {path}: {err} {_log_errors()}".strip()) from err
+            raise ModelError(f"cannot load vocabulary from {path}: {err}{_log_errors()}") from err
         return cls(handle, path, owned=True)
 
     def close(self) -> None:
@@ -357,6 +365,12 @@ class Vocab:
 
     def is_eog(self, token: int) -> bool:
         return bool(llama_cpp.llama_vocab_is_eog(self.ptr, token))
+
+    def eog_tokens(self) -> frozenset[int]:
+        """Every end-of-generation token (EOS, EOT, <|im_end|>, ...)."""
+        if self._eog is None:
+            self._eog = frozenset(t for t in range(self.n_tokens) if self.is_eog(t))
+        return self._eog
 
     def text_of(self, token: int) -> str:
         """The vocabulary entry's text (special tokens included, e.g. ``<|im_end|>``)."""
@@ -418,6 +432,8 @@ class GrammarCursor:
 
     def allowed_mask(self) -> np.ndarray:
         """Boolean mask over the vocab: True where the grammar allows the token next."""
+        if self._sampler is None:
+            raise ValueError("the grammar cursor is closed")
         if self._allowed is None:
             data = self._data
             data["id"] = self._ids
@@ -444,7 +460,7 @@ class GrammarCursor:
     def can_end(self) -> bool:
         """True when the grammar is complete here (llama.cpp lets an end-of-generation token through)."""
         mask = self.allowed_mask()
-        return any(self.vocab.is_eog(t) for t in np.flatnonzero(mask))
+        return any(mask[t] for t in self.vocab.eog_tokens())
 
     def accept(self, token: int) -> None:
         if not self.allows(token):
@@ -493,8 +509,8 @@ def _named_chat_formatter(name: str):
     handler = handlers.get(name)
     code = getattr(handler, "__code__", None)
     if handler is None or code is None or "chat_formatter" not in code.co_freevars:
-        known = ", ".join(sorted(n for n, h in handlers.items() if "chat_formatter" in getattr(getattr(h, "__code__", None), "co_freevars", ())))
-        raise ModelError(f"unknown chat format {name!r}; known: chatml, {known}")
+        known = {n for n, h in handlers.items() if "chat_formatter" in getattr(getattr(h, "__code__", None), "co_freevars", ())}
+        raise ModelError(f"unknown chat format {name!r}; known: {', '.join(sorted(known | {'chatml'}))}")
     return handler.__closure__[code.co_freevars.index("chat_formatter")].cell_contents
 
 
@@ -534,7 +550,10 @@ class LlamaModel:
         _need_llama_cpp()
         path = check_gguf(path)
         _set_verbose(verbose)
+        if chat_format not in (None, "chatml"):
+            _named_chat_formatter(chat_format)  # fail before loading anything
         threads = n_threads or os.cpu_count() or 1  # llama-cpp-python would use half the cores
+        _LOG_TAIL.clear()
         try:
             llama = Llama(
                 model_path=str(path),
@@ -546,11 +565,8 @@ class LlamaModel:
                 verbose=verbose,
             )
         except (ValueError, RuntimeError, OSError, AssertionError) as err:
-            raise ModelError(f"cannot load model {path}: {err} {_log_errors()}".strip()) from err
-        model = cls(llama, path, chat_format=chat_format, seed=seed, verbose=verbose)
-        if chat_format not in (None, "chatml"):
-            _named_chat_formatter(chat_format)  # fail now, not at the first prompt
-        return model
+            raise ModelError(f"cannot load model {path}: {err}{_log_errors()}") from err
+        return cls(llama, path, chat_format=chat_format, seed=seed, verbose=verbose)
 
     def close(self) -> None:
         self._llama.close()
@@ -635,6 +651,8 @@ class LlamaModel:
     ) -> Completion:
         """Continue `prompt` (constrained by the GBNF `grammar` if given), streaming to `on_text`."""
         start = time.perf_counter()
+        if temperature < 0:
+            raise ValueError(f"temperature must be >= 0, got {temperature}")
         tokens = self.tokenize_prompt(prompt)
         if not tokens:
             raise ValueError("empty prompt")

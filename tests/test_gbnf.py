@@ -45,6 +45,8 @@ GOOD = {
     "token references": "root ::= <[42]> \"x\" !<[7]>\n",
     "non-ascii literal": 'root ::= "café" | "日本"\n',
     "empty alternative": 'root ::= "a" opt\nopt ::= "b" | \n',
+    "negated class leaving one character": 'root ::= [^\\x01-\\x40\\x42-\\U0010FFFF]\n',
+    "class including NUL and more": 'root ::= [\\x00-\\x7F]\n',
     "CRLF line ends": 'root ::= a\r\na ::= "x"\r\n',
 }
 
@@ -79,6 +81,9 @@ BAD = {
     "unclosed group": ('root ::= ("a" | "b"\nx ::= "c"\n', "root", ["unclosed"]),
     "unbalanced paren": ('root ::= "a")\n', "root", ["unbalanced ')'"]),
     "dangling operator": ('root ::= * "a"\n', "root", ["nothing before it"]),
+    "NUL in a literal": ('root ::= "a" nul\nnul ::= "\\x00"\n', "nul", ['"\\x00"', "never be produced"]),
+    "class that matches nothing": ('root ::= [^\\x00-\\U0010FFFF]\n', "root", ["never be produced"]),
+    "class of only NUL": ('root ::= [\\x00]\n', "root", ["never be produced"]),
     "garbage character": ('root ::= "a" ; "b"\n', "root", ["unexpected character ';'"]),
 }
 

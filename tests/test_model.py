@@ -40,7 +40,9 @@ MESSAGES = [
 
 @pytest.fixture(scope="module")
 def model():
-    m = LlamaModel.load(find_embedded_model(), n_ctx=1024)
+    # one thread: llama.cpp's spinning worker threads stall badly when other processes share
+    # the two cores, and a 135M model gains little from a second thread
+    m = LlamaModel.load(find_embedded_model(), n_ctx=1024, n_threads=1)
     yield m
     m.close()
 
@@ -127,6 +129,22 @@ def test_format_chat_uses_the_embedded_template(model):
     )
 
 
+def test_named_chat_formats():
+    msgs = [{"role": "system", "content": "S"}, {"role": "user", "content": "U"}]
+    chatml = LlamaModel.load(find_embedded_model(), n_ctx=256, n_threads=1, chat_format="chatml")
+    llama2 = LlamaModel.load(find_embedded_model(), n_ctx=256, n_threads=1, chat_format="llama-2")
+    try:
+        assert chatml.format_chat(msgs, add_generation_prompt=False) == (
+            "<|im_start|>system\nS<|im_end|>\n<|im_start|>user\nU<|im_end|>\n"
+        )
+        assert llama2.format_chat(msgs) == "[INST] <<SYS>>\nS\n<</SYS>> U [/INST]"
+    finally:
+        chatml.close()
+        llama2.close()
+    with pytest.raises(ModelError, match="unknown chat format 'bogus'; known: .*chatml.*llama-3"):
+        LlamaModel.load(find_embedded_model(), n_ctx=256, chat_format="bogus")
+
+
 @pytest.mark.parametrize("n", [1, 2, 3])
 def test_history_renders_as_a_byte_prefix(model, n):
     """Rendering messages[:n] (no generation prompt) is a prefix of rendering messages[:n+1]."""
@@ -156,10 +174,14 @@ def test_grammar_constrains_hot_sampling(model, seed):
 
 
 def test_same_seed_same_text(model):
+    # from the same cache state: llama.cpp's logits depend on how the prompt was split into
+    # batches (up to ~0.5 logit apart on this model), so a reused prefix can change samples
     prompt = "Name a colour:"
-    first = model.complete(prompt, temperature=1.2, seed=7, max_tokens=8)
-    second = model.complete(prompt, temperature=1.2, seed=7, max_tokens=8)
-    assert first.text == second.text
+    texts = []
+    for _ in range(2):
+        model.complete("Unrelated text.", max_tokens=1)  # no shared prefix: full evaluation next
+        texts.append(model.complete(prompt, temperature=1.2, seed=7, max_tokens=8).text)
+    assert texts[0] == texts[1]
 
 
 def test_grammar_holds_back_the_end_until_the_output_is_complete(model):
@@ -184,8 +206,16 @@ def test_streaming_delivers_the_same_text(model):
     assert isinstance(c, Completion) and c.completion_tokens == 10 and c.stop_reason == "length"
 
 
+def test_default_threads_are_all_cores():
+    m = LlamaModel.load(find_embedded_model(), n_ctx=256)
+    try:
+        assert m._llama.n_threads == os.cpu_count()  # llama-cpp-python alone would use half
+    finally:
+        m.close()
+
+
 def test_kv_cache_prefix_is_reused():
-    m = LlamaModel.load(find_embedded_model(), n_ctx=512)
+    m = LlamaModel.load(find_embedded_model(), n_ctx=512, n_threads=1)
     try:
         a = m.format_chat(MESSAGES[:2])
         b = a + "<answer>"
@@ -206,22 +236,26 @@ def test_underscore_rule_name_raises_instead_of_segfaulting(model):
         model.complete("Go to the", 'root ::= tv_stand\ntv_stand ::= "tv stand"', max_tokens=4)
 
 
-def test_grammar_llama_cpp_rejects_raises_instead_of_segfaulting():
+def test_grammars_llama_cpp_would_crash_on_raise_instead():
     # `<zzqqxx>` must be a single token; our parser cannot know, llama.cpp returns NULL
     out = run_isolated("""
         from llmnav_local.gbnf import GrammarError, validate_gbnf
         from llmnav_local.model import LlamaModel, find_embedded_model
         grammar = 'root ::= "a" <zzqqxx>'
         validate_gbnf(grammar)
-        m = LlamaModel.load(find_embedded_model(), n_ctx=256)
-        try:
-            m.complete("Say:", grammar, max_tokens=4)
-        except GrammarError as err:
-            print("GrammarError:", err)
+        m = LlamaModel.load(find_embedded_model(), n_ctx=256, n_threads=1)
+        # the second leaves no token to sample after "a": raw llama.cpp then picks token 0,
+        # <|endoftext|>, accepts it before the grammar is complete and aborts
+        for g in [grammar, 'root ::= "a" "\\x00"']:
+            try:
+                m.complete("Say:", g, max_tokens=4)
+            except GrammarError as err:
+                print("GrammarError:", err)
     """)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.startswith("GrammarError: llama.cpp rejected the grammar:")
-    assert "zzqqxx" in out.stdout
+    first, second = out.stdout.splitlines()
+    assert first.startswith("GrammarError: llama.cpp rejected the grammar:") and "zzqqxx" in first
+    assert second.startswith("GrammarError: rule 'root'") and "never be produced" in second
 
 
 # --- scoring -------------------------------------------------------------------------------
@@ -242,7 +276,7 @@ def test_scores_do_not_depend_on_what_the_cache_held(model):
     again = model.score_options(prompt, options)
     assert again == pytest.approx(first, abs=1e-3)
     # and generation after scoring sees a consistent cache
-    c = model.complete(prompt, alternative_grammar(options), max_tokens=8)
+    c = model.complete(prompt, alternative_grammar(options), max_tokens=16)
     assert c.text in options
 
 
@@ -283,7 +317,7 @@ def expected_allowed(vocab, done: bytes, valid: list[bytes]) -> set[int]:
     pieces = vocab.pieces()
     allowed = {t for t, p in enumerate(pieces) if p and any(r.startswith(p) for r in rests if r)}
     if b"" in rests:
-        allowed |= {t for t in range(vocab.n_tokens) if vocab.is_eog(t)}
+        allowed |= vocab.eog_tokens()
     return allowed
 
 
@@ -301,12 +335,12 @@ def test_grammar_walk_on_vocab(vocab):
             cursor.accept(token)
             done += vocab.pieces()[token]
         assert cursor.can_end()
-        assert set(cursor.allowed()) == {t for t in range(vocab.n_tokens) if vocab.is_eog(t)}
+        assert set(cursor.allowed()) == vocab.eog_tokens() != set()
     assert done == b"<answer>yes</answer>"
 
 
 def test_cursor_refuses_what_llama_cpp_would_abort_on(vocab):
-    eog = next(t for t in range(vocab.n_tokens) if vocab.is_eog(t))
+    eog = min(vocab.eog_tokens())
     with GrammarCursor(vocab, ANSWER) as cursor:
         with pytest.raises(GrammarError, match="end-of-generation token .* not allowed"):
             cursor.accept(eog)

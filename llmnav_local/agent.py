@@ -1,0 +1,262 @@
+"""The closed loop: instruction -> model (grammar) -> one tool call -> simulator -> observation.
+
+One short `while` over steps; every step is recorded. The model's mistakes (a call that does
+not parse, a bad value, a failed tool) become observations the model reads and can fix; our
+own bugs raise. History is append-only so llama.cpp reuses the KV cache of the unchanged prefix
+(the system prompt is byte-identical every turn); when the context fills up, old observations
+are blanked in one large chunk, not one by one, so the cache is rebuilt rarely.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .errors import ToolError
+from .grammar import (GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, REASONING_MODES, TurnState, build_grammar,
+                      goal_grammar, goal_words, stated_goal_value)
+from .model import Completion
+from .prompt import system_prompt
+from .tools import Registry, Session, call_tool, registry as default_registry
+from .xmlcall import CallError, parse_turn
+
+DROPPED = "[older result removed to save context]"
+
+
+@dataclass
+class AgentConfig:
+    reasoning: str = "off"  # "off" | "free" | "goal" (see grammar.py)
+    guard: bool = True  # leave out calls that cannot make progress (small models need it)
+    grammar: bool = True  # constrain output with the generated GBNF
+    max_steps: int = 12
+    max_tokens: int = 200  # per turn
+    temperature: float = 0.0
+    seed: int = 0
+    rank_goals: bool = True  # "goal" mode: pick the stated goal by full-sequence likelihood
+    max_consecutive_errors: int = 4
+    observation_chars: int = 1500  # longer tool results are cut
+
+    def __post_init__(self):
+        if self.reasoning not in REASONING_MODES:
+            raise ValueError(f"reasoning must be one of {REASONING_MODES}")
+
+
+@dataclass
+class Step:
+    index: int
+    raw: str  # what the model wrote
+    call: dict | None  # parsed call {tool, args, thinking}, None if it did not parse
+    observation: str  # what the model reads next
+    error: str | None  # the model's mistake or the tool's failure, if any
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    cached_tokens: int = 0
+    model_s: float = 0.0
+    tool_s: float = 0.0
+
+
+@dataclass
+class RunResult:
+    instruction: str
+    steps: list[Step]
+    stop: str  # "completed" | "step_limit" | "errors" | "context"
+    result: str
+    goals: list[dict] = field(default_factory=list)  # every goal the agent planned to
+    drives: list[dict] = field(default_factory=list)
+
+    @property
+    def completed(self) -> bool:
+        return self.stop == "completed"
+
+    @property
+    def tokens(self) -> int:
+        return sum(s.prompt_tokens - s.cached_tokens + s.completion_tokens for s in self.steps)
+
+    @property
+    def model_s(self) -> float:
+        return sum(s.model_s for s in self.steps)
+
+
+Event = Callable[[str, object], None]  # ("text", str) ("call", dict) ("observation", str) ("error", str)
+
+
+class Agent:
+    def __init__(self, model, session: Session, config: AgentConfig | None = None,
+                 reg: Registry | None = None):
+        self.model = model
+        self.session = session
+        self.config = config or AgentConfig()
+        self.reg = reg or default_registry
+        self.system = system_prompt(session.scene, self.config.reasoning, self.reg)
+        self.messages: list[dict] = [{"role": "system", "content": self.system}]
+        self.state = TurnState()
+        self.goal: str | None = None  # "goal" mode: the goal stated for the current instruction
+
+    def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
+        """Carry out one instruction; the conversation continues across calls (chat)."""
+        emit = on_event or (lambda kind, data: None)
+        cfg = self.config
+        s = self.session
+        s.done, s.result = False, ""
+        self.goal = None
+        self.messages.append({"role": "user", "content": instruction})
+        steps: list[Step] = []
+        errors_in_a_row = 0
+        stop = "step_limit"
+        goals0, drives0 = len(s.goals), len(s.drives)
+        for index in range(cfg.max_steps):
+            prompt = self._prompt()
+            if prompt is None:
+                stop = "context"
+                break
+            t0 = time.perf_counter()
+            out = self._generate(prompt, index, emit)
+            model_s = time.perf_counter() - t0
+            raw = out.text
+            self.messages.append({"role": "assistant", "content": raw})
+            call, error, t1 = None, None, time.perf_counter()
+            try:
+                parsed = parse_turn(raw, self.reg)
+                call = parsed.as_dict()
+                emit("call", call)
+                self.state.called.append(parsed.tool)
+                result = call_tool(s, parsed.tool, parsed.args)
+                if parsed.tool == "motion_control" and result.get("arrived"):
+                    self.goal = None  # a multi-goal instruction may go on to its next goal
+                observation = f"Result of {parsed.tool}: " + _compact(result, cfg.observation_chars)
+            except CallError as exc:
+                error = str(exc)
+                observation = f"Error: {error}. Write one valid tool call."
+            except ToolError as exc:
+                error = str(exc)
+                observation = f"Error from {call['tool']}: {error}. Fix the parameter and call again."
+            tool_s = time.perf_counter() - t1
+            emit("error" if error else "observation", observation)
+            steps.append(Step(index, raw, call, observation, error, out.prompt_tokens, out.completion_tokens,
+                              out.cached_tokens, model_s, tool_s))
+            errors_in_a_row = errors_in_a_row + 1 if error else 0
+            if s.done:
+                stop = "completed"
+                self.messages.append({"role": "user", "content": observation})
+                break
+            self.messages.append({"role": "user", "content": observation})
+            if errors_in_a_row >= cfg.max_consecutive_errors:
+                stop = "errors"
+                break
+        return RunResult(instruction, steps, stop, s.result, s.goals[goals0:],
+                         [{k: v for k, v in d.items() if k != "trajectory"} for d in s.drives[drives0:]])
+
+    def _generate(self, prompt: str, index: int, emit: Event) -> Completion:
+        """One turn of model output. In "goal" mode it has two phases: the model first completes
+        "<thinking>Goal: the " with a goal (constrained to the scene's objects or coordinates), then
+        writes the call with a grammar in which a goal parameter can only repeat that goal.
+        """
+        cfg, s = self.config, self.session
+        kw = dict(max_tokens=cfg.max_tokens, temperature=cfg.temperature, seed=cfg.seed + index,
+                  on_text=lambda t: emit("text", t))
+        if not cfg.grammar:
+            return self.model.complete(prompt, None, **kw)
+        if cfg.reasoning != "goal":
+            grammar = build_grammar(s, self.state, reasoning=cfg.reasoning, guard=cfg.guard, reg=self.reg)
+            return self.model.complete(prompt, grammar, **kw)
+        first = Completion("", 0, 0, 0, 0.0, "stop")
+        if self.goal is None:  # decided once per instruction, again after each arrival
+            first = self._decide_goal(prompt, kw)
+            self.goal = first.text
+        thinking = GOAL_PREFIX + self.goal + GOAL_SUFFIX
+        if not first.text:
+            emit("text", thinking)
+        grammar = build_grammar(s, self.state, reasoning="off", guard=cfg.guard, reg=self.reg,
+                                stated_goal=stated_goal_value(self.goal))
+        second = self.model.complete(prompt + thinking, grammar, **kw)
+        return Completion(thinking + second.text, first.prompt_tokens + second.prompt_tokens,
+                          first.completion_tokens + second.completion_tokens,
+                          first.cached_tokens + second.cached_tokens, first.seconds + second.seconds,
+                          second.stop_reason)
+
+    def _decide_goal(self, prompt: str, kw: dict) -> Completion:
+        """Complete "<thinking>Goal: the " with an object word or "point x, y".
+
+        The grammar-constrained greedy choice is taken as is when it is a point; an object word is
+        re-ranked SayCan-style: every object word of the scene scored by its full log-likelihood
+        as the continuation, the best taken (SPEC: 12/15 right objects vs 8/15 greedy on SmolLM2).
+        """
+        emit = kw["on_text"]
+        emit(GOAL_PREFIX)
+        quiet = dict(kw, on_text=None)
+        out = self.model.complete(prompt + GOAL_PREFIX, goal_grammar(self.session), **quiet)
+        stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
+        if (self.config.rank_goals and hasattr(self.model, "score_options")
+                and not stated.startswith(POINT_WORD)):
+            words = goal_words(self.session)
+            t0 = time.perf_counter()
+            scores = self.model.score_options(prompt + GOAL_PREFIX, [w + GOAL_SUFFIX.rstrip() for w in words])
+            best = max(range(len(words)), key=scores.__getitem__)
+            stated = words[best]
+            out = Completion(stated, out.prompt_tokens, out.completion_tokens, out.cached_tokens,
+                             out.seconds + time.perf_counter() - t0, out.stop_reason)
+        emit(stated + GOAL_SUFFIX)
+        return Completion(stated, out.prompt_tokens, out.completion_tokens, out.cached_tokens, out.seconds,
+                          out.stop_reason)
+
+    def _prompt(self) -> str | None:
+        """The chat prompt, trimming old observations in one chunk when it would not fit."""
+        budget = self.model.n_ctx - self.config.max_tokens
+        prompt = self.model.format_chat(self.messages)
+        if self.model.count_tokens(prompt) <= budget:
+            return prompt
+        # blank the older half of the observations (never the system prompt or the instruction)
+        obs = [k for k, m in enumerate(self.messages) if m["role"] == "user" and m["content"].startswith(("Result", "Error"))]
+        for k in obs[: max(1, len(obs) // 2)]:
+            self.messages[k] = {"role": "user", "content": DROPPED}
+        prompt = self.model.format_chat(self.messages)
+        return prompt if self.model.count_tokens(prompt) <= budget else None
+
+
+def _compact(result: dict, limit: int) -> str:
+    text = json.dumps(result, separators=(", ", ": "), ensure_ascii=False)
+    return text if len(text) <= limit else text[: limit - 20] + " ... (cut)"
+
+
+# --- transcripts --------------------------------------------------------------------------
+
+def save_transcript(path: str | Path, result: RunResult, *, scene: str, model: str, config: AgentConfig) -> Path:
+    """JSONL: a header line, one line per step, a result line."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", encoding="utf-8") as f:
+        f.write(json.dumps({"type": "header", "instruction": result.instruction, "scene": scene,
+                            "model": model, "config": asdict(config)}) + "\n")
+        for st in result.steps:
+            f.write(json.dumps({"type": "step", **asdict(st)}, ensure_ascii=False) + "\n")
+        f.write(json.dumps({"type": "result", "stop": result.stop, "result": result.result,
+                            "goals": result.goals, "drives": result.drives}) + "\n")
+    return path
+
+
+def load_transcript(path: str | Path) -> tuple[dict, list[dict], dict]:
+    """(header, steps, result) of a saved transcript; a bad file is a clear error."""
+    from .errors import UserError
+
+    header, steps, result = None, [], None
+    try:
+        for n, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
+            if not line.strip():
+                continue
+            rec = json.loads(line)
+            kind = rec.get("type")
+            if kind == "header":
+                header = rec
+            elif kind == "step":
+                steps.append(rec)
+            elif kind == "result":
+                result = rec
+            else:
+                raise ValueError(f"line {n}: unknown record type {kind!r}")
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{path}: not a transcript: {exc}") from None
+    if header is None:
+        raise UserError(f"{path}: not a transcript: no header line")
+    return header, steps, result or {}

@@ -1,0 +1,211 @@
+"""The GBNF grammar of one model turn, generated from the tool registry and the live session.
+
+One turn = an optional bounded reasoning block + exactly one XML tool call, parameters as child
+tags, one per line::
+
+    <thinking>The user wants the sofa.</thinking>
+    <plan_global_path>
+    <map_id>map1</map_id>
+    <goal>sofa</goal>
+    </plan_global_path>
+
+Enumerated kinds come from the live state: object names and aliases of the loaded scene, ids of
+the maps and paths created so far. A tool whose required id does not exist yet is left out, so
+the grammar carries the paper's feedforward rule: no `plan_global_path` before a map, no
+`motion_control` before a path. With `guard` on (for small models) the grammar also leaves out
+calls that cannot make progress (a second `get_scene_info`, a map when one exists, driving a
+path twice, completing before anything was driven).
+
+Hand-written fragments (numbers, free text) live in `grammars/common.gbnf`.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+from .gbnf import GrammarBuilder, alternatives, literal, rule_name
+from .paths import data_path
+from .tools import Registry, Session, Tool, registry as default_registry
+
+REASONING_MODES = ("off", "free", "goal")
+THINK_MAX_CHARS = 300
+
+
+@dataclass
+class TurnState:
+    """What the grammar needs to know about the session besides its maps and paths."""
+
+    called: list[str] = field(default_factory=list)  # tool names called so far, in order
+
+
+def common_rules() -> dict[str, str]:
+    """Rules from grammars/common.gbnf (name -> body)."""
+    rules = {}
+    for line in data_path("grammars").joinpath("common.gbnf").read_text().splitlines():
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        name, body = line.split("::=", 1)
+        rules[name.strip()] = body.strip()
+    return rules
+
+
+def goal_words(session: Session) -> list[str]:
+    return [w for o in session.scene.objects for w in o.words]
+
+
+def _arrived_at(session: Session, stated_goal: str | None) -> bool:
+    """True when the last drive arrived at the goal the model states now."""
+    if not session.drives or not session.drives[-1]["arrived"] or stated_goal is None:
+        return False
+    rec = session.paths.get(session.drives[-1]["path_id"])
+    obj = session.scene.find(stated_goal)
+    return rec is not None and ((obj is not None and rec.goal_object == obj.name)
+                                or rec.goal_label.replace(" ", "") == stated_goal.replace(" ", ""))
+
+
+def offered_tools(reg: Registry, session: Session, state: TurnState, guard: bool,
+                  stated_goal: str | None = None) -> list[Tool]:
+    """Tools the model may call now."""
+    out = []
+    undriven = [k for k, r in session.paths.items() if not r.driven]
+    arrived = guard and _arrived_at(session, stated_goal)
+    for tool in reg:
+        if tool.needs == "map_id" and not session.maps:
+            continue
+        if tool.needs == "path_id" and not (undriven if guard else session.paths):
+            continue
+        if guard:
+            last = state.called[-1] if state.called else None
+            if tool.name == "get_scene_info" and tool.name in state.called:
+                continue
+            if tool.name == "create_grid_map" and session.maps:
+                continue
+            if tool.name == "get_husky_position" and last == tool.name:
+                continue
+            if tool.ends_task and not session.drives and len(state.called) < 4:
+                continue
+            if tool.name == "plan_global_path" and (undriven or arrived):
+                continue  # drive the path just planned first; do not plan again to where it is
+        out.append(tool)
+    return out
+
+
+def build_grammar(session: Session, state: TurnState | None = None, *, reasoning: str = "off",
+                  guard: bool = False, reg: Registry | None = None, stated_goal: str | None = None) -> str:
+    """GBNF text for the next turn (validated).
+
+    `stated_goal`: the goal the model just wrote in its reasoning ("goal" mode's two-phase turn);
+    a goal parameter may then only repeat it, so the call cannot contradict the reasoning.
+    With `guard`, optional parameters are left out (their defaults apply): small models fill
+    them with noise.
+    """
+    if reasoning not in REASONING_MODES:
+        raise ValueError(f"reasoning must be one of {REASONING_MODES}, got {reasoning!r}")
+    reg = reg or default_registry
+    state = state or TurnState()
+    b = GrammarBuilder()
+    tools = offered_tools(reg, session, state, guard, stated_goal)
+    calls = []
+    for tool in tools:
+        parts = [literal(f"<{tool.name}>\n")]
+        for p in tool.params:
+            if guard and not p.required:
+                continue
+            if p.spec.kind == "goal" and stated_goal is not None:
+                if "stated-goal" not in b:
+                    b.add("stated-goal", literal(stated_goal))
+                value_rule = "stated-goal"
+            else:
+                value_rule = _value_rule(b, p, session, guard)
+            tag = literal(f"<{p.name}>") + " " + value_rule + " " + literal(f"</{p.name}>\n")
+            parts.append(tag if p.required else f"( {tag} )?")
+        parts.append(literal(f"</{tool.name}>"))
+        calls.append(b.add("call-" + rule_name(tool.name), " ".join(parts)))
+    b.add("call", " | ".join(calls))
+    if reasoning == "off":
+        b.add("root", "call")
+    elif reasoning == "free":
+        b.add("root", f'( {literal("<thinking>")} think {literal("</thinking>")} "\\n" )? call')
+        b.add("think", f"[^<]{{1,{THINK_MAX_CHARS}}}")
+    else:  # "goal": the model states its goal where plain language expects it, then calls
+        if "goal-value" not in b:
+            b.add("goal-value", _goal_body(b, session))
+        b.add("root", f"{literal(GOAL_PREFIX)} goal-value {literal(GOAL_SUFFIX)} call")
+    _add_common(b)
+    return b.text()
+
+
+_LITERAL_RE = re.compile(r'"(?:\\.|[^"\\])*"')
+_NAME_RE = re.compile(r"[a-zA-Z0-9-]+")
+
+
+def _add_common(b: GrammarBuilder) -> None:
+    """Add the common.gbnf rules the grammar refers to, directly or through each other."""
+    common = common_rules()
+    todo = list(b.rules.values())
+    while todo:
+        body = _LITERAL_RE.sub(" ", todo.pop())
+        body = re.sub(r"\[[^\]]*\]", " ", body)  # character classes
+        for name in _NAME_RE.findall(body):
+            if name in common and name not in b:
+                b.add(name, common[name])
+                todo.append(common[name])
+
+
+GOAL_PREFIX = "<thinking>Goal: the "
+GOAL_SUFFIX = ".</thinking>\n"
+POINT_WORD = "point "  # "Goal: the point 1.2, -0.5."
+
+
+def stated_goal_value(stated: str) -> str:
+    """The goal parameter that repeats a stated goal: "point 1.2, -0.5" -> "1.2, -0.5"."""
+    return stated[len(POINT_WORD):] if stated.startswith(POINT_WORD) else stated
+
+
+def goal_grammar(session: Session) -> str:
+    """Phase one of a "goal" turn: after GOAL_PREFIX, an object word or coordinates, then GOAL_SUFFIX."""
+    b = GrammarBuilder()
+    b.add("root", f"( object-name | {literal(POINT_WORD)} coordinates ) {literal(GOAL_SUFFIX)}")
+    b.add("object-name", alternatives(goal_words(session)))
+    _add_common(b)
+    return b.text()
+
+
+def _goal_body(b: GrammarBuilder, session: Session) -> str:
+    if "object-name" not in b:
+        b.add("object-name", alternatives(goal_words(session)))
+    return "object-name | coordinates"
+
+
+def _value_rule(b: GrammarBuilder, p, session: Session, guard: bool) -> str:
+    kind = p.spec.kind
+    if kind in ("number",):
+        return "number"
+    if kind == "integer":
+        return "integer"
+    if kind == "robot_id":
+        return literal("1")
+    if kind == "text":
+        name = f"text-{p.spec.max_len}"
+        if name not in b:
+            b.add(name, f"[^<\\n]{{1,{p.spec.max_len}}}")
+        return name
+    if kind == "object":
+        if "object-name" not in b:
+            b.add("object-name", alternatives(goal_words(session)))
+        return "object-name"
+    if kind == "goal":
+        if "goal-value" not in b:
+            b.add("goal-value", _goal_body(b, session))
+        return "goal-value"
+    if kind == "map_id":
+        if "map-id" not in b:
+            b.add("map-id", alternatives(list(session.maps)))
+        return "map-id"
+    if kind == "path_id":
+        if "path-id" not in b:
+            ids = [k for k, r in session.paths.items() if not r.driven] if guard else list(session.paths)
+            b.add("path-id", alternatives(ids or list(session.paths)))
+        return "path-id"
+    raise ValueError(f"{p.name}: no grammar for kind {kind!r}")
