@@ -107,8 +107,209 @@ def navigate(
         raise typer.Exit(2)
 
 
+ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name (see `llmnav-local models`) or a path to any .gguf file.")]
+
+
+@app.command()
+@friendly
+def models() -> None:
+    """List the models of models.toml and whether their GGUF file is present."""
+    from .config import config_files, load_models
+
+    _, entries = load_models()
+    typer.echo(f"{'name':<16} {'present':<8} {'n_ctx':>6} {'reasoning':<9} file")
+    for name, spec in entries.items():
+        path = spec.path()
+        present = path is not None and path.exists()
+        mark = typer.style("yes", fg=typer.colors.GREEN) if present else typer.style("no", fg=typer.colors.YELLOW)
+        where = str(path) if path else f"(package {spec.package} not installed)"
+        typer.echo(f"{name:<16} {mark:<{8 + len(mark) - 3}} {spec.n_ctx:>6} {spec.reasoning:<9} {where}")
+        if spec.description:
+            typer.echo(f"{'':<16} {spec.description}")
+    typer.echo("config files: " + ", ".join(str(f) for f in config_files()))
+
+
+def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Optional[str], temperature: Optional[float],
+                 max_steps: Optional[int], verbose: bool = False):
+    """Load scene, world, model; return (agent, spec, world)."""
+    from .agent import Agent, AgentConfig
+    from .config import load_model, resolve_model
+    from .scene import load_scene
+    from .sim import World
+    from .tools import Session
+
+    spec = resolve_model(model)
+    sc = load_scene(scene)
+    typer.secho(f"loading {spec.name} ...", dim=True, err=True)
+    llm = load_model(spec, verbose=verbose)
+    world = World(sc, gui=gui)
+    session = Session(sc, world, out_dir=out / "maps")
+    session.on_drive = _drive_picture(out)
+    cfg = AgentConfig(reasoning=reasoning or spec.reasoning, guard=spec.guard, max_tokens=spec.max_tokens,
+                      max_steps=max_steps or spec.max_steps,
+                      temperature=spec.temperature if temperature is None else temperature)
+    return Agent(llm, session, cfg), spec, world
+
+
+def _drive_picture(out: Path):
+    def on_drive(session, rec, drive):
+        from .plot import plot_run
+
+        n = len(session.drives)
+        png = plot_run(out / f"{session.scene.name}_drive{n}.png", session.scene, session.maps.get(rec.map_id),
+                       astar=rec.plan.waypoints, shortened=rec.waypoints, trajectory=drive.trajectory,
+                       start=rec.waypoints[0], goal=rec.plan.goal_used,
+                       title=f"{session.scene.title}: drive {n} to {rec.goal_label} ({drive.reason})")
+        session.drives[-1]["png"] = str(png)
+        typer.secho(f"  picture: {png}", dim=True)
+
+    return on_drive
+
+
+def _printer():
+    def on_event(kind, data):
+        if kind == "text":
+            typer.secho(data, nl=False, fg=typer.colors.BRIGHT_BLACK)
+        elif kind == "observation":
+            typer.echo()
+            typer.secho("  -> " + (data if len(data) < 300 else data[:300] + " ..."), fg=typer.colors.CYAN)
+        elif kind == "error":
+            typer.echo()
+            typer.secho("  -> " + data, fg=typer.colors.RED)
+
+    return on_event
+
+
+def _report(res) -> None:
+    ok = res.completed and bool(res.drives) and res.drives[-1]["arrived"]
+    colour = typer.colors.GREEN if ok else typer.colors.YELLOW
+    typer.secho(f"\n{res.stop}: {res.result or '(no result message)'}", fg=colour, bold=True)
+    m = res.model_s
+    typer.secho(f"  {len(res.steps)} steps, {res.tokens} tokens evaluated, {m:.1f} s in the model", dim=True)
+    if res.drives:
+        d = res.drives[-1]
+        typer.secho(f"  robot at ({d['final_pose']['x']:.2f}, {d['final_pose']['y']:.2f}), "
+                    f"{d['distance_to_goal_m']:.2f} m from the goal, arrived: {d['arrived']}", dim=True)
+
+
+@app.command()
+@friendly
+def run(
+    instruction: Annotated[str, typer.Argument(help="What the robot should do, e.g. \"take me to the sofa\".")],
+    scene: SceneOpt = "living_room",
+    model: ModelOpt = "smollm2-135m",
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs"),
+    reasoning: Annotated[Optional[str], typer.Option(help="off | free | goal (default: the model's entry).")] = None,
+    temperature: Annotated[Optional[float], typer.Option(help="Sampling temperature (default: the model's entry).")] = None,
+    max_steps: Annotated[Optional[int], typer.Option(help="Step limit.")] = None,
+    transcript: Annotated[Optional[Path], typer.Option(help="Write the run as JSONL here (default: OUT/transcript_*.jsonl).")] = None,
+    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log.")] = False,
+) -> None:
+    """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived."""
+    from .agent import save_transcript
+
+    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose)
+    try:
+        typer.secho(f"[{agent.session.scene.title}] {instruction}", bold=True)
+        res = agent.run(instruction, on_event=_printer())
+    finally:
+        world.close()
+    _report(res)
+    path = save_transcript(transcript or out / f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}.jsonl",
+                           res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
+    typer.secho(f"  transcript: {path}", dim=True)
+    if not (res.drives and res.drives[-1]["arrived"]):
+        raise typer.Exit(2)
+
+
+@app.command()
+@friendly
+def chat(
+    model: ModelOpt = "smollm2-135m",
+    scene: SceneOpt = "living_room",
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs"),
+    reasoning: Annotated[Optional[str], typer.Option(help="off | free | goal (default: the model's entry).")] = None,
+    temperature: Annotated[Optional[float], typer.Option(help="Sampling temperature.")] = None,
+    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log.")] = False,
+) -> None:
+    """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave."""
+    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose)
+    sc = agent.session.scene
+    typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
+    typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or /quit.", dim=True)
+    try:
+        while True:
+            try:
+                line = input("you> ").strip()
+            except EOFError:
+                break
+            if not line:
+                continue
+            if line in ("/quit", "/exit", "/q"):
+                break
+            if line == "/pose":
+                typer.echo(json.dumps(world.get_husky_position().as_dict()))
+                continue
+            res = agent.run(line, on_event=_printer())
+            _report(res)
+    finally:
+        world.close()
+
+
+@app.command()
+@friendly
+def demo(
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs/demo"),
+) -> None:
+    """One-command demo: the embedded SmolLM2-135M agent takes you to the fridge, fully offline."""
+    typer.secho("llmnav-local demo: SmolLM2-135M (embedded) drives the Husky in the kitchen.", bold=True)
+    run.__wrapped__("I'm thirsty, take me to the fridge", scene="kitchen", model="smollm2-135m", gui=gui, out=out,
+                    reasoning=None, temperature=None, max_steps=None, transcript=None, verbose=False)
+
+
+@app.command()
+@friendly
+def replay(
+    transcript: Annotated[Path, typer.Argument(help="A transcript JSONL written by `run`.")],
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs/replay"),
+) -> None:
+    """Re-run a saved transcript in the simulator without any model (offline reproduction)."""
+    from .agent import Agent, AgentConfig
+    from .replay import ReplayModel
+    from .scene import load_scene
+    from .sim import World
+    from .tools import Session
+
+    model = ReplayModel.from_transcript(transcript)
+    h = model.header
+    cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
+    cfg.max_steps = len(model.outputs)
+    sc = load_scene(h["scene"])
+    with World(sc, gui=gui) as world:
+        session = Session(sc, world, out_dir=out / "maps")
+        session.on_drive = _drive_picture(out)
+        typer.secho(f"[replay {h.get('model')}] {h['instruction']}", bold=True)
+        res = Agent(model, session, cfg).run(h["instruction"], on_event=_printer())
+    _report(res)
+
+
 def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in text).strip("_")
+
+
+def _register_plugins() -> None:
+    try:
+        from .bench.command import register
+    except ImportError:  # the harness is optional at import time
+        return
+    register(app)
+
+
+_register_plugins()
 
 
 def main() -> None:

@@ -50,9 +50,10 @@ class ModelSpec:
                     return found[0]
             return None
         p = Path(os.path.expandvars(os.path.expanduser(self.file)))
-        if not p.is_absolute():
-            p = Path(self.base_dir or ".") / p
-        return p
+        if p.is_absolute():
+            return p
+        candidates = [Path.cwd() / p] + [Path(d) / p for d in model_dirs(self.base_dir)]
+        return next((c for c in candidates if c.exists()), candidates[0])
 
     def require_path(self) -> Path:
         p = self.path()
@@ -66,6 +67,14 @@ class ModelSpec:
 
 
 _FIELDS = {f.name: f.type for f in fields(ModelSpec)}
+
+
+def model_dirs(base_dir: str = "") -> list[Path]:
+    """Folders searched for a relative `file`, after the current directory."""
+    dirs = [Path(d) for d in os.environ.get("LLMNAV_MODEL_DIR", "").split(os.pathsep) if d]
+    if base_dir:
+        dirs.append(Path(base_dir))
+    return dirs + [Path.home() / ".cache" / "llmnav-local" / "models", Path.home() / "models"]
 
 
 def config_files() -> list[Path]:

@@ -50,6 +50,11 @@ import numpy as np
 from .errors import ModelError
 from .gbnf import GrammarError, validate_gbnf
 
+# llama.cpp's OpenMP workers spin while they wait; on a 2-core laptop that shares its cores
+# with PyBullet or a second benchmark worker, spinning threads starve each other (measured here:
+# 10x slower turns). Passive waiting costs little when the cores are free. A user's setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 try:
     import llama_cpp
     from llama_cpp import Llama, LlamaGrammar

@@ -1,0 +1,58 @@
+"""The `llmnav-local bench` command: run (or resume) the benchmark, then write the report."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ..errors import LlmnavError
+
+QUICK_TRIALS = 12  # point trials per scene with --quick
+QUICK_AGENT_TRIALS = 2  # agent trials per scene per family with --quick
+
+
+def bench(
+    scene: Annotated[str, typer.Option("--scene", "-s", help="`all` or a comma list of scene names.")] = "all",
+    method: Annotated[str, typer.Option(help="Comma list of methods: conventional, agent.")] = "conventional,agent",
+    model: Annotated[str, typer.Option("--model", "-m", help="Comma list of models.toml names (or .gguf paths) for the agent.")] = "smollm2-135m",
+    trials: Annotated[int, typer.Option(help="Point-target trials per scene (the first N of 600, round-robin over the 10 starts).")] = 600,
+    agent_trials: Annotated[int, typer.Option(help="Agent trials per scene per instruction family.")] = 60,
+    families: Annotated[Optional[str], typer.Option(help="Comma list of instruction families for the agent (default: all).")] = None,
+    workers: Annotated[int, typer.Option(help="Worker processes.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the trials and instructions.")] = 0,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder; rerunning the same command there resumes.")] = Path("runs/bench"),
+    quick: Annotated[bool, typer.Option(help=f"A smoke look: {QUICK_TRIALS} point trials per scene, {QUICK_AGENT_TRIALS} per family for the agent.")] = False,
+    progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
+) -> None:
+    """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2)."""
+    from .report import write_report
+    from .runner import run_bench
+
+    if quick:
+        trials, agent_trials = min(trials, QUICK_TRIALS), min(agent_trials, QUICK_AGENT_TRIALS)
+    try:
+        run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
+                        families=families, seed=seed, workers=workers, progress=progress)
+        if not run.records:
+            raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
+        rep = write_report(run.records, out / "report")
+    except LlmnavError as exc:
+        typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+        raise typer.Exit(1) from None
+    except KeyboardInterrupt:
+        typer.secho(f"\ninterrupted; rerun the same command to resume ({out})", err=True)
+        raise typer.Exit(130) from None
+    typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s")
+    typer.echo("unreachable targets: " + ", ".join(f"{sc} {100 * v:.1f}%" for sc, v in run.unreachable_share.items()))
+    typer.echo(f"records   {run.records_path}")
+    typer.echo(f"markdown  {rep.markdown}")
+    typer.echo("csv       " + ", ".join(str(p) for p in rep.csv))
+    typer.echo("png       " + ", ".join(str(p) for p in rep.png))
+    typer.echo("")
+    typer.echo(rep.table1)
+
+
+def register(app: typer.Typer) -> None:
+    """Add the `bench` command to the `llmnav-local` app."""
+    app.command("bench")(bench)

@@ -1,0 +1,251 @@
+"""Benchmark report: the paper's Tables 1 and 2 from trial records, as Markdown, CSV and PNG.
+
+    write_report(records, "runs/bench/report")  ->  summary.md, table1.csv, table2.csv,
+                                                     families.csv, sr_spl.png, trajectories_<scene>.png
+
+Table 1: rows scene x method (conventional, and the agent with the first model), as the paper's
+Table 1. Table 2: rows scene x model for the agent, as the paper's Table 2. Then SR and SU per
+instruction family, the share of unreachable targets, and the paper's own numbers for comparison.
+Rates are percentages with 95 % Wilson intervals, means with 95 % normal intervals
+(`metrics.summarize`).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .metrics import summarize
+
+# The paper's Tables 1 and 2 (Results), verbatim. TL, NE in m; SR in %; PL, SPL, SU ratios.
+PAPER_TABLE1 = [
+    ("living_room", "Navigation", 5.19, 0.484, 78.5, 1.09, 0.926, None),
+    ("living_room", "Nav(ours) DeepSeek-v3", 5.23, 0.461, 78.1, 1.06, 0.921, 0.95),
+    ("kitchen", "Navigation", 4.13, 0.477, 80.3, 1.15, 0.925, None),
+    ("kitchen", "Nav(ours) DeepSeek-v3", 4.12, 0.465, 80.1, 1.14, 0.925, 0.96),
+    ("bedroom", "Navigation", 3.05, 0.479, 81.2, 1.25, 0.873, None),
+    ("bedroom", "Nav(ours) DeepSeek-v3", 3.13, 0.484, 80.3, 1.27, 0.871, 0.96),
+]
+PAPER_TABLE2 = [
+    ("living_room", "DeepSeek", 5.23, 0.461, 78.1, 1.06, 0.921, 0.95),
+    ("living_room", "OpenAi", 5.34, 0.491, 75.5, 1.18, 0.912, 0.86),
+    ("living_room", "Phi-4", 5.37, 0.488, 60.5, 1.24, 0.804, 0.66),
+    ("kitchen", "DeepSeek", 4.12, 0.468, 80.1, 1.14, 0.925, 0.96),
+    ("kitchen", "OpenAi", 4.11, 0.467, 76, 1.12, 0.93, 0.87),
+    ("kitchen", "Phi-4", 4.25, 0.477, 61, 1.29, 0.812, 0.67),
+    ("bedroom", "DeepSeek", 3.13, 0.484, 80.3, 1.27, 0.871, 0.96),
+    ("bedroom", "OpenAi", 3.08, 0.465, 78, 1.2, 0.89, 0.88),
+    ("bedroom", "Phi-4", 3.25, 0.487, 62, 1.3, 0.798, 0.65),
+]
+PAPER_UNREACHABLE = {"living_room": 18.3}  # % of random targets blocked by furniture (the paper)
+
+# (key, header, decimals, show CI)
+MAIN_COLUMNS = [("TL", "TL [m]", 2, True), ("NE", "NE [m]", 3, True), ("SR", "SR@0.5m [%]", 1, True),
+                ("PL", "PL", 2, True), ("SPL", "SPL", 3, True), ("SU", "SU [%]", 1, True),
+                ("OSR", "OSR [%]", 1, True), ("SR_reachable", "SR reachable [%]", 1, True),
+                ("collisions", "collisions", 2, False), ("steps", "steps", 1, False),
+                ("tokens", "tokens", 0, False), ("wall_s", "wall [s/trial]", 2, False)]
+FAMILY_COLUMNS = [("SR", "SR@0.5m [%]", 1, True), ("SR_reachable", "SR reachable [%]", 1, True),
+                  ("SU", "SU [%]", 1, True), ("NE", "NE [m]", 3, True), ("SPL", "SPL", 3, True),
+                  ("steps", "steps", 1, False), ("wall_s", "wall [s/trial]", 2, False)]
+
+
+@dataclass
+class Report:
+    markdown: Path
+    csv: list[Path] = field(default_factory=list)
+    png: list[Path] = field(default_factory=list)
+    table1: str = ""  # the Table-1 Markdown, for printing
+
+
+def load_records(path: str | Path) -> list[dict]:
+    return [json.loads(line) for line in Path(path).read_text(encoding="utf-8").splitlines() if line.strip()]
+
+
+def method_label(rec: dict) -> str:
+    return rec["method"] if rec["method"] != "agent" else f"agent ({rec['model']})"
+
+
+def _groups(records, key) -> "OrderedDict[tuple, list[dict]]":
+    out: OrderedDict[tuple, list[dict]] = OrderedDict()
+    for r in records:
+        out.setdefault(key(r), []).append(r)
+    return out
+
+
+def _fmt(value, decimals: int) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "–"
+    return f"{value:.{decimals}f}"
+
+
+def _cell(s: dict, key: str, decimals: int, ci: bool) -> str:
+    text = _fmt(s.get(key), decimals)
+    lohi = s.get(f"{key}_ci")
+    if ci and s.get(key) is not None and lohi and all(math.isfinite(v) for v in lohi):
+        text += f" ({_fmt(lohi[0], decimals)}–{_fmt(lohi[1], decimals)})"
+    return text
+
+
+def _markdown(head: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _table(groups, names: list[str], columns) -> tuple[str, list[dict]]:
+    """Markdown and CSV rows for summaries of `groups` (key tuple -> records)."""
+    head = names + ["n"] + [c[1] for c in columns]
+    md_rows, csv_rows = [], []
+    for key, recs in groups.items():
+        s = summarize(recs)
+        md_rows.append([*map(str, key), str(s["n"])] + [_cell(s, k, d, ci) for k, _, d, ci in columns])
+        row = dict(zip(names, key)) | {"n": s["n"]}
+        for k, _, _, _ in columns:
+            row[k] = s.get(k)
+            lo, hi = s.get(f"{k}_ci") or (None, None)
+            row[f"{k}_lo"], row[f"{k}_hi"] = lo, hi
+        csv_rows.append(row)
+    return _markdown(head, md_rows), csv_rows
+
+
+def _write_csv(path: Path, rows: list[dict]) -> Path:
+    with path.open("w", newline="", encoding="utf-8") as f:
+        if rows:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    return path
+
+
+def unreachable_shares(records) -> dict[str, float]:
+    """Scene -> % of point-target trials whose target is unreachable (each trial counted once)."""
+    seen: dict[str, dict[str, bool]] = {}
+    for r in records:
+        if r["kind"] == "coordinates":
+            seen.setdefault(r["scene"], {})[r["id"]] = bool(r["reachable"])
+    return {sc: 100.0 * sum(not v for v in d.values()) / len(d) for sc, d in seen.items() if d}
+
+
+def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark") -> Report:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not records:
+        raise ValueError("write_report: no records")
+    agent_models = list(dict.fromkeys(r["model"] for r in records if r["method"] == "agent"))
+    first = agent_models[0] if agent_models else None
+    t1_records = [r for r in records if r["method"] != "agent" or r["model"] == first]
+    t1_md, t1_csv = _table(_groups(t1_records, lambda r: (r["scene"], method_label(r))), ["scene", "method"],
+                           MAIN_COLUMNS)
+    parts = [f"# {title}", "",
+             f"{len(records)} trials. Success: final position within 0.5 m of the target. Rates in % "
+             "with 95 % Wilson intervals; means with 95 % normal intervals, in parentheses. PL over "
+             "successful trials; SPL as a fraction; SU only where an instruction was given.", "",
+             "## Table 1: scene x method", "", t1_md, ""]
+    files = [_write_csv(out / "table1.csv", t1_csv)]
+    if agent_models:
+        agent = [r for r in records if r["method"] == "agent"]
+        t2_md, t2_csv = _table(_groups(agent, lambda r: (r["scene"], r["model"])), ["scene", "model"], MAIN_COLUMNS)
+        parts += ["## Table 2: scene x model (agent)", "", t2_md, ""]
+        files.append(_write_csv(out / "table2.csv", t2_csv))
+    fam_md, fam_csv = _table(_groups(sorted(records, key=lambda r: (r["scene"], method_label(r), r["family"])),
+                                     lambda r: (r["scene"], method_label(r), r["family"])),
+                             ["scene", "method", "family"], FAMILY_COLUMNS)
+    parts += ["## By instruction family", "",
+              "The conventional method gets the ground-truth goal (no language); the agent gets the "
+              "instruction. `coordinates` are the random point targets (the paper's setting).", "", fam_md, ""]
+    files.append(_write_csv(out / "families.csv", fam_csv))
+    shares = unreachable_shares(records)
+    if shares:
+        parts += ["## Unreachable targets", "",
+                  "Random point targets that are not a free point of the robot's configuration space "
+                  "(inside or against furniture), as in the paper.", "",
+                  _markdown(["scene", "unreachable [%]", "paper [%]"],
+                            [[sc, f"{v:.1f}", _fmt(PAPER_UNREACHABLE.get(sc), 1)] for sc, v in shares.items()]), ""]
+    paper_head = ["scene", "method", "TL [m]", "NE [m]", "SR [%]", "PL", "SPL", "SU (ratio)"]
+    fmt_row = lambda row: [row[0], row[1]] + [str(v) if v is not None else "–" for v in row[2:]]  # noqa: E731
+    parts += ["## The paper's numbers (for comparison)", "",
+              "Table 1 of the paper (DeepSeek-v3 through its API):", "",
+              _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE1]), "",
+              "Table 2 of the paper:", "", _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE2]), ""]
+    pngs = [_plot_rates(records, out / "sr_spl.png")]
+    pngs += _plot_trajectories(records, out)
+    parts += ["## Pictures", ""] + [f"![{p.stem}]({p.name})" for p in pngs] + [""]
+    md = out / "summary.md"
+    md.write_text("\n".join(parts), encoding="utf-8")
+    return Report(md, files, pngs, t1_md)
+
+
+# --- pictures ---------------------------------------------------------------------------------
+
+def _plot_rates(records, path: Path) -> Path:
+    from ..plot import plt
+
+    groups = _groups(records, lambda r: (r["scene"], method_label(r)))
+    scenes = list(dict.fromkeys(k[0] for k in groups))
+    labels = list(dict.fromkeys(k[1] for k in groups))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), dpi=110)
+    width = 0.8 / max(1, len(labels))
+    for ax, key, scale, name in ((axes[0], "SR", 1.0, "SR@0.5m [%]"), (axes[1], "SPL", 1.0, "SPL")):
+        for m, label in enumerate(labels):
+            xs, ys, err = [], [], [[], []]
+            for i, sc in enumerate(scenes):
+                recs = groups.get((sc, label))
+                if not recs:
+                    continue
+                s = summarize(recs)
+                v, (lo, hi) = s[key], s[f"{key}_ci"]
+                if not all(math.isfinite(u) for u in (lo, hi)):
+                    lo = hi = v
+                xs.append(i + (m - (len(labels) - 1) / 2) * width)
+                ys.append(v * scale)
+                err[0].append((v - lo) * scale)
+                err[1].append((hi - v) * scale)
+            ax.bar(xs, ys, width, yerr=err, capsize=3, label=label)
+        ax.set_xticks(range(len(scenes)), scenes)
+        ax.set_ylabel(name)
+        ax.set_ylim(0, 100 if key == "SR" else 1)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("SR and SPL per scene and method (95 % CI)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
+    from ..grid import build_occupancy
+    from ..plot import draw_scene, plt
+    from ..scene import load_scene
+
+    paths = []
+    for sc_name, recs in _groups(records, lambda r: r["scene"]).items():
+        by_method = _groups(recs, method_label)
+        scene = load_scene(sc_name)
+        grid = build_occupancy(scene)
+        n = len(by_method)
+        fig, axes = plt.subplots(1, n, figsize=(7 * n, 6 * scene.depth / scene.width + 1), dpi=100, squeeze=False)
+        for ax, (label, mrecs) in zip(axes[0], by_method.items()):
+            draw_scene(ax, scene, grid, labels=True)
+            step = max(1, len(mrecs) // per_method)
+            for r in mrecs[::step][:per_method]:
+                traj = r.get("trajectory") or []
+                colour = "#2ca02c" if r["success"] else "#d62728"
+                if len(traj) > 1:
+                    xs, ys = zip(*traj)
+                    ax.plot(xs, ys, "-", color=colour, lw=1.4, alpha=0.85)
+                ax.plot(*r["start"][:2], "o", ms=6, mfc="white", mec=colour)
+                ax.plot(*r["target"], "*", ms=11, mfc=colour, mec="k")
+            ok = sum(r["success"] for r in mrecs)
+            ax.set_title(f"{scene.title}, {label}: sample trajectories (green success, red failure); "
+                         f"SR {100 * ok / len(mrecs):.0f}% of {len(mrecs)}", fontsize=8)
+        fig.tight_layout()
+        p = out / f"trajectories_{sc_name}.png"
+        fig.savefig(p)
+        plt.close(fig)
+        paths.append(p)
+    return paths
