@@ -137,11 +137,10 @@ class Agent:
             steps.append(Step(index, raw, call, observation, error, out.prompt_tokens, out.completion_tokens,
                               out.cached_tokens, model_s, tool_s))
             errors_in_a_row = errors_in_a_row + 1 if error else 0
+            self.messages.append({"role": "user", "content": observation})
             if s.done:
                 stop = "completed"
-                self.messages.append({"role": "user", "content": observation})
                 break
-            self.messages.append({"role": "user", "content": observation})
             if errors_in_a_row >= cfg.max_consecutive_errors:
                 stop = "errors"
                 break

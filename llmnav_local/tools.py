@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable
 
-from .errors import ToolError
+from .errors import ToolError, UserError
 from .grid import DEFAULT_INFLATION_M, DEFAULT_RESOLUTION_M, OccupancyGrid, build_occupancy
 from .astar import Plan, plan
 from .control import HUSKY_MAX_SPEED_MPS, ControllerParams
@@ -273,7 +273,7 @@ def parse_goal(session: Session, goal: str) -> tuple[SceneObject | None, tuple[f
         else:
             try:
                 check_in_room(session.scene, x, y)
-            except Exception as exc:
+            except UserError as exc:
                 raise ToolError(str(exc)) from None
             return None, (x, y)
     word = text.lower()

@@ -36,7 +36,7 @@ def bench(
                         families=families, seed=seed, workers=workers, progress=progress)
         if not run.records:
             raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
-        rep = write_report(run.records, out / "report")
+        rep = write_report(run.records, out / "report", unreachable=run.unreachable_share)
     except LlmnavError as exc:
         typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
         raise typer.Exit(1) from None

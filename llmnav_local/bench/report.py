@@ -130,7 +130,10 @@ def unreachable_shares(records) -> dict[str, float]:
     return {sc: 100.0 * sum(not v for v in d.values()) / len(d) for sc, d in seen.items() if d}
 
 
-def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark") -> Report:
+def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark",
+                 unreachable: dict[str, float] | None = None) -> Report:
+    """Write every table and picture into `out`. `unreachable`: scene -> share (0..1) of all the
+    generated point targets (`BenchRun.unreachable_share`); else it is counted over `records`."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if not records:
@@ -158,11 +161,14 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
               "The conventional method gets the ground-truth goal (no language); the agent gets the "
               "instruction. `coordinates` are the random point targets (the paper's setting).", "", fam_md, ""]
     files.append(_write_csv(out / "families.csv", fam_csv))
-    shares = unreachable_shares(records)
+    if unreachable:
+        shares, over = {sc: 100.0 * v for sc, v in unreachable.items()}, "all generated point trials"
+    else:
+        shares, over = unreachable_shares(records), "the point trials run here"
     if shares:
         parts += ["## Unreachable targets", "",
                   "Random point targets that are not a free point of the robot's configuration space "
-                  "(inside or against furniture), as in the paper.", "",
+                  f"(inside or against furniture), as in the paper; share of {over}.", "",
                   _markdown(["scene", "unreachable [%]", "paper [%]"],
                             [[sc, f"{v:.1f}", _fmt(PAPER_UNREACHABLE.get(sc), 1)] for sc, v in shares.items()]), ""]
     paper_head = ["scene", "method", "TL [m]", "NE [m]", "SR [%]", "PL", "SPL", "SU (ratio)"]

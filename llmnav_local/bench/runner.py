@@ -418,8 +418,12 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     if trials < 0 or agent_trials < 0:
         raise UserError("--trials and --agent-trials must be >= 0")
     scene_names = resolve_scenes(scenes)
-    methods = list(methods.split(",") if isinstance(methods, str) else methods)
-    models = list(models.split(",") if isinstance(models, str) else models) if "agent" in methods else []
+    methods = [m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()]
+    bad = [m for m in methods if m not in METHODS]
+    if bad or not methods:
+        raise UserError(f"unknown method {', '.join(bad) or '(none)'}; available: {', '.join(METHODS)}")
+    models = [m.strip() for m in (models.split(",") if isinstance(models, str) else models) if m.strip()]
+    models = models if "agent" in methods else []
     fams = resolve_families(families)
     configs = {}
     if "agent" in methods:

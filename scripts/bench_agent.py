@@ -1,0 +1,94 @@
+"""Agent numbers on a model (default: the embedded SmolLM2-135M), printed, not asserted.
+
+    .venv/bin/python scripts/bench_agent.py latency [--model NAME]   # cold vs warm turns, KV reuse
+    .venv/bin/python scripts/bench_agent.py objects [--model NAME]   # "go to the <object>" for every object
+
+`latency` runs one instruction twice in the kitchen: the first run's first turn is cold (the
+~1.3k-token system prompt is evaluated), later turns and the second run reuse the KV cache of
+the unchanged prefix. As a same-run reference, the same prompts are then evaluated with the
+cache cleared before each turn; the ratio is the gain from prefix reuse.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+from llmnav_local.agent import Agent, AgentConfig
+from llmnav_local.config import load_model, resolve_model
+from llmnav_local.scene import load_scene
+from llmnav_local.sim import World
+from llmnav_local.tools import Session
+
+
+def make_agent(llm, spec, world, scene):
+    cfg = AgentConfig(reasoning=spec.reasoning, guard=spec.guard, max_tokens=spec.max_tokens, max_steps=spec.max_steps)
+    return Agent(llm, Session(scene, world), cfg)
+
+
+def latency(spec, llm) -> None:
+    scene = load_scene("kitchen")
+    with World(scene) as world:
+        rows = []
+        for run in range(2):
+            world.reset_pose(*scene.robot_start[:2], 1.5708)
+            res = make_agent(llm, spec, world, scene).run("I'm thirsty, take me to the fridge")
+            for st in res.steps:
+                rows.append((run, st.index, st.prompt_tokens, st.cached_tokens, st.completion_tokens, st.model_s))
+                print(f"run {run} turn {st.index}: prompt {st.prompt_tokens:5d} tok, reused {st.cached_tokens:5d}, "
+                      f"out {st.completion_tokens:3d}, {st.model_s:6.2f} s  {st.call['tool'] if st.call else 'ERROR'}")
+        cold = rows[0][5]
+        warm = [r[5] for r in rows[1:]]
+        print(f"cold first turn {cold:.2f} s; warm turns median {statistics.median(warm):.2f} s "
+              f"(n={len(warm)}); second run's first turn {next(r[5] for r in rows if r[0] == 1):.2f} s")
+        # same-run reference: the last prompt, evaluated with and without the cached prefix
+        agent = make_agent(llm, spec, world, scene)
+        agent.messages.append({"role": "user", "content": "go to the sink"})
+        prompt = llm.format_chat(agent.messages)
+        t = time.perf_counter()
+        llm.complete(prompt, None, max_tokens=1)
+        first = time.perf_counter() - t
+        t = time.perf_counter()
+        llm.complete(prompt + " ", None, max_tokens=1)
+        reuse = time.perf_counter() - t
+        print(f"system prompt + instruction ({llm.count_tokens(prompt)} tok): evaluated {first:.2f} s, "
+              f"re-used from the KV cache {reuse:.3f} s, ratio {first / max(reuse, 1e-6):.0f}x")
+
+
+def objects(spec, llm) -> None:
+    total = arrived = right = 0
+    t0 = time.perf_counter()
+    for name in ("living_room", "kitchen", "bedroom"):
+        scene = load_scene(name)
+        with World(scene) as world:
+            for obj in scene.objects:
+                world.reset_pose(*scene.robot_start[:2], 0.0)
+                t = time.perf_counter()
+                res = make_agent(llm, spec, world, scene).run(f"go to the {obj.name}")
+                goal = res.goals[-1]["object"] if res.goals else None
+                ok = bool(res.drives) and res.drives[-1]["arrived"]
+                # SR: the robot ended within 0.5 m of the right object's approach point
+                pose = world.get_husky_position()
+                d = obj.distance_to(pose.x, pose.y)
+                sr = ok and goal == obj.name
+                total += 1
+                arrived += sr
+                right += goal == obj.name
+                print(f"{name:<12} {obj.name:<16} goal={goal!s:<16} arrived={ok!s:<5} dist_to_object={d:.2f} m "
+                      f"steps={len(res.steps)} stop={res.stop} {time.perf_counter() - t:.0f}s", flush=True)
+    print(f"SR {arrived}/{total} = {100 * arrived / total:.0f} %   SU {right}/{total} = {100 * right / total:.0f} %   "
+          f"({time.perf_counter() - t0:.0f} s)")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("what", choices=["latency", "objects"])
+    ap.add_argument("--model", default="smollm2-135m")
+    args = ap.parse_args()
+    spec = resolve_model(args.model)
+    llm = load_model(spec)
+    {"latency": latency, "objects": objects}[args.what](spec, llm)
+
+
+if __name__ == "__main__":
+    main()
