@@ -153,14 +153,12 @@ def get_husky_position(session: Session,
 def get_scene_info(session: Session) -> dict:
     """Objects of the scene (name, category, centre x y and footprint size in metres, what they are used for) and the room size."""
     s = session.scene
-    # compact on purpose: this result stays in the context for the rest of the task
-    return {
-        "scene": s.name,
-        "room_m": [s.width, s.depth],
-        "objects": {o.name: {"category": o.category, "centre": [round(o.centre[0], 2), round(o.centre[1], 2)],
-                             "size": [round(o.size[0], 2), round(o.size[1], 2)],
-                             **({"uses": list(o.uses[:4])} if o.uses else {})} for o in s.objects},
-    }
+    # plain text, not nested JSON: this result stays in the context for the rest of the task, and
+    # brackets and quotes cost tokens (about 40 % fewer here); the model reads prose better anyway
+    objects = "; ".join(
+        f"{o.name} ({o.category}) at {o.centre[0]:.2f}, {o.centre[1]:.2f}, {o.size[0]:.1f} x {o.size[1]:.1f} m"
+        + (f", for {', '.join(o.uses[:3])}" if o.uses else "") for o in s.objects)
+    return {"scene": s.name, "room_m": [s.width, s.depth], "objects": objects}
 
 
 @registry.tool
@@ -236,7 +234,7 @@ def motion_control(session: Session,
     goal = rec.plan.goal_used
     dist = math.dist((drive.final.x, drive.final.y), goal)
     out = {"arrived": drive.arrived and dist <= SUCCESS_MARGIN_M, "reason": drive.reason,
-           "final_pose": drive.final.as_dict(), "distance_to_goal_m": round(dist, 2),
+           "final_pose": {k: v for k, v in drive.final.as_dict().items() if k in ("x", "y", "yaw_deg")}, "distance_to_goal_m": round(dist, 2),
            "driven_m": round(drive.distance_m, 2), "time_s": round(drive.sim_time_s, 1),
            "collisions": drive.collisions}
     session.drives.append(out | {"path_id": path_id, "trajectory": drive.trajectory})

@@ -45,6 +45,7 @@ def latency(spec, llm) -> None:
         agent = make_agent(llm, spec, world, scene)
         agent.messages.append({"role": "user", "content": "go to the sink"})
         prompt = llm.format_chat(agent.messages)
+        llm.complete("An unrelated prompt.", None, max_tokens=1)  # replace the cached prefix
         t = time.perf_counter()
         llm.complete(prompt, None, max_tokens=1)
         first = time.perf_counter() - t

@@ -1,1 +1,6 @@
-"""Benchmark support: an independent shortest-path reference and the navigation metrics."""
+"""Benchmark harness: seeded trials, instruction families, a resumable runner, the report.
+
+trials (starts, targets) -> instructions (tasks with ground truth) -> runner (records.jsonl)
+-> metrics (summarize) -> report (Tables 1 and 2). `reference` is the independent shortest-path
+planner behind SPL; `command` adds `llmnav-local bench`.
+"""

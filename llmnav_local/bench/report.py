@@ -18,6 +18,8 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .metrics import summarize
 
 # The paper's Tables 1 and 2 (Results), verbatim. TL, NE in m; SR in %; PL, SPL, SU ratios.
@@ -237,8 +239,9 @@ def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
         fig, axes = plt.subplots(1, n, figsize=(7 * n, 6 * scene.depth / scene.width + 1), dpi=100, squeeze=False)
         for ax, (label, mrecs) in zip(axes[0], by_method.items()):
             draw_scene(ax, scene, grid, labels=True)
-            step = max(1, len(mrecs) // per_method)
-            for r in mrecs[::step][:per_method]:
+            # a fixed random sample: spread over starts and targets, the same on every report
+            pick = sorted(np.random.default_rng(0).choice(len(mrecs), min(per_method, len(mrecs)), replace=False))
+            for r in (mrecs[i] for i in pick):
                 traj = r.get("trajectory") or []
                 colour = "#2ca02c" if r["success"] else "#d62728"
                 if len(traj) > 1:
