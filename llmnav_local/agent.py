@@ -245,6 +245,8 @@ def load_transcript(path: str | Path) -> tuple[dict, list[dict], dict]:
             if not line.strip():
                 continue
             rec = json.loads(line)
+            if not isinstance(rec, dict):
+                raise ValueError(f"line {n}: not a JSON object")
             kind = rec.get("type")
             if kind == "header":
                 header = rec
@@ -258,4 +260,7 @@ def load_transcript(path: str | Path) -> tuple[dict, list[dict], dict]:
         raise UserError(f"{path}: not a transcript: {exc}") from None
     if header is None:
         raise UserError(f"{path}: not a transcript: no header line")
+    for i, st in enumerate(steps):
+        if not isinstance(st.get("raw"), str):
+            raise UserError(f"{path}: not a transcript: step {i} has no raw output")
     return header, steps, result or {}

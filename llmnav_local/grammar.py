@@ -20,6 +20,7 @@ Hand-written fragments (numbers, free text) live in `grammars/common.gbnf`.
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 
@@ -59,9 +60,16 @@ def _arrived_at(session: Session, stated_goal: str | None) -> bool:
     if not session.drives or not session.drives[-1]["arrived"] or stated_goal is None:
         return False
     rec = session.paths.get(session.drives[-1]["path_id"])
+    if rec is None:
+        return False
     obj = session.scene.find(stated_goal)
-    return rec is not None and ((obj is not None and rec.goal_object == obj.name)
-                                or rec.goal_label.replace(" ", "") == stated_goal.replace(" ", ""))
+    if obj is not None:
+        return rec.goal_object == obj.name
+    try:
+        xy = tuple(float(v) for v in stated_goal.split(","))
+    except ValueError:
+        return False
+    return rec.goal_object is None and len(xy) == 2 and math.dist(xy, rec.plan.goal_requested) < 1e-6
 
 
 def offered_tools(reg: Registry, session: Session, state: TurnState, guard: bool,
@@ -180,7 +188,14 @@ def _goal_body(b: GrammarBuilder, session: Session) -> str:
 
 def _value_rule(b: GrammarBuilder, p, session: Session, guard: bool) -> str:
     kind = p.spec.kind
-    if kind in ("number",):
+    if kind == "number" and p.spec.minimum is not None and p.spec.maximum is not None:
+        # every value with up to 2 decimals inside [min, max]: the model cannot write 999
+        name = rule_name(f"number-{p.name}")
+        if name not in b:
+            lo, hi = math.ceil(p.spec.minimum * 100 - 1e-9), math.floor(p.spec.maximum * 100 + 1e-9)
+            b.add(name, alternatives(f"{n / 100:.2f}".rstrip("0").rstrip(".") for n in range(lo, hi + 1)))
+        return name
+    if kind == "number":
         return "number"
     if kind == "integer":
         return "integer"
@@ -189,7 +204,8 @@ def _value_rule(b: GrammarBuilder, p, session: Session, guard: bool) -> str:
     if kind == "text":
         name = f"text-{p.spec.max_len}"
         if name not in b:
-            b.add(name, f"[^<\\n]{{1,{p.spec.max_len}}}")
+            # no markup characters, no control characters, not blank: it must parse as XML text
+            b.add(name, f"[^<>&\\x00-\\x20] [^<>&\\x00-\\x1F]{{0,{p.spec.max_len - 1}}}")
         return name
     if kind == "object":
         if "object-name" not in b:

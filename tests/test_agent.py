@@ -16,14 +16,13 @@ import pytest
 
 from llmnav_local.agent import (DROPPED, Agent, AgentConfig, RunResult, load_transcript,
                                 save_transcript)
-from llmnav_local.errors import UserError
+from llmnav_local.errors import ToolError, UserError
 from llmnav_local.grammar import GOAL_PREFIX, GOAL_SUFFIX, TurnState, build_grammar, goal_grammar
 from llmnav_local.prompt import system_prompt
 from llmnav_local.replay import QueuedModel, ReplayModel
 from llmnav_local.scene import load_scene
 from llmnav_local.sim import DriveResult, Pose, World
 from llmnav_local.tools import Session, call_tool
-from llmnav_local.errors import ToolError
 
 TRANSCRIPT = Path(__file__).resolve().parent / "data" / "transcripts" / "kitchen_fridge.jsonl"
 KITCHEN_OBJECTS = "fridge, counter, sink, dishwasher, stove, pantry, kitchen island, dining table, trash bin, shelf"
@@ -246,10 +245,17 @@ def test_the_conversation_continues_across_instructions(kitchen):
 
 # --- trimming the context ---------------------------------------------------------------
 
+def prompt_tokens(outputs, scene) -> list[int]:
+    """Token counts of each step's prompt with room to spare (the baseline for a tight context)."""
+    _, model, _, _ = run(outputs, scene)
+    return [model.count_tokens(p) for p in model.prompts]
+
+
 def test_old_observations_are_dropped_when_the_context_fills(kitchen):
     outputs = [SCENE_INFO, GRID, PLAN_FRIDGE, DRIVE, DONE]
-    system_tokens = QueuedModel().count_tokens(f"<|system|>\n{system_prompt(kitchen, 'off')}\n")
-    model = QueuedModel(n_ctx=system_tokens + 200 + 440)  # room for the history until the drive
+    full = prompt_tokens(outputs, kitchen)
+    assert full == sorted(full)
+    model = QueuedModel(n_ctx=full[2] + 200)  # step 2's prompt just fits; step 3's does not
     res, model, agent, _ = run(outputs, kitchen, AgentConfig(reasoning="off", max_tokens=200), model=model)
     assert res.stop == "completed" and len(res.steps) == 5
     scene_result = res.steps[0].observation
@@ -263,8 +269,8 @@ def test_old_observations_are_dropped_when_the_context_fills(kitchen):
 
 
 def test_a_context_that_cannot_fit_stops_the_loop(kitchen):
-    system_tokens = QueuedModel().count_tokens(f"<|system|>\n{system_prompt(kitchen, 'off')}\n")
-    model = QueuedModel(n_ctx=system_tokens + 200 + 20)
+    full = prompt_tokens([SCENE_INFO, DONE], kitchen)
+    model = QueuedModel(n_ctx=full[0] + 200 + 2)  # the first prompt fits, no second one can
     res, model, agent, _ = run([SCENE_INFO, GRID], kitchen, AgentConfig(reasoning="off", max_tokens=200), model=model)
     assert res.stop == "context" and len(res.steps) == 1 and list(model.outputs) == [GRID]
     assert agent.messages[3] == {"role": "user", "content": DROPPED}
@@ -299,10 +305,28 @@ def test_replay_of_a_real_transcript_reaches_the_same_pose(kitchen):
         "create_grid_map", "plan_global_path", "get_scene_info", "get_husky_position", "motion_control",
         "get_husky_position", "attempt_completion"]
     assert res.stop == result["stop"] == "completed"
-    assert [s.observation for s in res.steps] == [s["observation"] for s in steps]
+    assert [s.error for s in res.steps] == [None] * len(steps)
+    # planning and driving are deterministic: the same plan, the same drive as when it was recorded
+    # (compared on the result fields both versions of the tools report)
+    for now, then in zip(res.steps, steps):
+        if now.call["tool"] in ("plan_global_path", "motion_control"):
+            a, b = result_of(now.observation), result_of(then["observation"])
+            assert shared(a, b) == shared(b, a) and len(shared(a, b)) >= 4, now.call["tool"]
     recorded = result["drives"][-1]["final_pose"]
     assert (round(pose.x, 3), round(pose.y, 3)) == (recorded["x"], recorded["y"])
     assert res.drives[-1]["arrived"] and res.drives[-1]["distance_to_goal_m"] <= 0.5
+
+
+def result_of(observation: str) -> dict:
+    head, _, body = observation.partition(": ")
+    assert head.startswith("Result of ")
+    return json.loads(body)
+
+
+def shared(a: dict, b: dict) -> dict:
+    """`a` restricted to the keys `b` also has, recursively."""
+    return {k: shared(v, b[k]) if isinstance(v, dict) and isinstance(b[k], dict) else v
+            for k, v in a.items() if k in b}
 
 
 CORRUPT = [

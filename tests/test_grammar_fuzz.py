@@ -7,9 +7,11 @@ offered, with typed parameters inside their limits and ids/objects that exist; g
 must be "<object word>" or "point x, y" followed by GOAL_SUFFIX. A generation cut by max_tokens
 counts as a failure (max_tokens is sized above the longest output the grammar allows).
 
-Cost: on two slow cores the model writes ~20-50 tokens/s, so the prompt is a few lines (not the
-1.3k-token system prompt), the model is loaded once, and every state reuses one prompt per
-instruction so llama.cpp's KV cache skips the prompt.
+Cost: grammar-constrained sampling runs at ~15-28 tokens/s on one core of this machine (about
+40 ms a token: 2/3 decode, 1/3 grammar sampling), and a call is 20-45 tokens, so the 508
+generations take 11-15 minutes; STATES is the knob (the goal-phase rows are the cheap ones). The
+prompt is a few lines (not the 1.3k-token system prompt), the model is loaded once, and every
+state reuses one prompt per instruction so llama.cpp's KV cache skips it.
 """
 import math
 import re
@@ -27,14 +29,17 @@ from llmnav_local.xmlcall import CallError, parse_turn
 
 pytestmark = pytest.mark.slow
 
-SYSTEM = ("You drive a Husky robot in a kitchen. Reply with one XML tool call, parameters as child tags:\n"
+SYSTEM = ("You drive a Husky robot in a {room}. Reply with one XML tool call, parameters as child tags:\n"
           "<tool_name>\n<parameter>value</parameter>\n</tool_name>")
 INSTRUCTIONS = ["I'm thirsty, take me to the fridge", "go to x = 1.0, y = -0.5", "where are you?",
                 "finish the task"]
 NUMBER = r"-?[0-9]{1,3}(\.[0-9]{1,3})?"
 COORDINATES = re.compile(rf"^{NUMBER}, {NUMBER}$")
 POINT = re.compile(rf"^point {NUMBER}, {NUMBER}$")
-LONGEST_CALL = 160  # characters: attempt_completion with 80 characters of text is the longest call
+# max_tokens: every token is at least one character, so an output's length in characters bounds
+# its tokens. The longest call is attempt_completion with 80 characters of text (140 characters).
+LONGEST_CALL = 160
+LONGEST_POINT = len("point -999.999, -999.999")
 
 
 class FakeWorld:
@@ -49,9 +54,9 @@ class FakeWorld:
         return DriveResult(True, "arrived", self.pose, 1.0, 10.0, 0.0, 0, [waypoints[0], tuple(goal)])
 
 
-def session(stage: str) -> Session:
+def session(stage: str, scene: str = "kitchen") -> Session:
     """"none": nothing yet; "map": map1; "path": map1 + path1 (undriven); "driven": path1 driven."""
-    scene = load_scene("kitchen")
+    scene = load_scene(scene)
     x, y, yaw = scene.robot_start
     s = Session(scene, FakeWorld(x, y, math.radians(yaw)))
     if stage != "none":
@@ -69,7 +74,7 @@ CALLED = {"none": [], "map": ["get_scene_info", "create_grid_map"],
 STATE_NOTE = {"none": "", "map": "\nmap1 exists.", "path": "\nmap1 exists. path1 is planned.",
               "driven": "\nmap1 exists. path1 was driven: arrived."}
 
-# (id, stage, kind, reasoning, guard, stated goal, generations per instruction)
+# (id, stage, kind, reasoning, guard, stated goal, generations per instruction); kitchen unless named
 #   kind "call": build_grammar; "goal": goal_grammar (goal mode's first phase);
 #   "stated": goal mode's second phase (the call after "<thinking>Goal: the X.</thinking>\n")
 STATES = [
@@ -80,13 +85,14 @@ STATES = [
     ("path-off", "path", "call", "off", False, None, 7),
     ("path-off-guard", "path", "call", "off", True, None, 5),
     ("driven-off-guard", "driven", "call", "off", True, None, 5),
-    ("none-free", "none", "call", "free", False, None, 3),
-    ("map-free-guard", "map", "call", "free", True, None, 3),
-    ("path-free", "path", "call", "free", False, None, 3),
+    ("none-free", "none", "call", "free", False, None, 2),
+    ("map-free-guard", "map", "call", "free", True, None, 2),
+    ("path-free", "path", "call", "free", False, None, 2),
     ("map-goalroot-guard", "map", "call", "goal", True, None, 3),
-    ("map-stated-object", "map", "stated", "off", True, "fridge", 5),
-    ("map-stated-point", "map", "stated", "off", True, "point 1.2, -0.5", 4),
-    ("goal-phase-one", "none", "goal", "off", True, None, 64),  # cheap: a few tokens each
+    ("map-stated-object", "map", "stated", "off", True, "fridge", 4),
+    ("map-stated-point", "map", "stated", "off", True, "point 1.2, -0.5", 3),
+    ("goal-phase-one", "none", "goal", "off", True, None, 35),  # cheap: a few tokens each
+    ("goal-phase-one-living-room", "none@living_room", "goal", "off", True, None, 35),
 ]
 
 
@@ -151,7 +157,7 @@ def check_goal(text: str, s: Session) -> str | None:
 def test_the_fuzz_covers_enough():
     total = sum(n for *_, n in STATES) * len(INSTRUCTIONS)
     assert total >= 500, total
-    kinds = {(stage, kind, reasoning, guard) for _, stage, kind, reasoning, guard, _, _ in STATES}
+    kinds = {(stage.split("@")[0], kind, reasoning, guard) for _, stage, kind, reasoning, guard, _, _ in STATES}
     assert {k[0] for k in kinds} == {"none", "map", "path", "driven"}
     assert {k[2] for k in kinds} == {"off", "free", "goal"} and {k[3] for k in kinds} == {False, True}
     assert any(k[1] == "goal" for k in kinds) and any(k[1] == "stated" for k in kinds)
@@ -159,10 +165,12 @@ def test_the_fuzz_covers_enough():
 
 @pytest.mark.parametrize("sid, stage, kind, reasoning, guard, stated, n", STATES, ids=[s[0] for s in STATES])
 def test_every_generation_is_a_valid_call(model, sid, stage, kind, reasoning, guard, stated, n):
-    s = session(stage)
+    stage, _, scene = stage.partition("@")
+    s = session(stage, scene or "kitchen")
     state = TurnState(list(CALLED[stage]))
     if kind == "goal":
-        grammar, max_tokens = goal_grammar(s), 40
+        longest = max(LONGEST_POINT, *(len(w) for w in goal_words(s)))
+        grammar, max_tokens = goal_grammar(s), longest + len(GOAL_SUFFIX) + 5
     else:
         goal_value = stated and stated.removeprefix("point ")
         grammar = build_grammar(s, state, reasoning=reasoning, guard=guard, stated_goal=goal_value)
@@ -170,7 +178,7 @@ def test_every_generation_is_a_valid_call(model, sid, stage, kind, reasoning, gu
     failures, cut, count = Counter(), 0, 0
     examples = []
     for k, instruction in enumerate(INSTRUCTIONS):
-        prompt = model.format_chat([{"role": "system", "content": SYSTEM},
+        prompt = model.format_chat([{"role": "system", "content": SYSTEM.format(room=s.scene.title.lower())},
                                     {"role": "user", "content": instruction + STATE_NOTE[stage]}])
         if kind in ("goal", "stated"):
             prompt += GOAL_PREFIX + (stated + GOAL_SUFFIX if kind == "stated" else "")

@@ -176,8 +176,8 @@ def test_malformed_xml_names_the_problem(text, detail):
 
 
 def test_billion_laughs_is_rejected_before_lxml_sees_it(monkeypatch):
-    seen = []
-    monkeypatch.setattr(xmlcall.etree, "fromstring", lambda *a, **k: seen.append(a) or etree.fromstring(*a, **k))
+    seen, original = [], etree.fromstring
+    monkeypatch.setattr(xmlcall.etree, "fromstring", lambda *a, **k: seen.append(a) or original(*a, **k))
     with pytest.raises(CallError, match="^DOCTYPE"):
         parse_turn(BILLION_LAUGHS)
     assert seen == []
