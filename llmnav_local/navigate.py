@@ -32,21 +32,27 @@ class Target:
         return self.obj.name if self.obj else f"({self.xy[0]:.2f}, {self.xy[1]:.2f})"
 
 
-def parse_target(scene: Scene, text: str) -> Target:
-    """`fridge`, `the couch` or `1.2,-0.5` -> Target; unknown names and off-map points raise."""
-    parts = text.replace(" ", "").split(",")
+def split_goal(text: str) -> tuple[str | None, tuple[float, float] | None]:
+    """`the couch` -> ("couch", None); `1.2, -0.5` or `(1.2, -0.5)` -> (None, (1.2, -0.5))."""
+    parts = text.replace("(", "").replace(")", "").replace(" ", "").split(",")
     if len(parts) == 2:
         try:
-            x, y = float(parts[0]), float(parts[1])
+            return None, (float(parts[0]), float(parts[1]))
         except ValueError:
             pass
-        else:
-            check_in_room(scene, x, y)
-            return Target(xy=(x, y))
     word = text.strip().lower()
     for article in ("the ", "a ", "an "):
         if word.startswith(article):
             word = word[len(article):]
+    return word, None
+
+
+def parse_target(scene: Scene, text: str) -> Target:
+    """`fridge`, `the couch` or `1.2,-0.5` -> Target; unknown names and off-map points raise."""
+    word, xy = split_goal(text)
+    if xy is not None:
+        check_in_room(scene, *xy)
+        return Target(xy=xy)
     return Target(obj=scene.object(word))
 
 

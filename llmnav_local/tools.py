@@ -26,7 +26,7 @@ from .errors import ToolError, UserError
 from .grid import DEFAULT_INFLATION_M, DEFAULT_RESOLUTION_M, OccupancyGrid, build_occupancy
 from .astar import Plan, plan
 from .control import HUSKY_MAX_SPEED_MPS, ControllerParams
-from .navigate import SUCCESS_MARGIN_M, check_in_room
+from .navigate import SUCCESS_MARGIN_M, check_in_room, split_goal
 from .scene import Scene, SceneObject
 from .shortcut import reduction, shorten_path
 
@@ -261,24 +261,14 @@ def _check_range(name: str, value: float, lo: float, hi: float) -> None:
 
 def parse_goal(session: Session, goal: str) -> tuple[SceneObject | None, tuple[float, float] | None]:
     """'sofa' / 'the couch' -> object; '1.2, -0.5' -> point (must lie in the room)."""
-    text = goal.strip()
-    parts = [p.strip() for p in text.replace("(", "").replace(")", "").split(",")]
-    if len(parts) == 2:
-        try:
-            x, y = float(parts[0]), float(parts[1])
-        except ValueError:
-            pass
-        else:
-            try:
-                check_in_room(session.scene, x, y)
-            except UserError as exc:
-                raise ToolError(str(exc)) from None
-            return None, (x, y)
-    word = text.lower()
-    for article in ("the ", "a ", "an "):
-        if word.startswith(article):
-            word = word[len(article):]
-    return session.resolve_object(word), None
+    word, xy = split_goal(goal)
+    if xy is None:
+        return session.resolve_object(word), None
+    try:
+        check_in_room(session.scene, *xy)
+    except UserError as exc:
+        raise ToolError(str(exc)) from None
+    return None, xy
 
 
 def call_tool(session: Session, name: str, args: dict) -> dict:
