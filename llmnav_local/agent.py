@@ -9,6 +9,7 @@ are blanked in one large chunk, not one by one, so the cache is rebuilt rarely.
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -16,13 +17,14 @@ from typing import Callable
 
 from .errors import ToolError
 from .grammar import (GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, REASONING_MODES, TurnState, build_grammar,
-                      goal_grammar, goal_words, stated_goal_value)
+                      goal_grammar, goal_words, point_grammar, stated_goal_value)
 from .model import Completion
 from .prompt import system_prompt
 from .tools import Registry, Session, call_tool, registry as default_registry
 from .xmlcall import CallError, parse_turn
 
 DROPPED = "[older result removed to save context]"
+NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
 
 
 @dataclass
@@ -93,6 +95,7 @@ class Agent:
         self.messages: list[dict] = [{"role": "system", "content": self.system}]
         self.state = TurnState()
         self.goal: str | None = None  # "goal" mode: the goal stated for the current instruction
+        self.instruction = ""
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
         """Carry out one instruction; the conversation continues across calls (chat)."""
@@ -101,6 +104,7 @@ class Agent:
         s = self.session
         s.done, s.result = False, ""
         self.goal = None
+        self.instruction = instruction
         self.messages.append({"role": "user", "content": instruction})
         steps: list[Step] = []
         errors_in_a_row = 0
@@ -178,24 +182,34 @@ class Agent:
     def _decide_goal(self, prompt: str, kw: dict) -> Completion:
         """Complete "<thinking>Goal: the " with an object word or "point x, y".
 
-        The grammar-constrained greedy choice is taken as is when it is a point; an object word is
-        re-ranked SayCan-style: every object word of the scene scored by its full log-likelihood
-        as the continuation, the best taken (SPEC: 12/15 right objects vs 8/15 greedy on SmolLM2).
+        With a model that scores options, the choice is ranked SayCan-style: every object word
+        of the scene by its full log-likelihood as the continuation, against "point " (the
+        total likelihood of every point goal); the best is taken (SPEC: 12/15 right objects vs
+        8/15 greedy on SmolLM2), and a point's coordinates are then written greedily under the
+        grammar. Other models complete the goal greedily under the goal grammar.
         """
         emit = kw["on_text"]
         emit(GOAL_PREFIX)
         quiet = dict(kw, on_text=None)
-        out = self.model.complete(prompt + GOAL_PREFIX, goal_grammar(self.session), **quiet)
-        stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
-        if (self.config.rank_goals and hasattr(self.model, "score_options")
-                and not stated.startswith(POINT_WORD)):
+        head = prompt + GOAL_PREFIX
+        if self.config.rank_goals and hasattr(self.model, "best_option"):
             words = goal_words(self.session)
+            # with the guard, a point goal needs coordinates in the instruction (a tiny model
+            # otherwise finds "point" likelier than any one object word)
+            point = not self.config.guard or len(NUMBER.findall(self.instruction)) >= 2
             t0 = time.perf_counter()
-            scores = self.model.score_options(prompt + GOAL_PREFIX, [w + GOAL_SUFFIX.rstrip() for w in words])
-            best = max(range(len(words)), key=scores.__getitem__)
-            stated = words[best]
-            out = Completion(stated, out.prompt_tokens, out.completion_tokens, out.cached_tokens,
-                             out.seconds + time.perf_counter() - t0, out.stop_reason)
+            best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point)
+            seconds = time.perf_counter() - t0
+            if best < len(words):
+                emit(words[best] + GOAL_SUFFIX)
+                return Completion(words[best], 0, 0, 0, seconds, "stop")
+            out = self.model.complete(head + POINT_WORD, point_grammar(), **quiet)
+            stated = POINT_WORD + (out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip())
+            emit(stated + GOAL_SUFFIX)
+            return Completion(stated, out.prompt_tokens, out.completion_tokens, out.cached_tokens,
+                              out.seconds + seconds, out.stop_reason)
+        out = self.model.complete(head, goal_grammar(self.session), **quiet)
+        stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
         emit(stated + GOAL_SUFFIX)
         return Completion(stated, out.prompt_tokens, out.completion_tokens, out.cached_tokens, out.seconds,
                           out.stop_reason)

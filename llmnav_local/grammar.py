@@ -13,8 +13,9 @@ Enumerated kinds come from the live state: object names and aliases of the loade
 the maps and paths created so far. A tool whose required id does not exist yet is left out, so
 the grammar carries the paper's feedforward rule: no `plan_global_path` before a map, no
 `motion_control` before a path. With `guard` on (for small models) the grammar also leaves out
-calls that cannot make progress (a second `get_scene_info`, a map when one exists, driving a
-path twice, completing before anything was driven).
+calls that cannot make progress (a second `get_scene_info` or one after planning, a map when
+one exists, a pose query whose answer is already in the context, driving a path twice,
+completing before anything was driven).
 
 Hand-written fragments (numbers, free text) live in `grammars/common.gbnf`.
 """
@@ -30,6 +31,7 @@ from .tools import Registry, Session, Tool, registry as default_registry
 
 REASONING_MODES = ("off", "free", "goal")
 THINK_MAX_CHARS = 300
+GUARD_TEXT_CHARS = 48
 
 
 @dataclass
@@ -84,13 +86,14 @@ def offered_tools(reg: Registry, session: Session, state: TurnState, guard: bool
         if tool.needs == "path_id" and not (undriven if guard else session.paths):
             continue
         if guard:
-            last = state.called[-1] if state.called else None
             if tool.name == "get_scene_info" and tool.name in state.called:
                 continue
             if tool.name == "create_grid_map" and session.maps:
                 continue
-            if tool.name == "get_husky_position" and last == tool.name:
-                continue
+            if tool.name == "get_husky_position" and ({tool.name, "motion_control"} & set(state.called)):
+                continue  # its answer is in the context: an earlier query, or the drive's final pose
+            if tool.name == "get_scene_info" and session.paths:
+                continue  # scene facts choose a goal; a path to the stated goal exists
             if tool.ends_task and not session.drives and len(state.called) < 4:
                 continue
             if tool.name == "plan_global_path" and (undriven or arrived):
@@ -171,6 +174,14 @@ def stated_goal_value(stated: str) -> str:
     return stated[len(POINT_WORD):] if stated.startswith(POINT_WORD) else stated
 
 
+def point_grammar() -> str:
+    """The rest of a point goal after GOAL_PREFIX + POINT_WORD: "1.2, -0.5" then GOAL_SUFFIX."""
+    b = GrammarBuilder()
+    b.add("root", f"coordinates {literal(GOAL_SUFFIX)}")
+    _add_common(b)
+    return b.text()
+
+
 def goal_grammar(session: Session) -> str:
     """Phase one of a "goal" turn: after GOAL_PREFIX, an object word or coordinates, then GOAL_SUFFIX."""
     b = GrammarBuilder()
@@ -202,10 +213,12 @@ def _value_rule(b: GrammarBuilder, p, session: Session, guard: bool) -> str:
     if kind == "robot_id":
         return literal("1")
     if kind == "text":
-        name = f"text-{p.spec.max_len}"
+        # small models ramble to the limit, a token a digit: the guard keeps their text short
+        n = min(p.spec.max_len, GUARD_TEXT_CHARS) if guard else p.spec.max_len
+        name = f"text-{n}"
         if name not in b:
             # no markup characters, no control characters, not blank: it must parse as XML text
-            b.add(name, f"[^<>&\\x00-\\x20] [^<>&\\x00-\\x1F]{{0,{p.spec.max_len - 1}}}")
+            b.add(name, f"[^<>&\\x00-\\x20] [^<>&\\x00-\\x1F]{{0,{n - 1}}}")
         return name
     if kind == "object":
         if "object-name" not in b:

@@ -459,6 +459,29 @@ class GrammarCursor:
     def allowed(self) -> list[int]:
         return np.flatnonzero(self.allowed_mask()).tolist()
 
+    def allowed_among(self, tokens: np.ndarray) -> np.ndarray:
+        """The subset of `tokens` the grammar allows next, in the given order.
+
+        Costs a grammar check of len(tokens) candidates, not of the whole vocab: this is what
+        makes `LlamaModel`'s greedy decoder cheap per token.
+        """
+        if self._sampler is None:
+            raise ValueError("the grammar cursor is closed")
+        if self._allowed is not None:
+            return tokens[self._allowed[tokens]]
+        data = np.zeros(len(tokens), dtype=_TOKEN_DATA)
+        data["id"] = tokens
+        arr = llama_cpp.llama_token_data_array(
+            data=data.ctypes.data_as(ctypes.POINTER(llama_cpp.llama_token_data)),
+            size=len(data),
+            selected=-1,
+            sorted=False,
+        )
+        llama_cpp.llama_sampler_apply(self._sampler, ctypes.byref(arr))
+        kept = data[: arr.size]
+        ok = set(kept["id"][np.isfinite(kept["logit"])].tolist())
+        return np.array([t for t in tokens.tolist() if t in ok], dtype=np.int32)
+
     def allows(self, token: int) -> bool:
         return bool(self.allowed_mask()[token])
 
@@ -468,7 +491,7 @@ class GrammarCursor:
         return any(mask[t] for t in self.vocab.eog_tokens())
 
     def accept(self, token: int) -> None:
-        if not self.allows(token):
+        if not len(self.allowed_among(np.array([token], dtype=np.int32))):
             what = "end-of-generation token" if self.vocab.is_eog(token) else "token"
             raise GrammarError(
                 f"{what} {token} ({self.vocab.text_of(token)!r}) is not allowed by the grammar here"
@@ -506,6 +529,12 @@ def grammar_allows(vocab_model: Vocab | LlamaModel, grammar: str, text: str, *, 
 # The model
 
 
+def _log_softmax(logits: np.ndarray) -> np.ndarray:
+    x = logits.astype(np.float64)
+    top = x.max(axis=1, keepdims=True)
+    return x - (np.log(np.exp(x - top).sum(axis=1, keepdims=True)) + top)
+
+
 def _named_chat_formatter(name: str):
     """llama-cpp-python's registered formatter function for a chat_format name."""
     from llama_cpp.llama_chat_format import LlamaChatCompletionHandlerRegistry
@@ -538,6 +567,11 @@ class LlamaModel:
         self.chat_template = self._chat_template(chat_format)
         self._formatters: dict[bool, object] = {}
         self._grammars: OrderedDict[str, LlamaGrammar] = OrderedDict()
+        # temperature 0 with a grammar: our decoder that skips forced text (False: llama.cpp's
+        # grammar sampler on every token; kept as the reference for tests and benchmarks)
+        self.skip_forced = True
+        self._probe: np.ndarray | None = None  # see _byte_tokens
+        self._byte_of: dict[int, int] = {}
 
     @classmethod
     def load(
@@ -672,7 +706,10 @@ class LlamaModel:
         parts: list[str] = []
         n_out = 0
         stop_reason = "length"
-        if max_tokens > 0:
+        if max_tokens > 0 and compiled is not None and temperature == 0 and self.skip_forced:
+            text, n_out, stop_reason = self._greedy(tokens, grammar, max_tokens, on_text)
+            parts.append(text)
+        elif max_tokens > 0:
             generator = ll.generate(
                 tokens,
                 temp=temperature,
@@ -711,6 +748,135 @@ class LlamaModel:
             stop_reason=stop_reason,
         )
 
+    # -- greedy grammar-constrained decoding ---------------------------------------------------
+
+    def _byte_tokens(self) -> np.ndarray:
+        """Candidates that tell which next bytes a grammar allows: one single-byte token per
+        byte value the vocab can spell, then every end-of-generation token."""
+        if self._probe is None:
+            by_byte: dict[int, int] = {}
+            for t, p in enumerate(self.vocab.pieces()):
+                if len(p) == 1 and not self.vocab.is_eog(t):
+                    by_byte.setdefault(p[0], t)
+            self._byte_of = {t: b for b, t in by_byte.items()}
+            self._probe = np.array(sorted(by_byte.values()) + sorted(self.vocab.eog_tokens()), dtype=np.int32)
+        return self._probe
+
+    def _forced(self, cursor: GrammarCursor) -> tuple[bytes, bool]:
+        """Advance `cursor` over the bytes the grammar forces; (those bytes, grammar finished).
+
+        A byte is forced when it is the only byte the grammar allows next and the grammar
+        cannot end there; the grammar works on bytes, so this does not depend on tokens.
+        """
+        probe = self._byte_tokens()
+        eog = self.vocab.eog_tokens()
+        out = bytearray()
+        while True:
+            ok = cursor.allowed_among(probe)
+            ends = any(int(t) in eog for t in ok)
+            nxt = [int(t) for t in ok if int(t) not in eog]
+            if ends and not nxt:
+                return bytes(out), True
+            if ends or len(nxt) != 1:
+                return bytes(out), False
+            cursor.accept(nxt[0])
+            out.append(self._byte_of[nxt[0]])
+
+    def _sync(self, seq: list[int]) -> np.ndarray:
+        """Make the KV cache hold `seq` (reusing its longest cached prefix); logits after it."""
+        ll = self._llama
+        keep = min(Llama.longest_token_prefix(ll._input_ids[: ll.n_tokens].tolist(), seq), len(seq) - 1)
+        ll.n_tokens = keep  # eval() drops the cache after n_tokens
+        ll.eval(seq[keep:])
+        return np.ctypeslib.as_array(ll._ctx.get_logits(), shape=(ll.n_vocab(),))
+
+    def _greedy(self, tokens: list[int], grammar: str, max_tokens: int,
+                on_text: Callable[[str], None] | None) -> tuple[str, int, str]:
+        """Greedy decoding under `grammar`, skipping the model where the grammar leaves no choice.
+
+        Like temperature-0 sampling with llama.cpp's grammar sampler (the most likely allowed
+        token at each choice), but text the grammar forces (the tags of an XML call, a goal
+        that must repeat the stated one) is appended without asking the model, spelled the way
+        the tokenizer splits it (llama.cpp's sampler spells it with whatever allowed token is
+        likeliest, often one character at a time, so later choices can differ), and evaluated
+        in one batch at the next real choice. The model is consulted only where the
+        grammar allows more than one byte; its candidates are checked best-first against the
+        grammar, 64 at a time, so a step costs one decode plus a small grammar check.
+        Returns (text, tokens produced, stop reason).
+        """
+        seq = list(tokens)
+        n_prompt = len(seq)
+        decoder = codecs.getincrementaldecoder("utf-8")("replace")
+        parts: list[str] = []
+
+        def emit(data: bytes) -> None:
+            chunk = decoder.decode(data)
+            if chunk:
+                parts.append(chunk)
+                if on_text is not None:
+                    on_text(chunk)
+
+        stop = "length"
+        with GrammarCursor(self.vocab, grammar) as cursor:
+            while len(seq) - n_prompt < max_tokens:
+                forced, finished = self._forced(cursor)
+                if forced:
+                    spelled = self._spell(forced)
+                    room = max_tokens - (len(seq) - n_prompt)
+                    if len(spelled) > room:  # cut off inside forced text, on a token boundary
+                        seq += spelled[:room]
+                        emit(b"".join(self.vocab.piece(t, special=True) for t in spelled[:room]))
+                        break
+                    emit(forced)
+                    seq += spelled
+                if finished:
+                    stop = "stop"
+                    break
+                if len(seq) - n_prompt >= max_tokens:
+                    break
+                if len(seq) >= self.n_ctx:
+                    break
+                logits = self._sync(seq)
+                token = -1
+                top = np.argpartition(-logits, 64)[:64]
+                ok = cursor.allowed_among(top[np.argsort(-logits[top], kind="stable")].astype(np.int32))
+                if len(ok):
+                    token = int(ok[0])
+                else:  # the grammar wants something unlikely: walk the whole ranking
+                    order = np.argsort(-logits, kind="stable").astype(np.int32)
+                    for i in range(64, len(order), 1024):
+                        ok = cursor.allowed_among(order[i : i + 1024])
+                        if len(ok):
+                            token = int(ok[0])
+                            break
+                if token < 0:  # cannot happen with a validated grammar; never accept blindly
+                    raise GrammarError("no token of the vocab continues the grammar here")
+                if self.vocab.is_eog(token):
+                    stop = "stop"
+                    break
+                cursor.accept(token)
+                seq.append(token)
+                emit(self.vocab.piece(token, special=True))
+        tail = decoder.decode(b"", final=True)
+        if tail:
+            parts.append(tail)
+            if on_text is not None:
+                on_text(tail)
+        return "".join(parts), len(seq) - n_prompt, stop
+
+    def _spell(self, data: bytes) -> list[int]:
+        """Tokens for forced bytes: the tokenizer's split of the complete characters, then
+        single-byte tokens for an unfinished UTF-8 tail."""
+        cut = len(data)
+        while cut and cut > len(data) - 4:
+            try:
+                data[:cut].decode("utf-8")
+                break
+            except UnicodeDecodeError:
+                cut -= 1
+        by_byte = {b: t for t, b in self._byte_of.items()}
+        return self.vocab.tokenize(data[:cut].decode("utf-8")) + [by_byte[b] for b in data[cut:]]
+
     # -- scoring ------------------------------------------------------------------------------
 
     def _decode_logits(self, tokens: Sequence[int], n_past: int) -> np.ndarray:
@@ -734,16 +900,31 @@ class LlamaModel:
     def score_options(self, prompt: str, options: list[str]) -> list[float]:
         """Log-likelihood (natural log, summed over tokens) of each option continuing `prompt`.
 
-        The prompt is evaluated once (reusing the KV cache from earlier calls); each option costs
-        its own tokens plus one. Longer options score lower: end each option with the text
-        that must follow it (a closing tag) to compare complete choices.
+        The prompt is evaluated once (reusing the KV cache from earlier calls) and its last
+        token once more for the first-token distribution shared by every option; an option
+        of k tokens then costs k - 1. Longer options score lower: end each option with the
+        text that must follow it (a closing tag) to compare complete choices.
         """
+        return self._score(prompt, options, best_only=False)[1]
+
+    def best_option(self, prompt: str, options: list[str]) -> tuple[int, list[float | None]]:
+        """The index of the most likely option (the argmax of `score_options`), found lazily.
+
+        An option's log-likelihood is at most that of its first token, so options are scored
+        best first-token first and the search stops when no first token can beat the best
+        complete option (branch and bound; exact). Scores of options never scored are None.
+        """
+        return self._score(prompt, options, best_only=True)
+
+    def _score(self, prompt: str, options: list[str], best_only: bool) -> tuple[int, list[float | None]]:
+        if not options:
+            raise ValueError("no options to score")
         ll = self._llama
         p = self.tokenize_prompt(prompt)
         if not p:
             raise ValueError("empty prompt")
         option_tokens = [self._option_tokens(p, prompt, o) for o in options]
-        longest = max((len(t) for t in option_tokens), default=0)
+        longest = max(len(t) for t in option_tokens)
         if len(p) + longest > self.n_ctx:
             raise ModelError(f"prompt and options need {len(p) + longest} tokens, context is {self.n_ctx}")
         # keep the cached prefix, evaluate the rest of the prompt except its last token
@@ -753,18 +934,27 @@ class LlamaModel:
         ll.n_tokens = keep
         if keep < last:
             ll.eval(p[keep:last])
-        scores = []
-        for opt in option_tokens:
+        try:
+            first = _log_softmax(self._decode_logits([p[-1]], n_past=last))[0]
+            bound = [float(first[t[0]]) if t else 0.0 for t in option_tokens]
+            order = sorted(range(len(options)), key=lambda i: -bound[i]) if best_only else range(len(options))
+            scores: list[float | None] = [None] * len(options)
+            best = -1
+            for i in order:
+                if best_only and best >= 0 and bound[i] < scores[best]:
+                    break
+                opt = option_tokens[i]
+                score = bound[i]
+                if len(opt) > 1:
+                    ll._ctx.kv_cache_seq_rm(-1, last + 1, -1)
+                    rows = _log_softmax(self._decode_logits(opt[:-1], n_past=last + 1))
+                    score += float(sum(rows[k, t] for k, t in enumerate(opt[1:])))
+                scores[i] = score
+                if best < 0 or score > scores[best] or (score == scores[best] and i < best):
+                    best = i
+        finally:
+            # leave Llama's bookkeeping consistent: the KV cache holds exactly the prompt minus its last token
             ll._ctx.kv_cache_seq_rm(-1, last, -1)
-            if not opt:
-                scores.append(0.0)
-                continue
-            logits = self._decode_logits([p[-1]] + opt[:-1], n_past=last).astype(np.float64)
-            top = logits.max(axis=1, keepdims=True)
-            log_z = np.log(np.exp(logits - top).sum(axis=1)) + top[:, 0]
-            scores.append(float(sum(logits[i, t] - log_z[i] for i, t in enumerate(opt))))
-        # leave Llama's bookkeeping consistent: the KV cache holds exactly the prompt minus its last token
-        ll._ctx.kv_cache_seq_rm(-1, last, -1)
-        ll.n_tokens = last
-        ll._requires_eval = True
-        return scores
+            ll.n_tokens = last
+            ll._requires_eval = True
+        return best, scores

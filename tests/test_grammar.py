@@ -203,19 +203,30 @@ def test_guard_drops_a_second_scene_info_and_a_second_map():
 def test_guard_drops_replanning_while_a_path_is_undriven():
     s = with_path()
     state = TurnState(["create_grid_map", "plan_global_path"])
-    assert offered(build_grammar(s, state, guard=True)) == ["get_husky_position", "get_scene_info", "motion_control"]
+    # a path exists: scene facts no longer help; the pose was never asked for
+    assert offered(build_grammar(s, state, guard=True)) == ["get_husky_position", "motion_control"]
     call_tool(s, "motion_control", {"path_id": "path1"})
     state.called.append("motion_control")
-    # driven: planning is back (to somewhere else), driving is gone, completion is allowed
-    assert offered(build_grammar(s, state, guard=True)) == [
-        "get_husky_position", "get_scene_info", "plan_global_path", "attempt_completion"]
+    # driven: planning is back (to somewhere else), driving is gone, completion is allowed,
+    # and the pose is in the drive's result
+    assert offered(build_grammar(s, state, guard=True)) == ["plan_global_path", "attempt_completion"]
+    assert "get_husky_position" in offered(build_grammar(s, state, guard=False))
 
 
-def test_guard_drops_a_second_position_check_in_a_row():
+def test_guard_offers_the_pose_query_only_while_its_answer_is_unknown():
     s = kitchen_session()
+    assert "get_husky_position" in offered(build_grammar(s, TurnState([]), guard=True))
     assert "get_husky_position" not in offered(build_grammar(s, TurnState(["get_husky_position"]), guard=True))
-    assert "get_husky_position" in offered(build_grammar(s, TurnState(["get_husky_position", "get_scene_info"]),
-                                                         guard=True))
+    assert "get_husky_position" not in offered(build_grammar(s, TurnState(["get_husky_position", "get_scene_info"]),
+                                                             guard=True))
+    assert "get_husky_position" in offered(build_grammar(s, TurnState(["get_husky_position"]), guard=False))
+
+
+def test_guard_keeps_small_model_text_short():
+    s = driven("fridge")
+    state = TurnState(["create_grid_map", "plan_global_path", "motion_control"])
+    assert "{0,47}" in build_grammar(s, state, guard=True)
+    assert "{0,79}" in build_grammar(s, state, guard=False)
 
 
 @pytest.mark.parametrize("n_calls, completion_offered", [(0, False), (3, False), (4, True), (6, True)])

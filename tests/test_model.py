@@ -394,3 +394,70 @@ def test_raw_llama_cpp_aborts_on_early_end_token_but_cursor_raises():
     assert out.stdout.startswith("GrammarError: end-of-generation token")
     assert "survived" not in out.stdout
     assert out.returncode != 0  # SIGABRT from GGML_ABORT in llama_grammar_accept_impl
+
+
+# --- greedy decoding that skips forced text (real model) -------------------------------------
+
+CALL = r'''root ::= "<thinking>Goal: the " goal ".</thinking>\n" call
+goal ::= "fridge" | "sink" | "sofa" | "stove"
+call ::= "<plan_global_path>\n<map_id>map1</map_id>\n<goal>" goal "</goal>\n</plan_global_path>" | "<get_husky_position>\n</get_husky_position>"
+'''
+# the choice comes first: llama.cpp's sampler and ours see the same tokens up to it
+CHOICE = r'''root ::= goal ".</thinking>\n<get_husky_position>\n</get_husky_position>"
+goal ::= "fridge" | "sink" | "sofa" | "stove" | "kitchen island" | "kitchen counter"
+'''
+PROMPTS = ["Go to the fridge.", "I want to wash my hands at the sink.", "Where am I?", "Take me to the sofa, please.",
+           "Go to the kitchen counter."]
+
+
+def _robot_prompt(model, instruction: str) -> str:
+    return model.format_chat([{"role": "system", "content": "You control a robot with XML tool calls."},
+                              {"role": "user", "content": instruction}])
+
+
+@pytest.mark.parametrize("instruction", PROMPTS)
+def test_skipping_forced_text_makes_the_choice_llama_cpps_sampler_makes(model, instruction):
+    prompt = _robot_prompt(model, instruction) + "<thinking>Goal: the "
+    try:
+        model.skip_forced = False
+        reference = model.complete(prompt, CHOICE, max_tokens=200)
+    finally:
+        model.skip_forced = True
+    fast = model.complete(prompt, CHOICE, max_tokens=200)
+    assert fast.text == reference.text
+    assert fast.stop_reason == reference.stop_reason == "stop"
+    assert fast.completion_tokens <= reference.completion_tokens  # forced text in the tokenizer's split
+
+
+@pytest.mark.parametrize("instruction", PROMPTS)
+def test_skipping_forced_text_writes_only_what_the_grammar_allows(model, instruction):
+    fast = model.complete(_robot_prompt(model, instruction), CALL, max_tokens=200)
+    assert fast.stop_reason == "stop"
+    assert grammar_allows(model, CALL, fast.text)
+
+
+def test_a_grammar_with_one_string_costs_no_model_call(model, monkeypatch):
+    calls = []
+    real = model._sync
+    monkeypatch.setattr(model, "_sync", lambda seq: calls.append(len(seq)) or real(seq))
+    one = 'root ::= "<get_husky_position>\\n</get_husky_position>"'
+    c = model.complete(model.format_chat(MESSAGES), one, max_tokens=50)
+    assert c.text == "<get_husky_position>\n</get_husky_position>" and c.stop_reason == "stop"
+    assert calls == []
+    c = model.complete(model.format_chat(MESSAGES), ANSWER, max_tokens=50)
+    assert ANSWER_RE.fullmatch(c.text)
+    assert len(calls) == 1  # "yes" or "no" is the one choice; after "</answer>" only the end is left
+
+
+@pytest.mark.parametrize("prompt, options", [
+    ("The capital of France is", [" Paris", " banana", " London", " the city of Paris", " Lyon."]),
+    ("<thinking>Goal: the ", ["fridge.", "kitchen island.", "sink.", "dining table.", "point "]),
+    ("I am thirsty. The robot should go to the", [" fridge", " sofa", " bed", " washing machine", " tv"]),
+])
+def test_best_option_is_the_argmax_of_the_scores(model, prompt, options):
+    scores = model.score_options(prompt, options)
+    best, partial = model.best_option(prompt, options)
+    assert best == max(range(len(options)), key=scores.__getitem__)
+    assert partial[best] == pytest.approx(scores[best], abs=1e-3)
+    for full, lazy in zip(scores, partial):
+        assert lazy is None or lazy == pytest.approx(full, abs=1e-3)
