@@ -297,3 +297,32 @@ def test_bench_command_rejects_bad_names(args, message, tmp_path):
     res = CliRunner().invoke(app, ["bench", *args, "--out", str(tmp_path)])
     assert res.exit_code == 1
     assert message in res.output and "Traceback" not in res.output
+
+
+def test_agent_jobs_run_in_rounds_so_every_cell_is_equally_far(tmp_path):
+    from llmnav_local.bench.runner import AGENT_ROUND, plan_jobs, resolve_families
+
+    fams = resolve_families("object,alias")
+    jobs, _ = plan_jobs(tmp_path, ["bedroom", "kitchen"], ["agent"], ["m"], 0, 2 * AGENT_ROUND + 3, fams, 0)
+    cells = [(j.task.scene, j.task.family) for j in jobs]
+    first_round = cells[: 4 * AGENT_ROUND]
+    assert {c: first_round.count(c) for c in set(first_round)} == {
+        ("bedroom", "object"): AGENT_ROUND, ("bedroom", "alias"): AGENT_ROUND,
+        ("kitchen", "object"): AGENT_ROUND, ("kitchen", "alias"): AGENT_ROUND}
+    assert [s for s, _ in first_round] == ["bedroom"] * 2 * AGENT_ROUND + ["kitchen"] * 2 * AGENT_ROUND
+    assert len(jobs) == 4 * (2 * AGENT_ROUND + 3)  # the last round is short
+
+
+def test_a_time_limit_stops_early_and_the_same_command_resumes(conventional_run, tmp_path):
+    shutil.copytree(conventional_run.out / "trials", tmp_path / "trials")
+    part = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=5, progress=False,
+                     time_limit_s=1e-6)
+    assert not part.complete and part.records == [] and part.planned == 5
+    full = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=5, progress=False)
+    assert full.complete and full.new == 5
+    assert strip_timing(full.records) == strip_timing(conventional_run.records)
+
+
+def test_time_limit_must_be_positive(tmp_path):
+    with pytest.raises(UserError, match="--time-limit"):
+        run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=1, progress=False, time_limit_s=0)

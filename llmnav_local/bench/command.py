@@ -24,6 +24,7 @@ def bench(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder; rerunning the same command there resumes.")] = Path("runs/bench"),
     quick: Annotated[bool, typer.Option(help=f"A smoke look: {QUICK_TRIALS} point trials per scene, {QUICK_AGENT_TRIALS} per family for the agent.")] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
+    time_limit: Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")] = None,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2)."""
     from .report import write_report
@@ -33,7 +34,8 @@ def bench(
         trials, agent_trials = min(trials, QUICK_TRIALS), min(agent_trials, QUICK_AGENT_TRIALS)
     try:
         run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
-                        families=families, seed=seed, workers=workers, progress=progress)
+                        families=families, seed=seed, workers=workers, progress=progress,
+                        time_limit_s=None if time_limit is None else time_limit * 60)
         if not run.records:
             raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
         rep = write_report(run.records, out / "report", unreachable=run.unreachable_share)
@@ -44,6 +46,9 @@ def bench(
         typer.secho(f"\ninterrupted; rerun the same command to resume ({out})", err=True)
         raise typer.Exit(130) from None
     typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s")
+    if not run.complete:
+        typer.secho(f"time limit reached: {len(run.records)} of {run.planned} trials done; the report covers those. "
+                    "Rerun the same command to continue.", fg=typer.colors.YELLOW)
     typer.echo("unreachable targets: " + ", ".join(f"{sc} {100 * v:.1f}%" for sc, v in run.unreachable_share.items()))
     typer.echo(f"records   {run.records_path}")
     typer.echo(f"markdown  {rep.markdown}")

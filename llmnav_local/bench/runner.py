@@ -39,6 +39,7 @@ from .reference import ReferencePlanner
 from .trials import load_or_generate
 
 METHODS = ("conventional", "agent")
+AGENT_ROUND = 10  # agent tasks per scene and family in one round of the job order
 SU_MARGIN_M = 0.5  # a planned point within this of the true point counts as understood [m]
 TRAJECTORY_EVERY = 5  # keep every 5th trajectory point in a record (for pictures)
 RECORDS_FILE = "records.jsonl"
@@ -64,6 +65,11 @@ class BenchRun:
     resumed: int  # trials found in the file already
     wall_s: float
     unreachable_share: dict = field(default_factory=dict)  # scene -> share of point targets
+    planned: int = 0  # trials the command asks for
+
+    @property
+    def complete(self) -> bool:
+        return len(self.records) >= self.planned
 
 
 def record_key(method: str, model: str | None, task_id: str) -> str:
@@ -128,16 +134,24 @@ def plan_jobs(out: Path, scenes: list[str], methods: list[str], models: list[str
         if "conventional" in methods:
             tasks["conventional"] = builder.build(point_family, trials)
         if "agent" in methods:
-            tasks["agent"] = [t for f in families for t in builder.build(f, agent_trials)]
+            tasks["agent"] = [builder.build(f, agent_trials) for f in families]
         per_scene[name] = tasks
     jobs = []
     for method in methods:
         for model in (models if method == "agent" else [None]):
-            for name in scenes:
-                for task in per_scene[name][method]:
-                    if math.isnan(task.goal_xy[0]):
-                        continue  # no approach point from this start: nothing to judge against
-                    jobs.append(Job(record_key(method, model, task.id), method, model, task))
+            if method == "agent":
+                # in rounds of AGENT_ROUND tasks per scene and family, so a run stopped early
+                # (--time-limit, Ctrl-C) has every cell about equally far; scene-major inside a
+                # round keeps the KV cache of a scene's system prompt warm
+                longest = max((len(f) for name in scenes for f in per_scene[name][method]), default=0)
+                order = [task for r in range(0, longest, AGENT_ROUND) for name in scenes
+                         for fam in per_scene[name][method] for task in fam[r:r + AGENT_ROUND]]
+            else:
+                order = [task for name in scenes for task in per_scene[name][method]]
+            for task in order:
+                if math.isnan(task.goal_xy[0]):
+                    continue  # no approach point from this start: nothing to judge against
+                jobs.append(Job(record_key(method, model, task.id), method, model, task))
     return jobs, shares
 
 
@@ -304,10 +318,12 @@ class TrialRunner:
         self.models.clear()
 
 
-def _worker(jobs: list[Job], results, model_factory, agent_configs) -> None:
+def _worker(jobs: list[Job], results, model_factory, agent_configs, deadline: float | None = None) -> None:
     runner = TrialRunner(model_factory, agent_configs)
     try:
         for job in jobs:
+            if deadline is not None and time.time() >= deadline:
+                break
             results.put(("record", runner.run(job)))
         results.put(("done", None))
     except BaseException:  # noqa: BLE001 - the parent re-raises it with the traceback
@@ -403,12 +419,15 @@ def agent_configs_for(models: list[str], override=None) -> dict:
 
 def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(), trials: int = 600,
               agent_trials: int = 60, families=None, seed: int = 0, workers: int = 1,
-              model_factory: ModelFactory | None = None, agent_config=None, progress: bool = True) -> BenchRun:
+              model_factory: ModelFactory | None = None, agent_config=None, progress: bool = True,
+              time_limit_s: float | None = None) -> BenchRun:
     """Run (or resume) a benchmark into `out`; see the module docstring.
 
     `model_factory(name)` replaces loading from models.toml (tests inject a queued fake); it must
     be picklable (a module-level function or class) when `workers > 1`. `agent_config` replaces
-    every model's AgentConfig from its models.toml entry.
+    every model's AgentConfig from its models.toml entry. `time_limit_s`: start no trial after
+    that many seconds (trials under way finish); the run is then partial (`BenchRun.complete`
+    is False) and the same call later resumes it.
     """
     t0 = time.perf_counter()
     out = Path(out)
@@ -417,6 +436,9 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
         raise UserError(f"--workers must be >= 1, got {workers}")
     if trials < 0 or agent_trials < 0:
         raise UserError("--trials and --agent-trials must be >= 0")
+    if time_limit_s is not None and time_limit_s <= 0:
+        raise UserError(f"--time-limit must be > 0 minutes, got {time_limit_s / 60:g}")
+    deadline = None if time_limit_s is None else time.time() + time_limit_s
     scene_names = resolve_scenes(scenes)
     methods = [m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()]
     bad = [m for m in methods if m not in METHODS]
@@ -455,23 +477,27 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
                 runner = TrialRunner(model_factory, configs)
                 try:
                     for job in todo:
+                        if deadline is not None and time.time() >= deadline:
+                            break
                         write(runner.run(job))
                 finally:
                     runner.close()
             else:
-                _run_parallel(todo, workers, model_factory, configs, write)
+                _run_parallel(todo, workers, model_factory, configs, write, deadline)
         finally:
             bar.close()
-    records = [done[j.key] for j in jobs]
-    return BenchRun(out, path, records, len(todo), len(jobs) - len(todo), time.perf_counter() - t0, shares)
+    records = [done[j.key] for j in jobs if j.key in done]
+    new = len(records) - (len(jobs) - len(todo))
+    return BenchRun(out, path, records, new, len(jobs) - len(todo), time.perf_counter() - t0, shares,
+                    planned=len(jobs))
 
 
-def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write) -> None:
+def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None) -> None:
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
     n = min(workers, len(todo))
     factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=_worker, args=(todo[w::n], results, factory, configs), daemon=True)
+    procs = [ctx.Process(target=_worker, args=(todo[w::n], results, factory, configs, deadline), daemon=True)
              for w in range(n)]
     for p in procs:
         p.start()
