@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/bench_agent.py latency [--model NAME]   # cold vs warm turns, KV reuse
     .venv/bin/python scripts/bench_agent.py objects [--model NAME]   # "go to the <object>" for every object
+    .venv/bin/python scripts/bench_agent.py decoder [--model NAME]   # skipping forced text vs llama.cpp's sampler
 
 `latency` runs one instruction twice in the kitchen: the first run's first turn is cold (the
 ~1.3k-token system prompt is evaluated), later turns and the second run reuse the KV cache of
@@ -81,14 +82,37 @@ def objects(spec, llm) -> None:
           f"({time.perf_counter() - t0:.0f} s)")
 
 
+def decoder(spec, llm) -> None:
+    """The same tasks with our greedy decoder (forced text skipped) and with llama.cpp's grammar
+    sampler on every token, alternating, warm cache; the ratio is the decoder's gain."""
+    scene = load_scene("kitchen")
+    tasks = ["I'm thirsty, take me to the fridge", "go to the sink", "take me to the stove"]
+    times = {True: [], False: []}
+    with World(scene) as world:
+        make_agent(llm, spec, world, scene).run("go to the counter")  # warm the system prompt
+        for task in tasks:
+            for skip in (False, True):
+                llm.skip_forced = skip
+                world.reset_pose(*scene.robot_start[:2], 1.5708)
+                t = time.perf_counter()
+                res = make_agent(llm, spec, world, scene).run(task)
+                times[skip].append(time.perf_counter() - t)
+                calls = [st.call["tool"] if st.call else "ERROR" for st in res.steps]
+                print(f"{'skip forced' if skip else 'llama.cpp  '} {task!r:40} {times[skip][-1]:6.1f} s "
+                      f"{len(res.steps)} steps, {sum(st.completion_tokens for st in res.steps)} out tokens: {' '.join(calls)}")
+    llm.skip_forced = True
+    a, b = sum(times[False]), sum(times[True])
+    print(f"llama.cpp sampler {a:.1f} s, skipping forced text {b:.1f} s: {a / b:.2f}x faster")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["latency", "objects"])
+    ap.add_argument("what", choices=["latency", "objects", "decoder"])
     ap.add_argument("--model", default="smollm2-135m")
     args = ap.parse_args()
     spec = resolve_model(args.model)
     llm = load_model(spec)
-    {"latency": latency, "objects": objects}[args.what](spec, llm)
+    {"latency": latency, "objects": objects, "decoder": decoder}[args.what](spec, llm)
 
 
 if __name__ == "__main__":

@@ -133,3 +133,13 @@ def test_empty_and_malformed_records_raise():
         summarize([{"final_dist_m": 1.0}])
     with pytest.raises(ValueError, match="path_length_m"):
         summarize([rec(1.0, 1.0, math.nan, 1.0)])
+
+
+def test_mean_intervals_stay_inside_the_quantitys_range():
+    # SPL terms 0.9 and 0: mean 0.45, sd 0.636, half-width 1.96 * 0.636 / sqrt(2) = 0.882
+    two = [rec(0.3, 0.3, 4.0, 3.6), rec(3.0, 2.0, 1.0, 3.0)]
+    m = summarize(two)
+    assert m["SPL"] == pytest.approx(0.45)
+    assert m["SPL_ci"] == pytest.approx((0.0, 1.0))  # unclipped: (-0.432, 1.332)
+    assert m["NE_ci"][0] == 0.0  # NE 0.3 and 3.0: unclipped lower bound -1.996
+    assert m["NE_ci"][1] == pytest.approx(1.65 + 1.96 * math.sqrt(((0.3 - 1.65) ** 2 + (3.0 - 1.65) ** 2)) / math.sqrt(2))

@@ -15,7 +15,8 @@ Optional keys: ``su`` (bool, or None where not applicable, e.g. the conventional
 Units in `summarize`'s result: rates (SR, SR_reachable, OSR, SU) in percent [0, 100]; SPL as a
 fraction [0, 1] (so SPL <= SR / 100 always); PL as a ratio; lengths in metres, times in seconds.
 Every rate carries a 95 % Wilson interval (``<key>_ci``), every mean a 95 % normal-approximation
-interval (``<key>_ci``, mean ± 1.96 s/√n with the sample standard deviation).
+interval (``<key>_ci``, mean ± 1.96 s/√n with the sample standard deviation, clipped to the
+quantity's range: every metric is >= 0 and SPL <= 1).
 """
 from __future__ import annotations
 
@@ -94,11 +95,16 @@ def _rate(flags: Sequence[bool]) -> tuple[float | None, tuple[float, float] | No
     return 100.0 * k / n, (100.0 * lo, 100.0 * hi)
 
 
-def _mean(values: Sequence[float]) -> tuple[float | None, tuple[float, float] | None]:
+def _mean(values: Sequence[float], low: float = 0.0, high: float = math.inf
+          ) -> tuple[float | None, tuple[float, float] | None]:
+    """Mean and its normal 95 % CI, clipped to the quantity's range [low, high] (every metric
+    here is >= 0, SPL is <= 1 too: a small n must not report an SPL interval below 0)."""
     if not values:
         return None, None
     m, lo, hi = mean_ci(values)
-    return m, (lo, hi)
+    if math.isnan(lo):
+        return m, (lo, hi)
+    return m, (max(low, lo), min(high, hi))
 
 
 def summarize(records: Sequence[dict], margin_m: float = 0.5) -> dict:
@@ -153,7 +159,7 @@ def summarize(records: Sequence[dict], margin_m: float = 0.5) -> dict:
     out["OSR"], out["OSR_ci"] = _rate(oracle)
     out["PL"], out["PL_ci"] = _mean(pl)
     out["PL_n"] = len(pl)
-    out["SPL"], out["SPL_ci"] = _mean(spl)
+    out["SPL"], out["SPL_ci"] = _mean(spl, high=1.0)
     out["SU"], out["SU_ci"] = _rate(su)
     out["SU_n"] = len(su)
     for key in EXTRA_MEANS:
