@@ -572,6 +572,7 @@ class LlamaModel:
         self.skip_forced = True
         self._probe: np.ndarray | None = None  # see _byte_tokens
         self._byte_of: dict[int, int] = {}
+        self._by_piece: dict[bytes, int] | None = None  # see _spell
 
     @classmethod
     def load(
@@ -865,17 +866,32 @@ class LlamaModel:
         return "".join(parts), len(seq) - n_prompt, stop
 
     def _spell(self, data: bytes) -> list[int]:
-        """Tokens for forced bytes: the tokenizer's split of the complete characters, then
-        single-byte tokens for an unfinished UTF-8 tail."""
-        cut = len(data)
-        while cut and cut > len(data) - 4:
-            try:
-                data[:cut].decode("utf-8")
-                break
-            except UnicodeDecodeError:
-                cut -= 1
-        by_byte = {b: t for t, b in self._byte_of.items()}
-        return self.vocab.tokenize(data[:cut].decode("utf-8")) + [by_byte[b] for b in data[cut:]]
+        """Tokens for forced bytes: the tokenizer's split when it spells exactly these bytes;
+        otherwise (a SentencePiece tokenizer adds a leading space, an unfinished UTF-8 tail)
+        the longest vocab piece at each position."""
+        try:
+            tokens = self.vocab.tokenize(data.decode("utf-8"))
+            if b"".join(self.vocab.piece(t) for t in tokens) == data:
+                return tokens
+        except UnicodeDecodeError:
+            pass
+        if self._by_piece is None:
+            pieces = self.vocab.pieces()
+            self._by_piece = {}
+            for t, p in enumerate(pieces):
+                if p and len(p) <= 32 and not self.vocab.is_eog(t):
+                    self._by_piece.setdefault(p, t)
+        out, i = [], 0
+        while i < len(data):
+            for n in range(min(32, len(data) - i), 0, -1):
+                t = self._by_piece.get(data[i : i + n])
+                if t is not None:
+                    out.append(t)
+                    i += n
+                    break
+            else:  # every byte value has a single-byte token (see _byte_tokens)
+                raise GrammarError(f"the vocab cannot spell byte {data[i]:#x}")
+        return out
 
     # -- scoring ------------------------------------------------------------------------------
 

@@ -461,3 +461,13 @@ def test_best_option_is_the_argmax_of_the_scores(model, prompt, options):
     assert partial[best] == pytest.approx(scores[best], abs=1e-3)
     for full, lazy in zip(scores, partial):
         assert lazy is None or lazy == pytest.approx(full, abs=1e-3)
+
+
+@pytest.mark.parametrize("text", ["<goal>fridge</goal>\n", "\n</plan_global_path>", "Goal: the café".encode()[:-1]])
+def test_forced_bytes_are_spelled_exactly_on_every_vocab(vocab, text):
+    data = text if isinstance(text, bytes) else text.encode()
+    m = LlamaModel.__new__(LlamaModel)  # _spell needs only a vocab
+    m.vocab, m._by_piece = vocab, None
+    tokens = m._spell(data)
+    assert b"".join(vocab.pieces()[t] for t in tokens) == data  # no added leading space, tail kept
+    assert len(tokens) <= len(data)
