@@ -25,6 +25,7 @@ from .xmlcall import CallError, parse_turn
 
 DROPPED = "[older result removed to save context]"
 NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
+GRAMMAR_NUMBER = re.compile(r"-?[0-9]{1,3}(?:\.[0-9]{1,3})?")  # grammars/common.gbnf: number
 
 
 @dataclass
@@ -183,10 +184,13 @@ class Agent:
         """Complete "<thinking>Goal: the " with an object word or "point x, y".
 
         With a model that scores options, the choice is ranked SayCan-style: every object word
-        of the scene by its full log-likelihood as the continuation, against "point " (the
-        total likelihood of every point goal); the best is taken (SPEC: 12/15 right objects vs
-        8/15 greedy on SmolLM2), and a point's coordinates are then written greedily under the
-        grammar. Other models complete the goal greedily under the goal grammar.
+        of the scene by its full log-likelihood as the continuation (SPEC: 12/15 right objects
+        vs 8/15 greedy on SmolLM2), the best taken, against "point " (the total likelihood of
+        every point goal). If a point wins, its coordinates are written under the grammar; with
+        the guard (tiny models) they are copied from the instruction instead, and a point is
+        only a candidate when the instruction has two numbers (a copy constraint: a 135M model
+        copies digits badly and otherwise finds "point" likelier than any one object word).
+        Models that do not score complete the goal greedily under the goal grammar.
         """
         emit = kw["on_text"]
         emit(GOAL_PREFIX)
@@ -194,15 +198,16 @@ class Agent:
         head = prompt + GOAL_PREFIX
         if self.config.rank_goals and hasattr(self.model, "best_option"):
             words = goal_words(self.session)
-            # with the guard, a point goal needs coordinates in the instruction (a tiny model
-            # otherwise finds "point" likelier than any one object word)
-            point = not self.config.guard or len(NUMBER.findall(self.instruction)) >= 2
+            copied = instruction_point(self.instruction) if self.config.guard else None
+            point = copied is not None or not self.config.guard
+            options = [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point
             t0 = time.perf_counter()
-            best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point)
+            best, _ = self.model.best_option(head, options)
             seconds = time.perf_counter() - t0
-            if best < len(words):
-                emit(words[best] + GOAL_SUFFIX)
-                return Completion(words[best], 0, 0, 0, seconds, "stop")
+            if best < len(words) or copied:
+                stated = words[best] if best < len(words) else POINT_WORD + copied
+                emit(stated + GOAL_SUFFIX)
+                return Completion(stated, 0, 0, 0, seconds, "stop")
             out = self.model.complete(head + POINT_WORD, point_grammar(), **quiet)
             stated = POINT_WORD + (out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip())
             emit(stated + GOAL_SUFFIX)
@@ -226,6 +231,16 @@ class Agent:
             self.messages[k] = {"role": "user", "content": DROPPED}
         prompt = self.model.format_chat(self.messages)
         return prompt if self.model.count_tokens(prompt) <= budget else None
+
+
+def instruction_point(instruction: str) -> str | None:
+    """The first two numbers of an instruction, as written, as a goal's coordinates
+    ("x=-0.4 y=2.73" -> "-0.4, 2.73"); None when it has fewer than two, or one does not fit the
+    grammar's number rule."""
+    nums = [n.replace("\u2212", "-").lstrip("+") for n in NUMBER.findall(instruction)[:2]]
+    if len(nums) < 2 or not all(GRAMMAR_NUMBER.fullmatch(n) for n in nums):
+        return None
+    return f"{nums[0]}, {nums[1]}"
 
 
 def _compact(result: dict, limit: int) -> str:

@@ -369,3 +369,56 @@ def test_a_replay_of_a_step_without_raw_output_is_a_user_error(tmp_path):
     path.write_text('{"type": "header", "model": "m"}\n{"type": "step", "index": 0}\n')
     with pytest.raises(UserError, match="not a transcript"):
         ReplayModel.from_transcript(path)
+
+
+# --- goal ranking (a queued model that also "scores": it picks a fixed option) ----------------
+
+class RankingModel(QueuedModel):
+    """QueuedModel plus best_option: picks the option equal to `pick`, records every option list."""
+
+    def __init__(self, pick: str):
+        super().__init__()
+        self.pick, self.option_lists = pick, []
+
+    def best_option(self, prompt, options):
+        self.option_lists.append(list(options))
+        return options.index(self.pick), [None] * len(options)
+
+
+@pytest.mark.parametrize("instruction, point", [
+    ("Navigate to coordinates x=-0.4 y=2.73.", "-0.4, 2.73"),
+    ("Please move to position 1.25, −2.0.", "1.25, -2.0"),
+    ("Drive to the point (2.0, -0.9).", "2.0, -0.9"),
+    ("go to x = 5, y = 1 and then the fridge", "5, 1"),
+])
+def test_guarded_point_goals_copy_the_instructions_numbers(kitchen, instruction, point):
+    from llmnav_local.agent import instruction_point
+
+    assert instruction_point(instruction) == point
+    plan = f"<plan_global_path>\n<map_id>map1</map_id>\n<goal>{point}</goal>\n</plan_global_path>"
+    model = RankingModel("point ")
+    res, model, _, _ = run([GRID, plan], kitchen, AgentConfig(reasoning="goal", guard=True, max_steps=2),
+                           instruction=instruction, model=model)
+    assert model.option_lists[0][-1] == "point " and "fridge." in model.option_lists[0]
+    assert res.steps[0].raw.startswith(GOAL_PREFIX + "point " + point + GOAL_SUFFIX)
+    assert f'stated-goal ::= "{point}"' in model.grammars[1]  # the call may only repeat the copied point
+    assert len(model.prompts) == 2  # no model call wrote the coordinates
+
+
+@pytest.mark.parametrize("instruction", ["go to the fridge", "go 3 metres forward", "x=1234 y=1"])
+def test_guarded_ranking_offers_no_point_without_two_usable_numbers(kitchen, instruction):
+    model = RankingModel("fridge.")
+    res, model, _, _ = run([GRID], kitchen, AgentConfig(reasoning="goal", guard=True, max_steps=1),
+                           instruction=instruction, model=model)
+    assert "point " not in model.option_lists[0]
+    assert res.steps[0].raw.startswith(GOAL_PREFIX + "fridge" + GOAL_SUFFIX)
+
+
+def test_unguarded_ranking_writes_the_point_under_the_grammar(kitchen):
+    model = RankingModel("point ")
+    plan = "<plan_global_path>\n<map_id>map1</map_id>\n<goal>1.2, -0.5</goal>\n</plan_global_path>"
+    res, model, _, _ = run(["1.2, -0.5" + GOAL_SUFFIX, GRID, plan], kitchen,
+                           AgentConfig(reasoning="goal", guard=False, max_steps=2), model=model)
+    assert model.option_lists[0][-1] == "point "
+    assert model.prompts[0].endswith(GOAL_PREFIX + "point ")
+    assert res.steps[1].raw == GOAL_PREFIX + "point 1.2, -0.5" + GOAL_SUFFIX + plan

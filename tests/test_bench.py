@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import shutil
 from collections import deque
 
@@ -326,3 +327,40 @@ def test_a_time_limit_stops_early_and_the_same_command_resumes(conventional_run,
 def test_time_limit_must_be_positive(tmp_path):
     with pytest.raises(UserError, match="--time-limit"):
         run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=1, progress=False, time_limit_s=0)
+
+
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs /proc")
+def test_terminating_a_background_run_stops_its_workers_and_keeps_the_records(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    import uuid
+
+    mark = uuid.uuid4().hex
+    env = dict(os.environ, LLMNAV_TEST_MARK=mark)
+    cmd = [sys.executable, "-m", "llmnav_local.cli", "bench", "--scene", "bedroom", "--method", "conventional",
+           "--trials", "200", "--workers", "2", "--out", str(tmp_path), "--no-progress"]
+    # SIGINT ignored, as for a job a non-interactive shell puts in the background
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    records = tmp_path / RECORDS_FILE
+    deadline = time.time() + 120
+    while time.time() < deadline and not (records.exists() and records.read_text().count("\n") >= 2):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "rerun the same command to resume" in err
+    time.sleep(1)
+
+    def marked(pid: str) -> bool:
+        try:
+            return mark.encode() in Path(f"/proc/{pid}/environ").read_bytes()
+        except OSError:
+            return False
+
+    assert [p for p in os.listdir("/proc") if p.isdigit() and marked(p)] == []  # no orphaned worker
+    done = read_records(records)
+    assert 2 <= len(done) < 200
+    assert len(done) == len(records.read_text().splitlines())  # every line written is a whole record

@@ -1,6 +1,7 @@
 """The `llmnav-local bench` command: run (or resume) the benchmark, then write the report."""
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -32,6 +33,7 @@ def bench(
 
     if quick:
         trials, agent_trials = min(trials, QUICK_TRIALS), min(agent_trials, QUICK_AGENT_TRIALS)
+    _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
     try:
         run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                         families=families, seed=seed, workers=workers, progress=progress,
@@ -56,6 +58,15 @@ def bench(
     typer.echo("png       " + ", ".join(str(p) for p in rep.png))
     typer.echo("")
     typer.echo(rep.table1)
+
+
+def _interrupt_on_sigterm() -> None:
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # started in the background by a shell
+        signal.signal(signal.SIGINT, handler)
 
 
 def register(app: typer.Typer) -> None:
