@@ -435,24 +435,29 @@ class GrammarCursor:
             llama_cpp.llama_sampler_free(self._sampler)
         self._sampler = None
 
-    def allowed_mask(self) -> np.ndarray:
-        """Boolean mask over the vocab: True where the grammar allows the token next."""
+    def _passing(self, data: np.ndarray) -> np.ndarray:
+        """Run the grammar over the candidates in `data` (ids set, logits 0); the ids it lets through."""
         if self._sampler is None:
             raise ValueError("the grammar cursor is closed")
+        arr = llama_cpp.llama_token_data_array(
+            data=data.ctypes.data_as(ctypes.POINTER(llama_cpp.llama_token_data)),
+            size=len(data),
+            selected=-1,
+            sorted=False,
+        )
+        llama_cpp.llama_sampler_apply(self._sampler, ctypes.byref(arr))
+        kept = data[: arr.size]
+        return kept["id"][np.isfinite(kept["logit"])]
+
+    def allowed_mask(self) -> np.ndarray:
+        """Boolean mask over the vocab: True where the grammar allows the token next."""
         if self._allowed is None:
             data = self._data
             data["id"] = self._ids
             data["logit"] = 0.0
             data["p"] = 0.0
-            arr = llama_cpp.llama_token_data_array(
-                data=data.ctypes.data_as(ctypes.POINTER(llama_cpp.llama_token_data)),
-                size=len(data),
-                selected=-1,
-                sorted=False,
-            )
-            llama_cpp.llama_sampler_apply(self._sampler, ctypes.byref(arr))
             mask = np.zeros(len(data), dtype=bool)
-            mask[data["id"][: arr.size][np.isfinite(data["logit"][: arr.size])]] = True
+            mask[self._passing(data)] = True
             self._allowed = mask
         return self._allowed
 
@@ -471,16 +476,7 @@ class GrammarCursor:
             return tokens[self._allowed[tokens]]
         data = np.zeros(len(tokens), dtype=_TOKEN_DATA)
         data["id"] = tokens
-        arr = llama_cpp.llama_token_data_array(
-            data=data.ctypes.data_as(ctypes.POINTER(llama_cpp.llama_token_data)),
-            size=len(data),
-            selected=-1,
-            sorted=False,
-        )
-        llama_cpp.llama_sampler_apply(self._sampler, ctypes.byref(arr))
-        kept = data[: arr.size]
-        ok = set(kept["id"][np.isfinite(kept["logit"])].tolist())
-        return np.array([t for t in tokens.tolist() if t in ok], dtype=np.int32)
+        return tokens[np.isin(tokens, self._passing(data))]
 
     def allows(self, token: int) -> bool:
         return bool(self.allowed_mask()[token])
