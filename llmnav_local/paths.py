@@ -7,7 +7,7 @@ _PKG = Path(__file__).resolve().parent
 
 
 def data_path(name: str) -> Path:
-    """Path of a shipped data folder or file (`scenes`, `prompts`, `grammars`, `models.toml`).
+    """Path of a shipped data folder or file (`scenes`, `prompts`, `grammars`, `models.toml`, `instructions`).
 
     A built wheel carries them under `llmnav_local/_data/`; a source checkout (editable install)
     has them at the repository top level.

@@ -15,15 +15,17 @@ import argparse
 import statistics
 import time
 
-from llmnav_local.agent import Agent, AgentConfig
-from llmnav_local.config import load_model, resolve_model
-from llmnav_local.scene import load_scene
-from llmnav_local.sim import World
-from llmnav_local.tools import Session
+from llmnav_local.agent.config import agent_config
+from llmnav_local.agent.loop import Agent
+from llmnav_local.llm.config import resolve_model
+from llmnav_local.llm.load import load_model
+from llmnav_local.robotics.scene import load_scene
+from llmnav_local.sim.world import World
+from llmnav_local.agent.session import Session
 
 
 def make_agent(llm, spec, world, scene):
-    cfg = AgentConfig(reasoning=spec.reasoning, guard=spec.guard, max_tokens=spec.max_tokens, max_steps=spec.max_steps)
+    cfg = agent_config(spec)
     return Agent(llm, Session(scene, world), cfg)
 
 

@@ -10,11 +10,12 @@ import time
 
 import numpy as np
 
-from llmnav_local.astar import a_star, plan, reachable_mask
-from llmnav_local.grid import build_occupancy
-from llmnav_local.navigate import Navigator, Target
-from llmnav_local.scene import load_scene
-from llmnav_local.shortcut import reduction, shorten_path
+from llmnav_local.robotics.astar import a_star, plan, reachable_mask
+from llmnav_local.robotics.grid import build_occupancy
+from llmnav_local.robotics.goals import Target
+from llmnav_local.sim.navigate import Navigator
+from llmnav_local.robotics.scene import load_scene
+from llmnav_local.robotics.shortcut import reduction, shorten_path
 
 
 def main() -> None:

@@ -1,8 +1,37 @@
+"""Shared fixtures and fakes. `FakeWorld` stands in for sim.World where a test is about the
+agent's logic, not the physics: a pose, and a drive that arrives exactly at its goal."""
+import math
+
 import pytest
 
-from llmnav_local.scene import load_scene
+from llmnav_local.agent.session import Session
+from llmnav_local.robotics.scene import Scene, load_scene
+from llmnav_local.robotics.state import DriveResult, Pose
 
 SCENES = ("living_room", "kitchen", "bedroom")
+
+
+class FakeWorld:
+    """Just enough of sim.World for the tools: a pose, and a drive that arrives at its goal."""
+
+    def __init__(self, x: float, y: float, yaw: float = 0.0):
+        self.pose = Pose(x, y, yaw, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+
+    def get_husky_position(self) -> Pose:
+        return self.pose
+
+    def drive(self, waypoints, params, goal=None) -> DriveResult:
+        length = sum(math.dist(a, b) for a, b in zip(waypoints, waypoints[1:]))
+        self.pose = Pose(goal[0], goal[1], self.pose.yaw, self.pose.quaternion)
+        return DriveResult(arrived=True, reason="arrived", final=self.pose, distance_m=length, sim_time_s=10.0,
+                           wall_time_s=0.0, collisions=0, trajectory=[waypoints[0], tuple(goal)])
+
+
+def fake_session(scene: Scene | str = "kitchen") -> Session:
+    """A session on a scene with a FakeWorld at the scene's robot start."""
+    scene = load_scene(scene) if isinstance(scene, str) else scene
+    x, y, yaw_deg = scene.robot_start
+    return Session(scene, FakeWorld(x, y, math.radians(yaw_deg)))
 
 
 @pytest.fixture(scope="session", params=SCENES)

@@ -43,12 +43,12 @@ else:  # pragma: no cover
 
 import numpy as np
 
-from ..errors import UserError
-from ..grid import OccupancyGrid
-from ..paths import data_path
-from ..scene import Scene, _norm
-from .reference import ReferencePlanner
-from .trials import ApproachPoints, SceneTrials, scene_rng
+from llmnav_local.errors import UserError
+from llmnav_local.robotics.grid import OccupancyGrid
+from llmnav_local.paths import data_path
+from llmnav_local.robotics.scene import Scene, _norm
+from llmnav_local.bench.reference import ReferencePlanner
+from llmnav_local.bench.trials import ApproachPoints, SceneTrials, scene_rng
 
 KINDS: dict[str, frozenset[str]] = {
     "coordinates": frozenset({"x", "y"}),
@@ -105,7 +105,7 @@ class Task:
 # --- loading ----------------------------------------------------------------------------------
 
 def family_dirs() -> list[Path]:
-    dirs = [data_path("bench") / "instructions"]
+    dirs = [data_path("instructions")]
     dirs += [Path(p) for p in os.environ.get("LLMNAV_FAMILIES", "").split(os.pathsep) if p]
     return dirs
 

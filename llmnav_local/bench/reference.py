@@ -33,7 +33,7 @@ import math
 
 import numpy as np
 
-from ..scene import Scene, SceneObject
+from llmnav_local.robotics.scene import Scene, SceneObject
 
 ARC_STEP_RAD = math.radians(15.0)  # largest arc angle one polygon segment stands for [rad]
 PUSH_M = 1e-6  # graph nodes sit this far outside their obstacle [m]

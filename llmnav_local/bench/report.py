@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .metrics import summarize
+from llmnav_local.bench.metrics import summarize
 
 # The paper's Tables 1 and 2 (Results), verbatim. TL, NE in m; SR in %; PL, SPL, SU ratios.
 PAPER_TABLE1 = [
@@ -190,7 +190,7 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
 # --- pictures ---------------------------------------------------------------------------------
 
 def _plot_rates(records, path: Path) -> Path:
-    from ..plot import plt
+    from llmnav_local.viz.plot import plt
 
     groups = _groups(records, lambda r: (r["scene"], method_label(r)))
     scenes = list(dict.fromkeys(k[0] for k in groups))
@@ -226,9 +226,9 @@ def _plot_rates(records, path: Path) -> Path:
 
 
 def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
-    from ..grid import build_occupancy
-    from ..plot import draw_scene, plt
-    from ..scene import load_scene
+    from llmnav_local.robotics.grid import build_occupancy
+    from llmnav_local.viz.plot import draw_scene, plt
+    from llmnav_local.robotics.scene import load_scene
 
     paths = []
     for sc_name, recs in _groups(records, lambda r: r["scene"]).items():

@@ -30,13 +30,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
-from ..errors import UserError
-from ..grid import DEFAULT_INFLATION_M, build_occupancy
-from ..scene import load_scene, scene_files
-from .instructions import Family, Task, TaskBuilder, load_families
-from .metrics import success as is_success
-from .reference import ReferencePlanner
-from .trials import load_or_generate
+from llmnav_local.errors import UserError
+from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
+from llmnav_local.robotics.scene import load_scene, scene_files
+from llmnav_local.bench.instructions import Family, Task, TaskBuilder, load_families
+from llmnav_local.bench.metrics import success as is_success
+from llmnav_local.bench.reference import ReferencePlanner
+from llmnav_local.bench.trials import load_or_generate
 
 METHODS = ("conventional", "agent")
 AGENT_ROUND = 10  # agent tasks per scene and family in one round of the job order
@@ -216,7 +216,7 @@ def _record(job: Job, final, traj, min_dist, collisions, wall_s, **extra) -> dic
 
 def run_conventional(nav, job: Job) -> dict:
     """The reference workflow on the ground-truth goal(s): Navigator.go, leg by leg."""
-    from ..navigate import Target
+    from llmnav_local.robotics.goals import Target
 
     t0 = time.perf_counter()
     task = job.task
@@ -243,8 +243,8 @@ def run_conventional(nav, job: Job) -> dict:
 
 def run_agent(nav, model, config, job: Job) -> dict:
     """The LLM loop on the instruction, from the trial's start, in a fresh session."""
-    from ..agent import Agent
-    from ..tools import Session
+    from llmnav_local.agent.loop import Agent
+    from llmnav_local.agent.session import Session
 
     t0 = time.perf_counter()
     task = job.task
@@ -275,7 +275,8 @@ class DefaultModels:
         self.n_threads = n_threads
 
     def __call__(self, name: str):
-        from ..config import load_model, resolve_model
+        from llmnav_local.llm.config import resolve_model
+        from llmnav_local.llm.load import load_model
 
         spec = resolve_model(name)
         if self.n_threads and not spec.n_threads:
@@ -294,7 +295,7 @@ class TrialRunner:
 
     def nav(self, scene: str):
         if scene not in self.navs:
-            from ..navigate import Navigator
+            from llmnav_local.sim.navigate import Navigator
 
             self.navs[scene] = Navigator(load_scene(scene))
         return self.navs[scene]
@@ -403,17 +404,15 @@ def _fmt_s(s: float) -> str:
 
 def agent_configs_for(models: list[str], override=None) -> dict:
     """AgentConfig per model from its models.toml entry (or `override` for every model)."""
-    from ..agent import AgentConfig
-    from ..config import resolve_model
+    from llmnav_local.agent.config import agent_config
+    from llmnav_local.llm.config import resolve_model
 
     out = {}
     for name in models:
         if override is not None:
             out[name] = override
             continue
-        spec = resolve_model(name)
-        out[name] = AgentConfig(reasoning=spec.reasoning, guard=spec.guard, max_tokens=spec.max_tokens,
-                                max_steps=spec.max_steps, temperature=spec.temperature)
+        out[name] = agent_config(resolve_model(name))
     return out
 
 
@@ -451,7 +450,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     if "agent" in methods:
         configs = agent_configs_for(models, agent_config)  # unknown model -> ModelError here
         if model_factory is None:
-            from ..config import resolve_model
+            from llmnav_local.llm.config import resolve_model
 
             for name in models:
                 resolve_model(name).require_path()  # missing file: fail before any work

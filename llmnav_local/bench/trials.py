@@ -30,11 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..astar import _snap, cell_centres, plan, reachable_mask
-from ..errors import UserError
-from ..grid import DEFAULT_INFLATION_M, OccupancyGrid, build_occupancy
-from ..scene import Scene, SceneObject
-from .reference import ReferencePlanner
+from llmnav_local.robotics.astar import _snap, cell_centres, plan, reachable_mask
+from llmnav_local.errors import UserError
+from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid, build_occupancy
+from llmnav_local.robotics.scene import Scene, SceneObject
+from llmnav_local.bench.reference import ReferencePlanner
 
 N_STARTS = 10
 N_TARGETS = 60

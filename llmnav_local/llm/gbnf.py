@@ -31,7 +31,7 @@ import unicodedata
 from dataclasses import dataclass, field
 from typing import Iterable
 
-from ..errors import LlmnavError
+from llmnav_local.errors import LlmnavError
 
 MAX_REPETITION = 2000  # llama.cpp's MAX_REPETITION_THRESHOLD
 WHITESPACE = frozenset(" \t\n\r\v\f")

@@ -1,0 +1,203 @@
+"""The navigation tools: the paper's five primitives plus completion, registered on `registry`.
+
+Each tool is a typed function (see `registry.py` for the parameter kinds) and declares its own
+offering rule (`progress`), which the grammar applies with the guard on.
+"""
+from __future__ import annotations
+
+import math
+from typing import Annotated
+
+from llmnav_local.agent.registry import Offer, Registry, Spec
+from llmnav_local.agent.session import PathRecord, Session
+from llmnav_local.errors import ToolError, UserError
+from llmnav_local.robotics.astar import plan
+from llmnav_local.robotics.control import HUSKY_MAX_SPEED_MPS, ControllerParams
+from llmnav_local.robotics.goals import SUCCESS_MARGIN_M, check_in_room, split_goal
+from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, DEFAULT_RESOLUTION_M, build_occupancy
+from llmnav_local.robotics.scene import SceneObject
+from llmnav_local.robotics.shortcut import reduction, shorten_path
+
+ROBOT_ID = 1
+
+registry = Registry()
+
+
+# --- offering rules (applied with the guard on: leave out calls that cannot make progress) ----
+
+def _pose_unknown(offer: Offer) -> bool:
+    """A pose query is useless once its answer is in the context: asked before, or a drive's final pose."""
+    return not {"get_husky_position", "motion_control"} & set(offer.called)
+
+
+def _scene_unread(offer: Offer) -> bool:
+    """Scene facts choose a goal: read them once, and not once a path to the goal exists."""
+    return "get_scene_info" not in offer.called and not offer.session.paths
+
+
+def _no_map(offer: Offer) -> bool:
+    return not offer.session.maps
+
+
+def _nothing_to_drive(offer: Offer) -> bool:
+    """Drive the path just planned first; do not plan again to where the robot already is."""
+    undriven = offer.session.ids("path_id", guard=True)
+    return not undriven and not arrived_at(offer.session, offer.stated_goal)
+
+
+def _undriven_path(offer: Offer) -> bool:
+    return bool(offer.session.ids("path_id", guard=True))
+
+
+def _something_done(offer: Offer) -> bool:
+    return bool(offer.session.drives) or len(offer.called) >= 4
+
+
+def arrived_at(session: Session, stated_goal: str | None) -> bool:
+    """True when the last drive arrived at the goal the model states now."""
+    if not session.drives or not session.drives[-1]["arrived"] or stated_goal is None:
+        return False
+    rec = session.paths.get(session.drives[-1]["path_id"])
+    if rec is None:
+        return False
+    obj = session.scene.find(stated_goal)
+    if obj is not None:
+        return rec.goal_object == obj.name
+    try:
+        xy = tuple(float(v) for v in stated_goal.split(","))
+    except ValueError:
+        return False
+    return rec.goal_object is None and len(xy) == 2 and math.dist(xy, rec.plan.goal_requested) < 1e-6
+
+
+# --- the tools --------------------------------------------------------------------------------
+
+@registry.tool(progress=_pose_unknown)
+def get_husky_position(session: Session,
+                       robot_id: Annotated[int, Spec("simulator id of the robot", "robot_id")] = ROBOT_ID) -> dict:
+    """Ground-truth pose of the robot from the simulator: x, y in metres, yaw in rad and degrees, quaternion."""
+    if robot_id != ROBOT_ID:
+        raise ToolError(f"robot_id must be {ROBOT_ID} (the Husky), got {robot_id}")
+    return session.world.get_husky_position().as_dict()
+
+
+@registry.tool(progress=_scene_unread)
+def get_scene_info(session: Session) -> dict:
+    """Objects of the scene (name, category, centre x y and footprint size in metres, what they are used for) and the room size."""
+    s = session.scene
+    # plain text, not nested JSON: this result stays in the context for the rest of the task, and
+    # brackets and quotes cost tokens (about 40 % fewer here); the model reads prose better anyway
+    objects = "; ".join(
+        f"{o.name} ({o.category}) at {o.centre[0]:.2f}, {o.centre[1]:.2f}, {o.size[0]:.1f} x {o.size[1]:.1f} m"
+        + (f", for {', '.join(o.uses[:3])}" if o.uses else "") for o in s.objects)
+    return {"scene": s.name, "room_m": [s.width, s.depth], "objects": objects}
+
+
+@registry.tool(progress=_no_map)
+def create_grid_map(session: Session,
+                    resolution: Annotated[float, Spec("cell size in metres", "number", 0.02, 0.2)] = DEFAULT_RESOLUTION_M,
+                    inflation_radius: Annotated[float, Spec("obstacle inflation for the robot's size, metres",
+                                                            "number", 0.35, 1.0)] = DEFAULT_INFLATION_M) -> dict:
+    """Occupancy grid of the scene (1 obstacle, 0 free) with obstacles inflated by the robot's radius; saved as JSON."""
+    _check_range("resolution", resolution, 0.02, 0.2)
+    _check_range("inflation_radius", inflation_radius, 0.35, 1.0)
+    grid = build_occupancy(session.scene, resolution, inflation_radius)
+    map_id = f"map{len(session.maps) + 1}"
+    session.maps[map_id] = grid
+    out = {"map_id": map_id, "rows": grid.shape[0], "cols": grid.shape[1], "resolution": resolution,
+           "inflation_radius": inflation_radius, "free_ratio": round(grid.free_ratio, 3)}
+    if session.out_dir is not None:
+        session.out_dir.mkdir(parents=True, exist_ok=True)
+        out["file"] = str(grid.save(session.out_dir / f"{map_id}.json"))
+    return out
+
+
+@registry.tool(progress=_nothing_to_drive)
+def plan_global_path(session: Session,
+                     map_id: Annotated[str, Spec("a grid map id from create_grid_map", "map_id")],
+                     goal: Annotated[str, Spec("an object name from the scene, or 'x, y' in metres", "goal")]) -> dict:
+    """8-directional A* from the robot to a goal (object: the nearest reachable free point next to it), then shortened."""
+    grid = session.maps.get(map_id)
+    if grid is None:
+        raise ToolError(f"no map '{map_id}'; call create_grid_map first" if not session.maps
+                        else f"no map '{map_id}'; maps: {', '.join(session.maps)}")
+    pose = session.world.get_husky_position()
+    obj, xy = parse_goal(session, goal)
+    if obj is not None:
+        p = plan(grid, (pose.x, pose.y), goal_distance=obj.distance_array)
+        label = obj.name
+    else:
+        p = plan(grid, (pose.x, pose.y), xy)
+        label = f"{xy[0]:.2f}, {xy[1]:.2f}"
+    session.goals.append({"object": obj.name if obj else None, "xy": list(xy) if xy else None})
+    if not p.ok:
+        raise ToolError(f"no path to {label}: {p.reason}")
+    cells = shorten_path(p.cells, grid.cells)
+    waypoints = [(pose.x, pose.y)] + [grid.to_world(c) for c in cells[1:]]
+    path_id = f"path{len(session.paths) + 1}"
+    session.paths[path_id] = PathRecord(p, waypoints, map_id, label, obj.name if obj else None)
+    out = {"path_id": path_id, "goal": label, "goal_point": [round(v, 2) for v in p.goal_used],
+           "length_m": round(p.length_m, 2), "waypoints": len(p.cells), "waypoints_after_shortening": len(cells),
+           "waypoint_reduction": round(reduction(p.cells, cells), 2)}
+    if p.notes:
+        out["notes"] = p.notes
+    return out
+
+
+@registry.tool(reaches_goal=True, progress=_undriven_path)
+def motion_control(session: Session,
+                   path_id: Annotated[str, Spec("a path id from plan_global_path", "path_id")],
+                   max_speed: Annotated[float, Spec(f"speed limit in m/s (the Husky's limit is {HUSKY_MAX_SPEED_MPS})",
+                                                    "number", 0.1, HUSKY_MAX_SPEED_MPS)] = HUSKY_MAX_SPEED_MPS) -> dict:
+    """Drive a planned path with the PID controller in the simulator; returns the final pose and whether it arrived."""
+    rec = session.paths.get(path_id)
+    if rec is None:
+        raise ToolError(f"no path '{path_id}'; call plan_global_path first" if not session.paths
+                        else f"no path '{path_id}'; paths: {', '.join(session.paths)}")
+    _check_range("max_speed", max_speed, 0.1, HUSKY_MAX_SPEED_MPS)
+    pose = session.world.get_husky_position()
+    waypoints = list(rec.waypoints)
+    if math.dist((pose.x, pose.y), waypoints[0]) > 0.3:
+        waypoints[0] = (pose.x, pose.y)  # the robot moved since planning: start from where it is
+    params = ControllerParams(**{**session.params.__dict__, "max_speed": max_speed,
+                                 "v0": max_speed / 1.2})
+    drive = session.world.drive(waypoints, params, goal=rec.plan.goal_used)
+    rec.driven = True
+    goal = rec.plan.goal_used
+    dist = math.dist((drive.final.x, drive.final.y), goal)
+    out = {"arrived": drive.arrived and dist <= SUCCESS_MARGIN_M, "reason": drive.reason,
+           "final_pose": {k: v for k, v in drive.final.as_dict().items() if k in ("x", "y", "yaw_deg")}, "distance_to_goal_m": round(dist, 2),
+           "driven_m": round(drive.distance_m, 2), "time_s": round(drive.sim_time_s, 1),
+           "collisions": drive.collisions}
+    session.drives.append(out | {"path_id": path_id, "trajectory": drive.trajectory})
+    if session.on_drive is not None:
+        session.on_drive(session, rec, drive)
+    return out
+
+
+@registry.tool(ends_task=True, progress=_something_done)
+def attempt_completion(session: Session,
+                       result: Annotated[str, Spec("what was done, for the user (one short sentence)", "text", max_len=80)]) -> dict:
+    """End the task and report the result to the user."""
+    session.done = True
+    session.result = result.strip()
+    return {"done": True}
+
+
+# --- helpers ----------------------------------------------------------------------------------
+
+def _check_range(name: str, value: float, lo: float, hi: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+        raise ToolError(f"{name} must be between {lo} and {hi}, got {value}")
+
+
+def parse_goal(session: Session, goal: str) -> tuple[SceneObject | None, tuple[float, float] | None]:
+    """'sofa' / 'the couch' -> object; '1.2, -0.5' -> point (must lie in the room)."""
+    word, xy = split_goal(goal)
+    if xy is None:
+        return session.resolve_object(word), None
+    try:
+        check_in_room(session.scene, *xy)
+    except UserError as exc:
+        raise ToolError(str(exc)) from None
+    return None, xy

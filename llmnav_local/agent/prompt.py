@@ -1,0 +1,55 @@
+"""The system prompt: prompts/system.md with the tool section generated from the registry."""
+from __future__ import annotations
+
+from string import Template
+
+from llmnav_local.robotics.control import HUSKY_MAX_SPEED_MPS
+from llmnav_local.robotics.grid import DEFAULT_RESOLUTION_M
+from llmnav_local.paths import data_path
+from llmnav_local.robotics.scene import Scene
+from llmnav_local.agent.navtools import ROBOT_ID, registry as default_registry
+from llmnav_local.agent.registry import NO_DEFAULT, Registry
+
+_KIND_TEXT = {
+    "number": "number", "integer": "whole number", "text": "text", "robot_id": f"robot id ({ROBOT_ID})",
+    "object": "object name from the scene", "goal": "object name from the scene, or \"x, y\" in metres",
+    "map_id": "map id from create_grid_map", "path_id": "path id from plan_global_path",
+}
+
+THINKING_RULES = {
+    "off": "Write only the tool call, nothing else.",
+    "free": "You may first write your reasoning inside <thinking>...</thinking> (short), then the tool call.",
+    "goal": "First state the goal inside <thinking>Goal: the ...</thinking>, then write the tool call.",
+}
+
+
+def tool_section(reg: Registry | None = None) -> str:
+    """One block per tool: name, description, parameters with kind, default and limits."""
+    reg = reg or default_registry
+    blocks = []
+    for tool in reg:
+        lines = [f"## {tool.name}", tool.description]
+        if not tool.params:
+            lines.append("Parameters: none.")
+        for p in tool.params:
+            s = p.spec
+            bits = [_KIND_TEXT.get(s.kind, s.kind)]
+            if s.minimum is not None:
+                bits.append(f"{s.minimum} to {s.maximum}")
+            bits.append("required" if p.default is NO_DEFAULT else f"default {p.default}")
+            lines.append(f"- {p.name} ({', '.join(bits)}): {s.description}")
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks)
+
+
+def system_prompt(scene: Scene, reasoning: str = "off", reg: Registry | None = None,
+                  template: str = "system.md") -> str:
+    """The full system prompt; byte-identical for the same scene, reasoning mode and registry."""
+    text = data_path("prompts").joinpath(template).read_text(encoding="utf-8")
+    xmin, ymin, xmax, ymax = scene.bounds
+    return Template(text).substitute(
+        scene_title=scene.title.lower(), tools=tool_section(reg), thinking_rule=THINKING_RULES[reasoning],
+        resolution=DEFAULT_RESOLUTION_M, robot_id=ROBOT_ID, max_speed=HUSKY_MAX_SPEED_MPS,
+        x_min=xmin, x_max=xmax, y_min=ymin, y_max=ymax,
+        objects=", ".join(o.name for o in scene.objects),
+    ).strip() + "\n"

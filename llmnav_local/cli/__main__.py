@@ -1,0 +1,3 @@
+from llmnav_local.cli.app import main
+
+main()

@@ -1,0 +1,308 @@
+"""The `llmnav-local` command. Thin typer commands; domain errors become a message and exit 1."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from llmnav_local.cli.errors import friendly
+from llmnav_local.errors import LlmnavError
+from llmnav_local.llm.config import EMBEDDED_MODEL
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Offline LLM navigation agent for a simulated Husky robot (PyBullet, llama.cpp, CPU only).",
+)
+
+SceneOpt = Annotated[str, typer.Option("--scene", "-s", help="Scene name (see `llmnav-local scenes`) or a .toml path.")]
+GuiOpt = Annotated[bool, typer.Option("--gui", help="Open the PyBullet window (needs a display).")]
+OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Folder for pictures and transcripts.")]
+
+
+@app.command()
+@friendly
+def scenes() -> None:
+    """List the scenes: name, interior size, object count, and where the file is."""
+    from llmnav_local.robotics.scene import load_scene_file, scene_files
+
+    typer.echo(f"{'scene':<14} {'size [m]':<11} {'objects':>7}  file")
+    for name, path in scene_files().items():
+        try:
+            s = load_scene_file(path)
+        except LlmnavError as exc:
+            typer.secho(f"{name:<14} invalid: {exc}", fg=typer.colors.RED)
+            continue
+        typer.echo(f"{s.name:<14} {s.width:g} x {s.depth:g}{'':<3} {len(s.objects):>7}  {path}")
+        typer.echo(f"{'':<14} objects: {', '.join(o.name for o in s.objects)}")
+
+
+@app.command()
+@friendly
+def navigate(
+    to: Annotated[str, typer.Option("--to", help="An object name or alias (`fridge`, `couch`) or a point `X,Y` in metres.")],
+    scene: SceneOpt = "living_room",
+    start: Annotated[Optional[str], typer.Option(help="Start pose `X,Y[,YAW_DEG]`; default: the scene's robot_start.")] = None,
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs"),
+    as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Conventional navigation, no model: grid map -> A* -> shorten -> PID drive. Writes a PNG."""
+    from llmnav_local.errors import UserError
+    from llmnav_local.robotics.goals import check_in_room, parse_target
+    from llmnav_local.sim.navigate import Navigator
+    from llmnav_local.viz.plot import plot_nav_result
+    from llmnav_local.robotics.scene import load_scene
+
+    sc = load_scene(scene)
+    target = parse_target(sc, to)
+    start_pose = None
+    if start:
+        try:
+            vals = [float(v) for v in start.split(",")]
+        except ValueError:
+            raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}") from None
+        if len(vals) not in (2, 3):
+            raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}")
+        check_in_room(sc, vals[0], vals[1])
+        start_pose = (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
+    with Navigator(sc, gui=gui) as nav:
+        res = nav.go(target, start=start_pose)
+        png = plot_nav_result(out / f"navigate_{sc.name}_{_slug(target.label)}.png", sc, nav.grid, res)
+    summary = res.summary() | {"png": str(png)}
+    if as_json:
+        typer.echo(json.dumps(summary, indent=2))
+    else:
+        ok = typer.style("SUCCESS" if res.success else "FAILED", fg=typer.colors.GREEN if res.success else typer.colors.RED)
+        typer.echo(f"{sc.title}: to {res.target}  {ok}")
+        typer.echo(f"  trajectory length   {summary['trajectory_m']:.2f} m (planned {summary['planned_m']:.2f} m)")
+        typer.echo(f"  final distance      {summary['final_dist_m']:.2f} m (success within 0.5 m)")
+        typer.echo(f"  waypoints           {summary['waypoints']} -> {summary['waypoints_shortened']} "
+                   f"({100 * summary['waypoint_reduction']:.0f}% fewer)")
+        typer.echo(f"  time                {summary['sim_time_s']:.1f} s simulated, {summary['wall_s']:.2f} s wall")
+        typer.echo(f"  collisions          {summary['collisions']}")
+        for note in res.notes:
+            typer.echo(f"  note: {note}")
+        typer.echo(f"  picture             {png}")
+    if not res.success:
+        raise typer.Exit(2)
+
+
+ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name (see `llmnav-local models`) or a path to any .gguf file.")]
+
+
+@app.command()
+@friendly
+def models() -> None:
+    """List the models of models.toml and whether their GGUF file is present."""
+    from llmnav_local.llm.config import config_files, load_models
+
+    _, entries = load_models()
+    typer.echo(f"{'name':<16} {'present':<8} {'n_ctx':>6} {'reasoning':<9} file")
+    for name, spec in entries.items():
+        path = spec.path()
+        present = path is not None and path.exists()
+        mark = typer.style("yes", fg=typer.colors.GREEN) if present else typer.style("no", fg=typer.colors.YELLOW)
+        where = str(path) if path else f"(package {spec.package} not installed)"
+        typer.echo(f"{name:<16} {mark:<{8 + len(mark) - 3}} {spec.n_ctx:>6} {spec.reasoning:<9} {where}")
+        if spec.description:
+            typer.echo(f"{'':<16} {spec.description}")
+    typer.echo("config files: " + ", ".join(str(f) for f in config_files()))
+
+
+def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Optional[str], temperature: Optional[float],
+                 max_steps: Optional[int], verbose: bool = False):
+    """Load scene, world, model; return (agent, spec, world)."""
+    from llmnav_local.agent.config import agent_config
+    from llmnav_local.agent.loop import Agent
+    from llmnav_local.agent.session import Session
+    from llmnav_local.llm.config import resolve_model
+    from llmnav_local.llm.load import load_model
+    from llmnav_local.robotics.scene import load_scene
+    from llmnav_local.sim.world import World
+
+    spec = resolve_model(model)
+    sc = load_scene(scene)
+    typer.secho(f"loading {spec.name} ...", dim=True, err=True)
+    llm = load_model(spec, verbose=verbose)
+    world = World(sc, gui=gui)
+    session = Session(sc, world, out_dir=out / "maps")
+    session.on_drive = _drive_picture(out)
+    cfg = agent_config(spec, reasoning=reasoning, max_steps=max_steps, temperature=temperature)
+    return Agent(llm, session, cfg), spec, world
+
+
+def _drive_picture(out: Path):
+    def on_drive(session, rec, drive):
+        from llmnav_local.viz.plot import plot_run
+
+        n = len(session.drives)
+        png = plot_run(out / f"{session.scene.name}_drive{n}.png", session.scene, session.maps.get(rec.map_id),
+                       astar=rec.plan.waypoints, shortened=rec.waypoints, trajectory=drive.trajectory,
+                       start=rec.waypoints[0], goal=rec.plan.goal_used,
+                       title=f"{session.scene.title}: drive {n} to {rec.goal_label} ({drive.reason})")
+        session.drives[-1]["png"] = str(png)
+        typer.secho(f"  picture: {png}", dim=True)
+
+    return on_drive
+
+
+def _printer():
+    def on_event(kind, data):
+        if kind == "text":
+            typer.secho(data, nl=False, fg=typer.colors.BRIGHT_BLACK)
+        elif kind == "observation":
+            typer.echo()
+            typer.secho("  -> " + (data if len(data) < 300 else data[:300] + " ..."), fg=typer.colors.CYAN)
+        elif kind == "error":
+            typer.echo()
+            typer.secho("  -> " + data, fg=typer.colors.RED)
+
+    return on_event
+
+
+def _report(res) -> None:
+    ok = res.completed and bool(res.drives) and res.drives[-1]["arrived"]
+    colour = typer.colors.GREEN if ok else typer.colors.YELLOW
+    typer.secho(f"\n{res.stop}: {res.result or '(no result message)'}", fg=colour, bold=True)
+    m = res.model_s
+    typer.secho(f"  {len(res.steps)} steps, {res.tokens} tokens evaluated, {m:.1f} s in the model", dim=True)
+    if res.drives:
+        d = res.drives[-1]
+        typer.secho(f"  robot at ({d['final_pose']['x']:.2f}, {d['final_pose']['y']:.2f}), "
+                    f"{d['distance_to_goal_m']:.2f} m from the goal, arrived: {d['arrived']}", dim=True)
+
+
+@app.command()
+@friendly
+def run(
+    instruction: Annotated[str, typer.Argument(help="What the robot should do, e.g. \"take me to the sofa\".")],
+    scene: SceneOpt = "living_room",
+    model: ModelOpt = EMBEDDED_MODEL,
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs"),
+    reasoning: Annotated[Optional[str], typer.Option(help="off | free | goal (default: the model's entry).")] = None,
+    temperature: Annotated[Optional[float], typer.Option(help="Sampling temperature (default: the model's entry).")] = None,
+    max_steps: Annotated[Optional[int], typer.Option(help="Step limit.")] = None,
+    transcript: Annotated[Optional[Path], typer.Option(help="Write the run as JSONL here (default: OUT/transcript_*.jsonl).")] = None,
+    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log.")] = False,
+) -> None:
+    """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived."""
+    from llmnav_local.agent.transcript import save_transcript
+
+    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose)
+    try:
+        typer.secho(f"[{agent.session.scene.title}] {instruction}", bold=True)
+        res = agent.run(instruction, on_event=_printer())
+    finally:
+        world.close()
+    _report(res)
+    path = save_transcript(transcript or out / f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}.jsonl",
+                           res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
+    typer.secho(f"  transcript: {path}", dim=True)
+    if not (res.drives and res.drives[-1]["arrived"]):
+        raise typer.Exit(2)
+
+
+@app.command()
+@friendly
+def chat(
+    model: ModelOpt = EMBEDDED_MODEL,
+    scene: SceneOpt = "living_room",
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs"),
+    reasoning: Annotated[Optional[str], typer.Option(help="off | free | goal (default: the model's entry).")] = None,
+    temperature: Annotated[Optional[float], typer.Option(help="Sampling temperature.")] = None,
+    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log.")] = False,
+) -> None:
+    """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave."""
+    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose)
+    sc = agent.session.scene
+    typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
+    typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or /quit.", dim=True)
+    try:
+        while True:
+            try:
+                line = input("you> ").strip()
+            except EOFError:
+                break
+            if not line:
+                continue
+            if line in ("/quit", "/exit", "/q"):
+                break
+            if line == "/pose":
+                typer.echo(json.dumps(world.get_husky_position().as_dict()))
+                continue
+            res = agent.run(line, on_event=_printer())
+            _report(res)
+    finally:
+        world.close()
+
+
+@app.command()
+@friendly
+def demo(
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs/demo"),
+) -> None:
+    """One-command demo: the embedded SmolLM2-135M agent takes you to the fridge, fully offline."""
+    typer.secho("llmnav-local demo: SmolLM2-135M (embedded) drives the Husky in the kitchen.", bold=True)
+    run.__wrapped__("I'm thirsty, take me to the fridge", scene="kitchen", model=EMBEDDED_MODEL, gui=gui, out=out,
+                    reasoning=None, temperature=None, max_steps=None, transcript=None, verbose=False)
+
+
+@app.command()
+@friendly
+def replay(
+    transcript: Annotated[Path, typer.Argument(help="A transcript JSONL written by `run`.")],
+    gui: GuiOpt = False,
+    out: OutOpt = Path("runs/replay"),
+) -> None:
+    """Re-run a saved transcript in the simulator without any model (offline reproduction)."""
+    from llmnav_local.agent.config import AgentConfig
+    from llmnav_local.agent.loop import Agent
+    from llmnav_local.agent.session import Session
+    from llmnav_local.agent.transcript import replay_model
+    from llmnav_local.robotics.scene import load_scene
+    from llmnav_local.sim.world import World
+
+    model, h = replay_model(transcript)
+    cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
+    cfg.max_steps = len(model.outputs)
+    sc = load_scene(h["scene"])
+    with World(sc, gui=gui) as world:
+        session = Session(sc, world, out_dir=out / "maps")
+        session.on_drive = _drive_picture(out)
+        typer.secho(f"[replay {h.get('model')}] {h['instruction']}", bold=True)
+        res = Agent(model, session, cfg).run(h["instruction"], on_event=_printer())
+    _report(res)
+
+
+def _slug(text: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in text).strip("_")
+
+
+def _register_plugins() -> None:
+    try:
+        from llmnav_local.cli.bench import register
+    except ImportError:  # the harness is optional at import time
+        return
+    register(app)
+
+
+_register_plugins()
+
+
+def main() -> None:
+    try:
+        app()
+    except BrokenPipeError:  # `llmnav-local scenes | head`
+        sys.exit(0)
+
+
+if __name__ == "__main__":
+    main()

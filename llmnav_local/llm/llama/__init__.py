@@ -1,0 +1,15 @@
+"""The llama.cpp adapter (llama-cpp-python 0.3.36): the only package that imports llama_cpp.
+
+Everything else sees the `Model` protocol and `Completion` of `llmnav_local.llm.base`, so
+tests can use a queued fake model. One job a module, each with the llama-cpp-python traps it
+guards against in its docstring:
+
+- `logs`: the llama_cpp import guard, llama.cpp's log lines and stderr;
+- `vocab`: `Vocab`, `GrammarCursor`, `check_grammar`, `grammar_allows` (vocab-only GGUFs work);
+- `chat`: chat templates; `decode`: greedy decoding that skips forced text;
+- `scoring`: option log-likelihoods; `model`: `LlamaModel`, loading and generation.
+"""
+from llmnav_local.llm.llama.model import LlamaModel
+from llmnav_local.llm.llama.vocab import GrammarCursor, Vocab, check_grammar, grammar_allows
+
+__all__ = ["GrammarCursor", "LlamaModel", "Vocab", "check_grammar", "grammar_allows"]

@@ -1,0 +1,200 @@
+"""Occupancy grid from a scene (the paper's Map section).
+
+Cell (i, j) is row i (along y) and column j (along x); g_ij = 1 is an obstacle, 0 free space.
+`world_to_grid` floors, `grid_to_world` returns the cell centre, so they round-trip on centres:
+
+>>> world_to_grid((0.12, -0.03), 0.05, origin=(0.0, -0.1))
+(1, 2)
+>>> grid_to_world((1, 2), 0.05, origin=(0.0, -0.1))
+(0.125, -0.025)
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from llmnav_local.errors import UserError
+from llmnav_local.robotics.scene import Scene
+
+DEFAULT_RESOLUTION_M = 0.05
+# Husky: 0.99 m x 0.67 m. Half its width (0.335 m) plus 0.115 m: the body swings out when it turns
+# near a corner (0.40 m left it touching furniture corners in PyBullet). The planner treats
+# the robot as a disc of this radius; turning in place sweeps more, which the controller avoids by
+# driving along the path rather than spinning near furniture.
+DEFAULT_INFLATION_M = 0.45
+
+
+def world_to_grid(pos, resolution: float = DEFAULT_RESOLUTION_M, origin=(0.0, 0.0)) -> tuple[int, int]:
+    """World (x, y) [m] -> grid (i, j): i is the row (y), j the column (x)."""
+    x, y = float(pos[0]), float(pos[1])
+    return (int(math.floor((y - origin[1]) / resolution + 1e-9)),
+            int(math.floor((x - origin[0]) / resolution + 1e-9)))
+
+
+def grid_to_world(cell, resolution: float = DEFAULT_RESOLUTION_M, origin=(0.0, 0.0)) -> tuple[float, float]:
+    """Grid (i, j) -> world (x, y) [m] of the cell centre."""
+    i, j = cell
+    return (round(origin[0] + (j + 0.5) * resolution, 9), round(origin[1] + (i + 0.5) * resolution, 9))
+
+
+@dataclass
+class OccupancyGrid:
+    """A 2-D occupancy grid. `cells` is the inflated map the planner uses; `lethal` the raw one."""
+
+    cells: np.ndarray  # uint8 (rows, cols): 1 obstacle or inflation, 0 free
+    lethal: np.ndarray  # uint8 (rows, cols): 1 where a wall or furniture actually is
+    resolution: float  # [m / cell]
+    origin: tuple[float, float]  # world (x, y) [m] of the corner of cell (0, 0)
+    inflation_m: float = DEFAULT_INFLATION_M
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.cells.shape
+
+    def to_cell(self, pos) -> tuple[int, int]:
+        return world_to_grid(pos, self.resolution, self.origin)
+
+    def to_world(self, cell) -> tuple[float, float]:
+        return grid_to_world(cell, self.resolution, self.origin)
+
+    def in_bounds(self, cell) -> bool:
+        return 0 <= cell[0] < self.cells.shape[0] and 0 <= cell[1] < self.cells.shape[1]
+
+    def is_free(self, cell) -> bool:
+        return self.in_bounds(cell) and self.cells[cell] == 0
+
+    @property
+    def free_ratio(self) -> float:
+        return float((self.cells == 0).mean())
+
+    # --- the paper's two text forms -------------------------------------------------------
+    def to_text_rows(self, max_cols: int = 64) -> str:
+        """Rows of 0/1 (row 0 = lowest y printed last, so the text reads like a top-down map).
+
+        Grids wider than `max_cols` are downsampled by blocks: a block is 1 if any cell is.
+        """
+        factor = max(1, math.ceil(self.cells.shape[1] / max_cols))
+        rows, cols = self.cells.shape
+        pad = np.zeros((math.ceil(rows / factor) * factor, math.ceil(cols / factor) * factor), np.uint8)
+        pad[:rows, :cols] = self.cells
+        blocks = pad.reshape(pad.shape[0] // factor, factor, pad.shape[1] // factor, factor).max(axis=(1, 3))
+        return "\n".join("".join(str(v) for v in row) for row in blocks[::-1])
+
+    def to_obstacle_code(self, max_cells: int | None = None) -> str:
+        """`obstacles.append((i1, j1), ..., (in, jn))` over the lethal (uninflated) cells."""
+        ij = np.argwhere(self.lethal == 1)
+        if max_cells is not None:
+            ij = ij[:max_cells]
+        return "obstacles.append(" + ", ".join(f"({i}, {j})" for i, j in ij) + ")"
+
+    # --- JSON export / import --------------------------------------------------------------
+    def to_json(self) -> dict:
+        rows, cols = self.cells.shape
+        return {
+            "resolution_m": self.resolution,
+            "origin_m": list(self.origin),
+            "rows": rows,
+            "cols": cols,
+            "inflation_m": self.inflation_m,
+            # run-length rows keep the file small: "0x12,1x3,..."
+            "cells": [_rle(r) for r in self.cells],
+            "lethal": [_rle(r) for r in self.lethal],
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> "OccupancyGrid":
+        try:
+            rows, cols = int(data["rows"]), int(data["cols"])
+            cells = np.array([_unrle(r, cols) for r in data["cells"]], np.uint8)
+            lethal = np.array([_unrle(r, cols) for r in data["lethal"]], np.uint8)
+            if cells.shape != (rows, cols) or lethal.shape != (rows, cols):
+                raise ValueError(f"expected {rows}x{cols} cells")
+            return cls(cells, lethal, float(data["resolution_m"]), tuple(map(float, data["origin_m"])),
+                       float(data.get("inflation_m", DEFAULT_INFLATION_M)))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise UserError(f"not a grid map JSON: {exc}") from None
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(json.dumps(self.to_json()))
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> "OccupancyGrid":
+        try:
+            return cls.from_json(json.loads(Path(path).read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"{path}: cannot read grid map: {exc}") from None
+
+
+def _rle(row: np.ndarray) -> str:
+    out, start = [], 0
+    for k in range(1, len(row) + 1):
+        if k == len(row) or row[k] != row[start]:
+            out.append(f"{int(row[start])}x{k - start}")
+            start = k
+    return ",".join(out)
+
+
+def _unrle(text: str, cols: int) -> list[int]:
+    vals: list[int] = []
+    for part in text.split(","):
+        v, n = part.split("x")
+        if v not in ("0", "1"):
+            raise ValueError(f"cell value {v!r}")
+        vals += [int(v)] * int(n)
+    if len(vals) != cols:
+        raise ValueError(f"row has {len(vals)} cells, expected {cols}")
+    return vals
+
+
+def disc_offsets(radius_cells: float) -> list[tuple[int, int]]:
+    r = int(math.floor(radius_cells))
+    return [(di, dj) for di in range(-r, r + 1) for dj in range(-r, r + 1) if di * di + dj * dj <= radius_cells ** 2]
+
+
+def inflate(lethal: np.ndarray, radius_cells: float) -> np.ndarray:
+    """Cells within `radius_cells` (centre to centre) of an obstacle cell become obstacles."""
+    out = lethal.copy()
+    rows, cols = lethal.shape
+    for di, dj in disc_offsets(radius_cells):
+        if di == 0 and dj == 0:
+            continue
+        src = lethal[max(0, -di):rows - max(0, di), max(0, -dj):cols - max(0, dj)]
+        out[max(0, di):rows - max(0, -di), max(0, dj):cols - max(0, -dj)] |= src
+    return out
+
+
+def build_occupancy(scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
+                    inflation_m: float = DEFAULT_INFLATION_M) -> OccupancyGrid:
+    """Rasterise walls and furniture footprints, then inflate by `inflation_m`.
+
+    The grid covers the interior plus one cell of wall on each side. A cell is lethal when its
+    centre lies inside a footprint or outside the interior.
+    """
+    if not 0.005 <= resolution <= 0.5:
+        raise UserError(f"resolution must be in [0.005, 0.5] m, got {resolution}")
+    if not 0.0 <= inflation_m <= 2.0:
+        raise UserError(f"inflation radius must be in [0, 2] m, got {inflation_m}")
+    xmin, ymin, xmax, ymax = scene.bounds
+    origin = (xmin - resolution, ymin - resolution)
+    cols = int(math.ceil((xmax - xmin) / resolution)) + 2
+    rows = int(math.ceil((ymax - ymin) / resolution)) + 2
+    xs = origin[0] + (np.arange(cols) + 0.5) * resolution
+    ys = origin[1] + (np.arange(rows) + 0.5) * resolution
+    X, Y = np.meshgrid(xs, ys)
+    lethal = ~((X > xmin) & (X < xmax) & (Y > ymin) & (Y < ymax))
+    for obj in scene.objects:
+        cx, cy = obj.centre
+        if obj.shape == "cylinder":
+            lethal |= (X - cx) ** 2 + (Y - cy) ** 2 <= (obj.size[0] / 2) ** 2
+        else:
+            c, s = math.cos(math.radians(obj.yaw_deg)), math.sin(math.radians(obj.yaw_deg))
+            lx, ly = c * (X - cx) + s * (Y - cy), -s * (X - cx) + c * (Y - cy)
+            lethal |= (np.abs(lx) <= obj.size[0] / 2) & (np.abs(ly) <= obj.size[1] / 2)
+    lethal = lethal.astype(np.uint8)
+    return OccupancyGrid(inflate(lethal, inflation_m / resolution), lethal, resolution, origin, inflation_m)

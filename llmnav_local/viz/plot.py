@@ -1,0 +1,80 @@
+"""Top-down pictures of a scene and a run: furniture, inflated grid, paths, trajectory."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Polygon  # noqa: E402
+
+from llmnav_local.robotics.grid import OccupancyGrid  # noqa: E402
+from llmnav_local.robotics.scene import Scene  # noqa: E402
+
+
+def draw_scene(ax, scene: Scene, grid: OccupancyGrid | None = None, labels: bool = True) -> None:
+    xmin, ymin, xmax, ymax = scene.bounds
+    if grid is not None:
+        rows, cols = grid.shape
+        extent = [grid.origin[0], grid.origin[0] + cols * grid.resolution,
+                  grid.origin[1], grid.origin[1] + rows * grid.resolution]
+        img = np.where(grid.lethal == 1, 0.55, np.where(grid.cells == 1, 0.86, 1.0))
+        ax.imshow(img, origin="lower", extent=extent, cmap="gray", vmin=0, vmax=1, interpolation="nearest")
+    t = scene.wall_thickness
+    ax.add_patch(Polygon([(xmin - t, ymin - t), (xmax + t, ymin - t), (xmax + t, ymax + t), (xmin - t, ymax + t)],
+                         closed=True, fill=False, lw=3, ec="#555"))
+    for o in scene.objects:
+        ax.add_patch(Polygon(o.footprint(), closed=True, fc=o.colour, ec="k", lw=0.8, alpha=0.9))
+        if labels:
+            ax.text(o.centre[0], o.centre[1], o.name, ha="center", va="center", fontsize=7,
+                    bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
+    ax.set_xlim(xmin - 0.3, xmax + 0.3)
+    ax.set_ylim(ymin - 0.3, ymax + 0.3)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+
+
+def plot_run(path: str | Path, scene: Scene, grid: OccupancyGrid | None, *, astar=None, shortened=None,
+             trajectory=None, start=None, goal=None, requested_goal=None, title: str = "") -> Path:
+    """Write a PNG of one navigation: A* path, shortened path, driven trajectory, start and goal."""
+    fig, ax = plt.subplots(figsize=(10, 7.2 * scene.depth / scene.width + 0.8), dpi=110)
+    draw_scene(ax, scene, grid)
+    if astar:
+        xs, ys = zip(*astar)
+        ax.plot(xs, ys, "-", color="#1f77b4", lw=1, alpha=0.7, label="A* path")
+    if shortened:
+        xs, ys = zip(*shortened)
+        ax.plot(xs, ys, "o--", color="#ff7f0e", lw=1.2, ms=3, label=f"shortened ({len(shortened)} waypoints)")
+    if trajectory:
+        xs, ys = zip(*trajectory)
+        ax.plot(xs, ys, "-", color="#2ca02c", lw=2, label="driven")
+    if start is not None:
+        ax.plot(*start[:2], "o", ms=10, mfc="#2ca02c", mec="k", label="start")
+    if requested_goal is not None and goal is not None and tuple(requested_goal) != tuple(goal):
+        ax.plot(*requested_goal, "x", ms=10, color="#d62728", mew=2, label="requested goal")
+    if goal is not None:
+        ax.plot(*goal, "*", ms=16, mfc="#d62728", mec="k", label="goal")
+        ax.add_patch(plt.Circle(goal, 0.5, fill=False, ls=":", ec="#d62728", label="0.5 m success"))
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
+    ax.set_title(title or scene.title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def plot_nav_result(path, scene: Scene, grid: OccupancyGrid, result) -> Path:
+    """PNG of a `navigate.NavResult`."""
+    d = result.drive
+    status = "success" if result.success else "failure"
+    title = (f"{scene.title}: to {result.target} - {status}, final distance {result.final_dist_m:.2f} m"
+             + (f", driven {d.distance_m:.2f} m, {d.collisions} collisions" if d else ""))
+    req = result.plan.goal_requested
+    return plot_run(path, scene, grid, astar=result.plan.waypoints, shortened=result.shortened,
+                    trajectory=d.trajectory if d else None, start=result.start, goal=result.goal_xy,
+                    requested_goal=None if np.isnan(req[0]) else req, title=title)

@@ -1,0 +1,367 @@
+"""The benchmark harness: seeded trials, instruction ground truth, resume, agent records, report."""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+import shutil
+from collections import deque
+
+import numpy as np
+import pytest
+import typer
+from typer.testing import CliRunner
+
+from llmnav_local.agent.config import AgentConfig
+from llmnav_local.robotics.astar import reachable_mask
+from llmnav_local.cli.bench import register
+from llmnav_local.bench.instructions import TaskBuilder, load_families, parse_family
+from llmnav_local.bench.reference import ReferencePlanner
+from llmnav_local.bench.report import write_report
+from llmnav_local.bench.runner import RECORDS_FILE, TIMING_FIELDS, read_records, run_bench, understood
+from llmnav_local.bench.trials import N_STARTS, N_TARGETS, SceneTrials, generate_trials
+from llmnav_local.errors import UserError
+from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
+from llmnav_local.robotics.goals import Target
+from llmnav_local.sim.navigate import Navigator
+from llmnav_local.llm.fakes import QueuedModel
+from llmnav_local.robotics.scene import load_scene
+
+SCENES = ("living_room", "kitchen", "bedroom")
+
+
+@pytest.fixture(scope="module")
+def planners():
+    out = {}
+    for name in SCENES:
+        scene = load_scene(name)
+        out[name] = (scene, build_occupancy(scene), ReferencePlanner(scene, radius_m=DEFAULT_INFLATION_M))
+    return out
+
+
+@pytest.fixture(scope="module")
+def trials(planners):
+    return {name: generate_trials(sc, 0, grid=g, ref=r) for name, (sc, g, r) in planners.items()}
+
+
+@pytest.fixture(scope="module")
+def builders(planners, trials):
+    return {name: TaskBuilder(sc, trials[name], g, r) for name, (sc, g, r) in planners.items()}
+
+
+def strip_timing(records):
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in records]
+
+
+# --- trials -----------------------------------------------------------------------------------
+
+def test_trials_are_the_papers_protocol(trials):
+    for name, st in trials.items():
+        assert len(st.starts) == N_STARTS and len(st.point) == N_STARTS * N_TARGETS == 600
+        assert len(st.object) == N_STARTS * len(load_scene(name).objects)
+        # round-robin: the first 10 point trials use every start once, with the same target
+        assert [t.start_index for t in st.point[:10]] == list(range(10))
+        assert len({t.goal_xy for t in st.point[:10]}) == 1
+        assert len({t.goal_xy for t in st.point}) == N_TARGETS
+        # every start meets every object exactly once
+        assert len({(t.start_index, t.object) for t in st.object}) == len(st.object)
+
+
+def test_trials_are_deterministic_for_a_seed_and_differ_for_another(planners, trials, tmp_path):
+    scene, grid, ref = planners["bedroom"]
+    again = generate_trials(scene, 0, grid=grid, ref=ref)
+    assert again.to_json() == trials["bedroom"].to_json()
+    other = generate_trials(scene, 1, grid=grid, ref=ref)
+    assert other.starts != again.starts
+    assert [t.goal_xy for t in other.point] != [t.goal_xy for t in again.point]
+    path = again.save(tmp_path / "t.json")
+    assert SceneTrials.load(path).to_json() == again.to_json()
+
+
+def test_starts_lie_in_reachable_free_space_and_are_spread(planners, trials):
+    for name, st in trials.items():
+        scene, grid, ref = planners[name]
+        reach = reachable_mask(grid.cells, grid.to_cell(scene.robot_start[:2]))
+        for x, y, yaw in st.starts:
+            assert reach[grid.to_cell((x, y))], (name, x, y)
+            assert ref.is_free(x, y)
+            assert -math.pi <= yaw <= math.pi
+        xy = np.array([s[:2] for s in st.starts])
+        gaps = [np.linalg.norm(xy - p, axis=1) for p in xy]
+        nearest = min(np.sort(g)[1] for g in gaps)
+        assert nearest > 1.0, f"{name}: two starts only {nearest:.2f} m apart"
+
+
+def test_unreachable_share_is_of_the_papers_order(trials, capsys):
+    shares = {name: st.unreachable_share for name, st in trials.items()}
+    with capsys.disabled():
+        print("\nunreachable point targets: " + ", ".join(f"{n} {100 * s:.1f}%" for n, s in shares.items())
+              + " (paper, living room: 18.3%)")
+    for name, share in shares.items():
+        assert 0.05 <= share <= 0.60, (name, share)
+
+
+def test_point_trial_labels_follow_the_reference(planners, trials):
+    scene, grid, ref = planners["kitchen"]
+    for t in trials["kitchen"].point[::37]:
+        length = ref.shortest_length(t.start[:2], t.goal_xy)
+        assert t.shortest_m == pytest.approx(length, abs=1e-4)
+        assert t.reachable == (ref.is_free(*t.goal_xy) and math.isfinite(length))
+    inside = [t for t in trials["kitchen"].point if not ref.is_free(*t.goal_xy)]
+    assert inside and all(not t.reachable for t in inside)
+    assert all(t.shortest_m is not None for t in inside)  # measured to the nearest free point
+
+
+def test_object_truth_is_the_conventional_approach_point(planners, trials):
+    scene, grid, ref = planners["living_room"]
+    with Navigator(scene) as nav:
+        for t in trials["living_room"].object[::9]:
+            _, goal = nav.plan_to(Target(obj=scene.object(t.object)), t.start[:2])
+            assert t.goal_xy == pytest.approx(goal, abs=1e-4), t.id
+
+
+# --- instructions -----------------------------------------------------------------------------
+
+def test_shipped_families_load():
+    fams = load_families()
+    assert {"coordinates", "object", "alias", "implicit", "spatial", "multi"} <= set(fams)
+    assert all(f.templates and f.description for f in fams.values())
+
+
+def test_coordinates_instructions_carry_the_point(builders, trials):
+    fam = load_families()["coordinates"]
+    tasks = builders["bedroom"].build(fam, 30)
+    for task, trial in zip(tasks, trials["bedroom"].point):
+        assert task.trial == trial.id and task.goal_xy == trial.goal_xy
+        assert task.goals == [{"object": None, "xy": list(trial.goal_xy)}]
+        assert f"{trial.goal_xy[0]}" in task.instruction and f"{trial.goal_xy[1]}" in task.instruction
+
+
+def test_object_and_alias_instructions_name_the_truth(builders, planners):
+    fams = load_families()
+    scene = planners["living_room"][0]
+    for task in builders["living_room"].build(fams["object"], 40):
+        assert f"the {task.goals[0]['object']}" in task.instruction
+    aliases = builders["living_room"].build(fams["alias"], 60)
+    for task in aliases:
+        alias = task.meta["alias"]
+        assert alias in task.instruction and scene.find(alias).name == task.goals[0]["object"]
+        assert alias != task.goals[0]["object"]
+    couch = [t for t in builders["living_room"].build(fams["alias"]) if t.meta["alias"] == "couch"]
+    assert couch and all(t.goals[0]["object"] == "sofa" for t in couch)
+
+
+def test_implicit_instructions_map_a_need_to_its_only_object(builders, planners):
+    fam = load_families()["implicit"]
+    tasks = builders["kitchen"].build(fam)
+    scene = planners["kitchen"][0]
+    for t in tasks:
+        owners = [o.name for o in scene.objects if t.meta["use"] in o.uses]
+        assert owners == [t.goals[0]["object"]], (t.instruction, owners)
+    thirsty = [t for t in tasks if "thirsty" in t.instruction]
+    assert thirsty and {t.goals[0]["object"] for t in thirsty} == {"fridge"}
+    # "sit" serves the sofa and the armchair: never asked in the living room
+    lr = builders["living_room"].build(fam)
+    assert "sit" not in {t.meta["use"] for t in lr}
+
+
+def test_spatial_and_multi_truth(builders, planners):
+    fams = load_families()
+    scene, grid, _ = planners["bedroom"]
+    for t in builders["bedroom"].build(fams["spatial"], 30):
+        a, b = (scene.object(n) for n in t.meta["between"])
+        mid = ((a.centre[0] + b.centre[0]) / 2, (a.centre[1] + b.centre[1]) / 2)
+        assert t.goals[0]["xy"] == pytest.approx(mid, abs=1e-4)
+        assert grid.is_free(grid.to_cell(t.goal_xy))  # judged at the nearest reachable free point
+        assert math.dist(t.goal_xy, mid) < 1.5
+    for t in builders["bedroom"].build(fams["multi"], 30):
+        first, second = (g["object"] for g in t.goals)
+        assert first != second
+        assert t.instruction.index(f"the {first}") < t.instruction.index(f"the {second}")
+        assert t.goal_xy == tuple(t.goals[1]["xy"])
+
+
+def test_tasks_are_a_prefix_whatever_the_count(builders):
+    for fam in load_families().values():
+        few, many = builders["kitchen"].build(fam, 5), builders["kitchen"].build(fam, 25)
+        assert [t.to_json() for t in few] == [t.to_json() for t in many[:5]]
+
+
+def test_a_family_file_is_checked_and_users_can_add_one(tmp_path, monkeypatch):
+    with pytest.raises(UserError, match=r"bad\.toml: templates: 'Go to \{place\}\.' must use exactly"):
+        parse_family({"name": "bad", "kind": "object", "templates": ["Go to {place}."]}, "bad.toml")
+    (tmp_path / "polite.toml").write_text('name = "polite"\nkind = "object"\ndescription = "polite"\n'
+                                          'templates = ["Would you kindly take me to the {object}?"]\n')
+    monkeypatch.setenv("LLMNAV_FAMILIES", str(tmp_path))
+    fam = load_families()["polite"]
+    assert fam.kind == "object" and fam.templates == ("Would you kindly take me to the {object}?",)
+
+
+def test_understood_checks_the_last_goals_in_order():
+    fridge, table = {"object": "fridge", "xy": [3.1, 2.1]}, {"object": "dining table", "xy": [-1, -1]}
+    assert understood([fridge], [{"object": "sofa", "xy": None}, {"object": "fridge", "xy": None}])
+    assert not understood([fridge], [{"object": "fridge", "xy": None}, {"object": "sofa", "xy": None}])
+    assert understood([fridge, table], [fridge, fridge, table])
+    assert not understood([fridge, table], [table, fridge])
+    assert not understood([fridge, table], [table])
+    point = {"object": None, "xy": [1.0, 2.0]}
+    assert understood([point], [{"object": None, "xy": [1.3, 2.4]}])  # 0.5 m away
+    assert not understood([point], [{"object": None, "xy": [1.4, 2.4]}])
+    assert not understood([point], [{"object": "sofa", "xy": None}])
+
+
+# --- runner -----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def conventional_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("conv")
+    return run_bench(out, scenes="bedroom", methods="conventional", trials=5, progress=False)
+
+
+def test_conventional_records_have_the_metric_fields(conventional_run):
+    recs = conventional_run.records
+    assert [r["id"] for r in recs] == [f"bedroom-coordinates-{k:03d}" for k in range(5)]
+    for r in recs:
+        assert r["method"] == "conventional" and r["su"] is None and r["model"] is None
+        assert r["final_dist_m"] == pytest.approx(math.dist(r["final"][:2], r["target"]), abs=1e-3)
+        assert r["min_dist_m"] <= r["final_dist_m"] + 1e-9
+        assert r["success"] == (r["final_dist_m"] <= 0.5)
+        assert r["path_length_m"] > 0 and len(r["trajectory"]) >= 2
+        assert r["trajectory"][0] == pytest.approx(r["start"][:2], abs=0.1)  # settles a few cm
+
+
+def test_a_killed_run_resumes_to_the_same_records(conventional_run, tmp_path):
+    src = conventional_run.out
+    shutil.copytree(src / "trials", tmp_path / "trials")
+    lines = (src / RECORDS_FILE).read_text().splitlines(keepends=True)
+    # killed after two trials, in the middle of writing the third
+    (tmp_path / RECORDS_FILE).write_text("".join(lines[:2]) + lines[2][: len(lines[2]) // 2])
+    assert len(read_records(tmp_path / RECORDS_FILE)) == 2
+    resumed = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=5, progress=False)
+    assert (resumed.new, resumed.resumed) == (3, 2)
+    assert strip_timing(resumed.records) == strip_timing(conventional_run.records)
+    assert len((tmp_path / RECORDS_FILE).read_text().splitlines()) == 5
+    again = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=5, progress=False)
+    assert again.new == 0
+
+
+def test_two_workers_give_the_same_records(conventional_run, tmp_path):
+    shutil.copytree(conventional_run.out / "trials", tmp_path / "trials")
+    par = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=4, workers=2, progress=False)
+    assert strip_timing(par.records) == strip_timing(conventional_run.records[:4])
+
+
+CALLS = ["<create_grid_map>\n</create_grid_map>",
+         "<plan_global_path>\n<map_id>map1</map_id>\n<goal>{goal}</goal>\n</plan_global_path>",
+         "<motion_control>\n<path_id>path1</path_id>\n</motion_control>",
+         "<attempt_completion>\n<result>Arrived.</result>\n</attempt_completion>"]
+
+
+def test_agent_records_carry_su(conventional_run, builders, tmp_path):
+    tasks = builders["bedroom"].build(load_families()["object"], 2)
+    right, other = tasks[0].goals[0]["object"], tasks[1].goals[0]["object"]
+    wrong = next(o.name for o in load_scene("bedroom").objects if o.name not in (right, other))
+    model = QueuedModel(deque(), name="queued")
+    for goal in (right, wrong):  # the first trial understood, the second not
+        model.enqueue(*(c.format(goal=goal) for c in CALLS))
+    run = run_bench(tmp_path, scenes="bedroom", methods="agent", models="queued", agent_trials=2,
+                    families="object", model_factory=lambda name: model,
+                    agent_config=AgentConfig(reasoning="off", guard=False, max_steps=6), progress=False)
+    a, b = run.records
+    assert (a["instruction"], b["instruction"]) == (tasks[0].instruction, tasks[1].instruction)
+    assert (a["su"], b["su"]) == (True, False)
+    assert a["goals"][0]["object"] == right and b["goals"][0]["object"] == wrong
+    assert a["success"] and a["final_dist_m"] <= 0.5 and not b["success"]
+    assert a["steps"] == b["steps"] == 4 and a["stop"] == "completed" and a["tokens"] > 0
+    assert a["model"] == "queued" and a["family"] == "object" and a["path_length_m"] > 0
+    # the report: one Table-1 row per scene x method
+    rep = write_report(conventional_run.records + run.records, tmp_path / "report")
+    for p in [rep.markdown, *rep.csv, *rep.png]:
+        assert p.exists() and p.stat().st_size > 0
+    table1 = rep.markdown.read_text().split("## Table 1")[1].split("##")[0]
+    rows = [line for line in table1.splitlines() if line.startswith("| bedroom")]
+    assert [r.split(" | ")[1] for r in rows] == ["conventional", "agent (queued)"]
+    assert "| bedroom | agent (queued) | object | 2 |" in rep.markdown.read_text()
+    assert {p.name for p in rep.png} == {"sr_spl.png", "trajectories_bedroom.png"}
+
+
+# --- command ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("args, message", [
+    (["--scene", "garage"], "unknown scene garage; available: all, "),
+    (["--method", "teleport"], "unknown method teleport; available: conventional, agent"),
+    (["--method", "agent", "--families", "poetry"], "unknown instruction family poetry; available: "),
+    (["--method", "agent", "--model", "no-such-model"], "unknown model 'no-such-model'"),
+])
+def test_bench_command_rejects_bad_names(args, message, tmp_path):
+    app = typer.Typer()
+    register(app)
+    app.command("noop")(lambda: None)  # a second command keeps `bench` a named subcommand
+    res = CliRunner().invoke(app, ["bench", *args, "--out", str(tmp_path)])
+    assert res.exit_code == 1
+    assert message in res.output and "Traceback" not in res.output
+
+
+def test_agent_jobs_run_in_rounds_so_every_cell_is_equally_far(tmp_path):
+    from llmnav_local.bench.runner import AGENT_ROUND, plan_jobs, resolve_families
+
+    fams = resolve_families("object,alias")
+    jobs, _ = plan_jobs(tmp_path, ["bedroom", "kitchen"], ["agent"], ["m"], 0, 2 * AGENT_ROUND + 3, fams, 0)
+    cells = [(j.task.scene, j.task.family) for j in jobs]
+    first_round = cells[: 4 * AGENT_ROUND]
+    assert {c: first_round.count(c) for c in set(first_round)} == {
+        ("bedroom", "object"): AGENT_ROUND, ("bedroom", "alias"): AGENT_ROUND,
+        ("kitchen", "object"): AGENT_ROUND, ("kitchen", "alias"): AGENT_ROUND}
+    assert [s for s, _ in first_round] == ["bedroom"] * 2 * AGENT_ROUND + ["kitchen"] * 2 * AGENT_ROUND
+    assert len(jobs) == 4 * (2 * AGENT_ROUND + 3)  # the last round is short
+
+
+def test_a_time_limit_stops_early_and_the_same_command_resumes(conventional_run, tmp_path):
+    shutil.copytree(conventional_run.out / "trials", tmp_path / "trials")
+    part = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=5, progress=False,
+                     time_limit_s=1e-6)
+    assert not part.complete and part.records == [] and part.planned == 5
+    full = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=5, progress=False)
+    assert full.complete and full.new == 5
+    assert strip_timing(full.records) == strip_timing(conventional_run.records)
+
+
+def test_time_limit_must_be_positive(tmp_path):
+    with pytest.raises(UserError, match="--time-limit"):
+        run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=1, progress=False, time_limit_s=0)
+
+
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs /proc")
+def test_terminating_a_background_run_stops_its_workers_and_keeps_the_records(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    import uuid
+
+    mark = uuid.uuid4().hex
+    env = dict(os.environ, LLMNAV_TEST_MARK=mark)
+    cmd = [sys.executable, "-m", "llmnav_local.cli", "bench", "--scene", "bedroom", "--method", "conventional",
+           "--trials", "200", "--workers", "2", "--out", str(tmp_path), "--no-progress"]
+    # SIGINT ignored, as for a job a non-interactive shell puts in the background
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    records = tmp_path / RECORDS_FILE
+    deadline = time.time() + 120
+    while time.time() < deadline and not (records.exists() and records.read_text().count("\n") >= 2):
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "rerun the same command to resume" in err
+    time.sleep(1)
+
+    def marked(pid: str) -> bool:
+        try:
+            return mark.encode() in Path(f"/proc/{pid}/environ").read_bytes()
+        except OSError:
+            return False
+
+    assert [p for p in os.listdir("/proc") if p.isdigit() and marked(p)] == []  # no orphaned worker
+    done = read_records(records)
+    assert 2 <= len(done) < 200
+    assert len(done) == len(records.read_text().splitlines())  # every line written is a whole record
