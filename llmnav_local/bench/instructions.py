@@ -46,7 +46,7 @@ import numpy as np
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import OccupancyGrid
 from llmnav_local.paths import data_path
-from llmnav_local.robotics.scene import Scene, _norm
+from llmnav_local.robotics.scene import Scene, normalize_word
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trials import ApproachPoints, SceneTrials, scene_rng
 
@@ -159,7 +159,7 @@ def parse_family(data: dict, source: str = "<family>") -> Family:
     for use, sentences in raw_phrases.items():
         if isinstance(sentences, str):
             sentences = [sentences]
-        phrases[_norm(use)] = _strings(source, {use: sentences}, use, required=True)
+        phrases[normalize_word(use)] = _strings(source, {use: sentences}, use, required=True)
     max_pair = data.get("max_pair_distance_m", DEFAULT_MAX_PAIR_M)
     if isinstance(max_pair, bool) or not isinstance(max_pair, (int, float)) or not max_pair > 0:
         raise UserError(f"{source}: max_pair_distance_m: expected a number > 0, got {max_pair!r}")
@@ -222,16 +222,16 @@ class TaskBuilder:
         if family.kind == "alias":
             out = [(o.name, a) for o in objs for a in o.aliases]
         elif family.kind == "implicit":
-            words = {_norm(w) for o in objs for w in o.words}
+            words = {normalize_word(w) for o in objs for w in o.words}
             owners: dict[str, list[str]] = {}
             for o in objs:
-                for u in dict.fromkeys(_norm(u) for u in o.uses):
+                for u in dict.fromkeys(normalize_word(u) for u in o.uses):
                     owners.setdefault(u, []).append(o.name)
             # a use naming another object ("watch tv" of the sofa, "tv" of the tv stand) has no
             # single right answer: leave it out, like a use two objects share
             def names_other(use: str, owner: str) -> bool:
                 padded = f" {use} "
-                return any(f" {w} " in padded for o in objs if o.name != owner for w in map(_norm, o.words))
+                return any(f" {w} " in padded for o in objs if o.name != owner for w in map(normalize_word, o.words))
 
             out = [(names[0], u) for u, names in owners.items()
                    if len(names) == 1 and u not in words and not names_other(u, names[0])]

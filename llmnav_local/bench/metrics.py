@@ -167,3 +167,33 @@ def summarize(records: Sequence[dict], margin_m: float = 0.5) -> dict:
         out[key], out[f"{key}_ci"] = _mean(vals)
         out[f"{key}_n"] = len(vals)
     return out
+
+
+SU_MARGIN_M = 0.5  # a planned point within this of the true point counts as understood [m]
+
+
+def understood(expected: list[dict], planned: list[dict], margin_m: float = SU_MARGIN_M) -> bool:
+    """SU: the agent's last planned goals are the expected ones, in order.
+
+    Repeated consecutive goals (a re-plan to the same goal) count once. An expected object needs
+    that object's name; an expected point needs a planned point within `margin_m` of it.
+    """
+    seq: list[dict] = []
+    for g in planned:
+        if not seq or not _same_goal(seq[-1], g):
+            seq.append(g)
+    if len(seq) < len(expected):
+        return False
+    for want, got in zip(expected, seq[len(seq) - len(expected):]):
+        if want["object"] is not None:
+            if got.get("object") != want["object"]:
+                return False
+        elif got.get("object") is not None or not got.get("xy") or math.dist(got["xy"], want["xy"]) > margin_m:
+            return False
+    return True
+
+
+def _same_goal(a: dict, b: dict) -> bool:
+    if a.get("object") or b.get("object"):
+        return a.get("object") == b.get("object")
+    return bool(a.get("xy") and b.get("xy")) and math.dist(a["xy"], b["xy"]) < 0.01

@@ -8,8 +8,8 @@ skips every trial whose key is already in `records.jsonl`; a half-written last l
 mid-write) is cut off first. Trials are deterministic (the world is restored to a snapshot before
 each one), so a resumed run ends with the same records as an uninterrupted one, timings aside.
 
-Methods: `conventional` drives the ground-truth goal with `Navigator.go` (no language, su None);
-`agent` gives the instruction to the LLM loop (`agent.Agent`) with a fresh `tools.Session` on the
+Methods (`trial.py`): `conventional` drives the ground-truth goal with `Navigator.go` (no language, su None);
+`agent` gives the instruction to the LLM loop (`agent.loop.Agent`) with a fresh `Session` on the
 trial's start pose, and checks from the goals it planned whether it understood (SU).
 
 With `workers > 1`, trials are dealt round-robin to that many "spawn" processes; each builds its
@@ -23,38 +23,21 @@ import math
 import multiprocessing as mp
 import os
 import queue as queue_mod
-import sys
 import time
-import traceback
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
 from llmnav_local.robotics.scene import load_scene, scene_files
-from llmnav_local.bench.instructions import Family, Task, TaskBuilder, load_families
-from llmnav_local.bench.metrics import success as is_success
+from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
+from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records
+from llmnav_local.bench.trial import DefaultModels, Job, ModelFactory, TrialRunner, record_key, worker_main
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trials import load_or_generate
 
 METHODS = ("conventional", "agent")
 AGENT_ROUND = 10  # agent tasks per scene and family in one round of the job order
-SU_MARGIN_M = 0.5  # a planned point within this of the true point counts as understood [m]
-TRAJECTORY_EVERY = 5  # keep every 5th trajectory point in a record (for pictures)
-RECORDS_FILE = "records.jsonl"
-TIMING_FIELDS = ("wall_s", "model_s")  # the only fields that differ between identical runs
-
-ModelFactory = Callable[[str], object]  # model name -> an object with the model.Model protocol
-
-
-@dataclass
-class Job:
-    key: str
-    method: str
-    model: str | None
-    task: Task
-
 
 @dataclass
 class BenchRun:
@@ -70,10 +53,6 @@ class BenchRun:
     @property
     def complete(self) -> bool:
         return len(self.records) >= self.planned
-
-
-def record_key(method: str, model: str | None, task_id: str) -> str:
-    return f"{method}/{model or '-'}/{task_id}"
 
 
 # --- what to run ------------------------------------------------------------------------------
@@ -153,251 +132,6 @@ def plan_jobs(out: Path, scenes: list[str], methods: list[str], models: list[str
                     continue  # no approach point from this start: nothing to judge against
                 jobs.append(Job(record_key(method, model, task.id), method, model, task))
     return jobs, shares
-
-
-# --- one trial --------------------------------------------------------------------------------
-
-def _downsample(traj, every: int = TRAJECTORY_EVERY) -> list[list[float]]:
-    pts = list(traj[::every])
-    if traj and (len(traj) - 1) % every:
-        pts.append(traj[-1])
-    return [[round(float(x), 3), round(float(y), 3)] for x, y in pts]
-
-
-def _path_length(traj) -> float:
-    return sum(math.dist(a, b) for a, b in zip(traj, traj[1:]))
-
-
-def understood(expected: list[dict], planned: list[dict], margin_m: float = SU_MARGIN_M) -> bool:
-    """SU: the agent's last planned goals are the expected ones, in order.
-
-    Repeated consecutive goals (a re-plan to the same goal) count once. An expected object needs
-    that object's name; an expected point needs a planned point within `margin_m` of it.
-    """
-    seq: list[dict] = []
-    for g in planned:
-        if not seq or not _same_goal(seq[-1], g):
-            seq.append(g)
-    if len(seq) < len(expected):
-        return False
-    for want, got in zip(expected, seq[len(seq) - len(expected):]):
-        if want["object"] is not None:
-            if got.get("object") != want["object"]:
-                return False
-        elif got.get("object") is not None or not got.get("xy") or math.dist(got["xy"], want["xy"]) > margin_m:
-            return False
-    return True
-
-
-def _same_goal(a: dict, b: dict) -> bool:
-    if a.get("object") or b.get("object"):
-        return a.get("object") == b.get("object")
-    return bool(a.get("xy") and b.get("xy")) and math.dist(a["xy"], b["xy"]) < 0.01
-
-
-def _record(job: Job, final, traj, min_dist, collisions, wall_s, **extra) -> dict:
-    t = job.task
-    final_dist = math.dist((final.x, final.y), t.goal_xy)
-    min_dist = min(min_dist, final_dist)
-    rec = {
-        "key": job.key, "id": t.id, "trial": t.trial, "scene": t.scene, "method": job.method,
-        "model": job.model, "family": t.family, "kind": t.kind, "instruction": t.instruction,
-        "start": [round(v, 4) for v in t.start], "target": [round(v, 4) for v in t.goal_xy], "truth": t.goals,
-        "reachable": t.reachable, "final": [round(final.x, 4), round(final.y, 4), round(final.yaw, 4)],
-        "final_dist_m": round(final_dist, 4), "min_dist_m": round(min_dist, 4),
-        "path_length_m": round(_path_length(traj), 4), "shortest_m": t.shortest_m,
-        "success": is_success(final_dist), "su": None, "collisions": collisions,
-        "steps": None, "tokens": None, "model_s": None, "wall_s": round(wall_s, 3), "stop": None,
-        "goals": None, "trajectory": _downsample(traj),
-    }
-    rec.update(extra)
-    return rec
-
-
-def run_conventional(nav, job: Job) -> dict:
-    """The reference workflow on the ground-truth goal(s): Navigator.go, leg by leg."""
-    from llmnav_local.robotics.goals import Target
-
-    t0 = time.perf_counter()
-    task = job.task
-    traj, collisions, min_dist, stops = [], 0, math.inf, []
-    for k, goal in enumerate(task.goals):
-        target = Target(obj=nav.scene.object(goal["object"])) if goal["object"] else Target(xy=tuple(goal["xy"]))
-        res = nav.go(target, start=task.start if k == 0 else None)
-        if res.drive is None:
-            stops.append(f"no plan: {res.plan.reason}")
-            if not traj:
-                traj = [res.start[:2]]
-            break
-        d = res.drive
-        traj += d.trajectory if not traj else d.trajectory[1:]
-        collisions += d.collisions
-        stops.append(d.reason)
-        if len(task.goals) == 1:
-            min_dist = d.min_goal_dist_m  # the drive tracked the distance to goal_xy itself
-    final = nav.world.get_husky_position()
-    if len(task.goals) > 1:
-        min_dist = min(math.dist(p, task.goal_xy) for p in traj)
-    return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0, stop=",".join(stops))
-
-
-def run_agent(nav, model, config, job: Job) -> dict:
-    """The LLM loop on the instruction, from the trial's start, in a fresh session."""
-    from llmnav_local.agent.loop import Agent
-    from llmnav_local.agent.session import Session
-
-    t0 = time.perf_counter()
-    task = job.task
-    nav.world.reset_pose(*task.start)
-    session = Session(nav.scene, nav.world)
-    res = Agent(model, session, config).run(task.instruction)
-    final = nav.world.get_husky_position()
-    traj = [tuple(task.start[:2])]
-    collisions = 0
-    for d in session.drives:
-        traj += [tuple(p) for p in d["trajectory"]]
-        collisions += d["collisions"]
-    traj.append((final.x, final.y))
-    min_dist = min(math.dist(p, task.goal_xy) for p in traj)
-    goals = [{"object": g.get("object"), "xy": [round(v, 4) for v in g["xy"]] if g.get("xy") else None}
-             for g in res.goals]
-    return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0,
-                   su=understood(task.goals, goals), steps=len(res.steps), tokens=res.tokens,
-                   model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result)
-
-
-# --- per-process state ------------------------------------------------------------------------
-
-class DefaultModels:
-    """Loads a models.toml model; with several workers each gets its share of the cores."""
-
-    def __init__(self, n_threads: int = 0):
-        self.n_threads = n_threads
-
-    def __call__(self, name: str):
-        from llmnav_local.llm.config import resolve_model
-        from llmnav_local.llm.load import load_model
-
-        spec = resolve_model(name)
-        if self.n_threads and not spec.n_threads:
-            spec = replace(spec, n_threads=self.n_threads)
-        return load_model(spec)
-
-
-class TrialRunner:
-    """One process's Navigators (one per scene) and models (one per name), reused across trials."""
-
-    def __init__(self, model_factory: ModelFactory | None = None, agent_configs: dict | None = None):
-        self.model_factory = model_factory or DefaultModels()
-        self.agent_configs = agent_configs or {}
-        self.navs: dict = {}
-        self.models: dict = {}
-
-    def nav(self, scene: str):
-        if scene not in self.navs:
-            from llmnav_local.sim.navigate import Navigator
-
-            self.navs[scene] = Navigator(load_scene(scene))
-        return self.navs[scene]
-
-    def run(self, job: Job) -> dict:
-        nav = self.nav(job.task.scene)
-        if job.method == "conventional":
-            return run_conventional(nav, job)
-        if job.model not in self.models:
-            self.models[job.model] = self.model_factory(job.model)
-        return run_agent(nav, self.models[job.model], self.agent_configs[job.model], job)
-
-    def close(self) -> None:
-        for nav in self.navs.values():
-            nav.close()
-        self.navs.clear()
-        for m in self.models.values():
-            close = getattr(m, "close", None)
-            if close:
-                close()
-        self.models.clear()
-
-
-def _worker(jobs: list[Job], results, model_factory, agent_configs, deadline: float | None = None) -> None:
-    runner = TrialRunner(model_factory, agent_configs)
-    try:
-        for job in jobs:
-            if deadline is not None and time.time() >= deadline:
-                break
-            results.put(("record", runner.run(job)))
-        results.put(("done", None))
-    except BaseException:  # noqa: BLE001 - the parent re-raises it with the traceback
-        results.put(("error", traceback.format_exc()))
-    finally:
-        runner.close()
-
-
-# --- the records file -------------------------------------------------------------------------
-
-def read_records(path: Path) -> dict[str, dict]:
-    """Records by key; a trailing partial line (a kill mid-write) is cut off the file."""
-    if not path.exists():
-        return {}
-    data = path.read_bytes()
-    out, good_end, pos = {}, 0, 0
-    while pos < len(data):
-        nl = data.find(b"\n", pos)
-        if nl < 0:
-            break  # no newline: the last write did not finish
-        line = data[pos:nl]
-        try:
-            rec = json.loads(line) if line.strip() else None
-        except ValueError:
-            rec = ...
-        if rec is ...:
-            if data.find(b"\n", nl + 1) >= 0:
-                line_no = data.count(b"\n", 0, pos) + 1
-                raise UserError(f"{path}: line {line_no} is not JSON; fix or remove it")
-            break  # a garbled last line
-        if rec is not None:
-            out[rec["key"]] = rec
-        pos = good_end = nl + 1
-    if good_end < len(data):
-        with path.open("r+b") as f:
-            f.truncate(good_end)
-    return out
-
-
-class Progress:
-    """A one-line progress report on stderr: done/total, rate, ETA."""
-
-    def __init__(self, total: int, resumed: int, enabled: bool = True, label: str = "bench"):
-        self.total, self.resumed, self.enabled, self.label = total, resumed, enabled, label
-        self.done = resumed
-        self.t0 = time.perf_counter()
-        self._last = 0.0
-
-    def step(self, rec: dict | None = None) -> None:
-        self.done += 1
-        now = time.perf_counter()
-        if self.enabled and (now - self._last > 0.5 or self.done == self.total):
-            self._last = now
-            new = self.done - self.resumed
-            rate = new / max(now - self.t0, 1e-9)
-            eta = (self.total - self.done) / rate if rate > 0 else math.inf
-            what = f" last {rec['scene']}/{rec['method']}" if rec else ""
-            sys.stderr.write(f"\r[{self.label}] {self.done}/{self.total} trials"
-                             f"{f' ({self.resumed} resumed)' if self.resumed else ''}, {rate:.2f}/s, "
-                             f"ETA {_fmt_s(eta)}{what}   ")
-            sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
-def _fmt_s(s: float) -> str:
-    if not math.isfinite(s):
-        return "?"
-    s = int(round(s))
-    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
 # --- the driver -------------------------------------------------------------------------------
@@ -496,7 +230,7 @@ def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, 
     results = ctx.Queue()
     n = min(workers, len(todo))
     factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=_worker, args=(todo[w::n], results, factory, configs, deadline), daemon=True)
+    procs = [ctx.Process(target=worker_main, args=(todo[w::n], results, factory, configs, deadline), daemon=True)
              for w in range(n)]
     for p in procs:
         p.start()

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from llmnav_local.robotics.astar import _snap, cell_centres, plan, reachable_mask
+from llmnav_local.robotics.astar import snap_goal, cell_centres, plan, reachable_mask
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid, build_occupancy
 from llmnav_local.robotics.scene import Scene, SceneObject
@@ -189,7 +189,7 @@ class ApproachPoints:
         if cell not in self._reach:
             self._reach[cell] = reachable_mask(grid.cells, cell)
         sx, sy = grid.to_world(cell)
-        goal = _snap(grid, self._reach[cell], distance(self.X, self.Y), np.hypot(self.X - sx, self.Y - sy))
+        goal = snap_goal(grid, self._reach[cell], distance(self.X, self.Y), np.hypot(self.X - sx, self.Y - sy))
         return grid.to_world(goal) if goal is not None else None
 
 

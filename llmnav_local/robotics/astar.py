@@ -171,7 +171,7 @@ class Plan:
         return bool(self.cells)
 
 
-def _snap(grid: OccupancyGrid, reach: np.ndarray, dist: np.ndarray, tiebreak: np.ndarray):
+def snap_goal(grid: OccupancyGrid, reach: np.ndarray, dist: np.ndarray, tiebreak: np.ndarray):
     """Reachable cell minimising `dist`, ties broken by `tiebreak`."""
     if not reach.any():
         return None
@@ -219,10 +219,10 @@ def plan(grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None) -> Pla
         if grid.in_bounds(goal_cell) and reach[goal_cell]:
             goal, snapped = goal_cell, False
         else:
-            goal, snapped = _snap(grid, reach, np.hypot(X - gx, Y - gy), tiebreak), True
+            goal, snapped = snap_goal(grid, reach, np.hypot(X - gx, Y - gy), tiebreak), True
         requested = (gx, gy)
     else:
-        goal, snapped = _snap(grid, reach, goal_distance(X, Y), tiebreak), False
+        goal, snapped = snap_goal(grid, reach, goal_distance(X, Y), tiebreak), False
         requested = (math.nan, math.nan)
     if goal is None:
         return Plan([], [], 0.0, requested, (math.nan, math.nan), reason="no reachable free cell")

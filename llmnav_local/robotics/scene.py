@@ -120,7 +120,7 @@ class Scene:
 
     def find(self, word: str) -> SceneObject | None:
         """The object a name or alias refers to (case, spaces and underscores ignored)."""
-        return self._lookup.get(_norm(word))
+        return self._lookup.get(normalize_word(word))
 
     def object(self, word: str) -> SceneObject:
         """Like `find`, but an unknown word raises `SceneError` listing the known names."""
@@ -131,7 +131,7 @@ class Scene:
         return obj
 
 
-def _norm(word: str) -> str:
+def normalize_word(word: str) -> str:
     return " ".join(word.replace("_", " ").replace("-", " ").lower().split())
 
 
@@ -248,7 +248,7 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
                 raise o.fail("centre_m", f"footprint corner ({px:.2f}, {py:.2f}) is outside the room "
                                          f"[{xmin}, {xmax}] x [{ymin}, {ymax}]")
         for idx, word in enumerate(obj.words):
-            key = _norm(word)
+            key = normalize_word(word)
             field_name = "name" if idx == 0 else "aliases"
             if not key:
                 raise o.fail(field_name, f"{word!r} is empty once '_' and '-' are read as spaces")

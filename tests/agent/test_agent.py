@@ -8,7 +8,6 @@ the replay test uses the real PyBullet World and a transcript recorded with the 
 real run is re-executed offline and must reach the same final pose.
 """
 import json
-import math
 from dataclasses import asdict
 from pathlib import Path
 

@@ -6,7 +6,6 @@ with llama.cpp's own grammar engine on the three vocab-only GGUFs in tests/data/
 real tools on the kitchen scene with a tiny fake world (a fixed pose; `drive` arrives at the
 goal), so a map, a path and a finished drive can exist without PyBullet.
 """
-import math
 import re
 from pathlib import Path
 

@@ -13,7 +13,6 @@ generations take 11-15 minutes; STATES is the knob (the goal-phase rows are the 
 prompt is a few lines (not the 1.3k-token system prompt), the model is loaded once, and every
 state reuses one prompt per instruction so llama.cpp's KV cache skips it.
 """
-import math
 import re
 from collections import Counter
 
@@ -24,7 +23,6 @@ from llmnav_local.agent.grammar import (GOAL_PREFIX, GOAL_SUFFIX, THINK_MAX_CHAR
                                   goal_grammar, goal_words, offered_tools)
 from llmnav_local.llm.gguf import find_embedded_model
 from llmnav_local.llm.llama import LlamaModel
-from llmnav_local.robotics.scene import load_scene
 from llmnav_local.agent.navtools import registry
 from llmnav_local.agent.session import Session
 from llmnav_local.agent.xmlcall import CallError, parse_turn

@@ -17,7 +17,9 @@ from llmnav_local.cli.bench import register
 from llmnav_local.bench.instructions import TaskBuilder, load_families, parse_family
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.report import write_report
-from llmnav_local.bench.runner import RECORDS_FILE, TIMING_FIELDS, read_records, run_bench, understood
+from llmnav_local.bench.metrics import understood
+from llmnav_local.bench.records import RECORDS_FILE, TIMING_FIELDS, read_records
+from llmnav_local.bench.runner import run_bench
 from llmnav_local.bench.trials import N_STARTS, N_TARGETS, SceneTrials, generate_trials
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy

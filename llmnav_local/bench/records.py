@@ -1,0 +1,78 @@
+"""The records file: one JSON line per finished trial, read back on resume; a progress line."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from llmnav_local.errors import UserError
+
+RECORDS_FILE = "records.jsonl"
+TIMING_FIELDS = ("wall_s", "model_s")  # the only fields that differ between identical runs
+
+
+def read_records(path: Path) -> dict[str, dict]:
+    """Records by key; a trailing partial line (a kill mid-write) is cut off the file."""
+    if not path.exists():
+        return {}
+    data = path.read_bytes()
+    out, good_end, pos = {}, 0, 0
+    while pos < len(data):
+        nl = data.find(b"\n", pos)
+        if nl < 0:
+            break  # no newline: the last write did not finish
+        line = data[pos:nl]
+        try:
+            rec = json.loads(line) if line.strip() else None
+        except ValueError:
+            rec = ...
+        if rec is ...:
+            if data.find(b"\n", nl + 1) >= 0:
+                line_no = data.count(b"\n", 0, pos) + 1
+                raise UserError(f"{path}: line {line_no} is not JSON; fix or remove it")
+            break  # a garbled last line
+        if rec is not None:
+            out[rec["key"]] = rec
+        pos = good_end = nl + 1
+    if good_end < len(data):
+        with path.open("r+b") as f:
+            f.truncate(good_end)
+    return out
+
+
+class Progress:
+    """A one-line progress report on stderr: done/total, rate, ETA."""
+
+    def __init__(self, total: int, resumed: int, enabled: bool = True, label: str = "bench"):
+        self.total, self.resumed, self.enabled, self.label = total, resumed, enabled, label
+        self.done = resumed
+        self.t0 = time.perf_counter()
+        self._last = 0.0
+
+    def step(self, rec: dict | None = None) -> None:
+        self.done += 1
+        now = time.perf_counter()
+        if self.enabled and (now - self._last > 0.5 or self.done == self.total):
+            self._last = now
+            new = self.done - self.resumed
+            rate = new / max(now - self.t0, 1e-9)
+            eta = (self.total - self.done) / rate if rate > 0 else math.inf
+            what = f" last {rec['scene']}/{rec['method']}" if rec else ""
+            sys.stderr.write(f"\r[{self.label}] {self.done}/{self.total} trials"
+                             f"{f' ({self.resumed} resumed)' if self.resumed else ''}, {rate:.2f}/s, "
+                             f"ETA {_fmt_s(eta)}{what}   ")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _fmt_s(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"

@@ -1,0 +1,177 @@
+"""One benchmark trial, conventional or agent, and the per-process state that runs many of them."""
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import dataclass, replace
+from typing import Callable
+
+from llmnav_local.bench.instructions import Task
+from llmnav_local.bench.metrics import success as is_success, understood
+from llmnav_local.robotics.scene import load_scene
+
+TRAJECTORY_EVERY = 5  # keep every 5th trajectory point in a record (for pictures)
+
+ModelFactory = Callable[[str], object]  # model name -> an object with the llm.base.Model protocol
+
+
+@dataclass
+class Job:
+    key: str
+    method: str
+    model: str | None
+    task: Task
+
+
+def record_key(method: str, model: str | None, task_id: str) -> str:
+    return f"{method}/{model or '-'}/{task_id}"
+
+
+def _downsample(traj, every: int = TRAJECTORY_EVERY) -> list[list[float]]:
+    pts = list(traj[::every])
+    if traj and (len(traj) - 1) % every:
+        pts.append(traj[-1])
+    return [[round(float(x), 3), round(float(y), 3)] for x, y in pts]
+
+
+def _path_length(traj) -> float:
+    return sum(math.dist(a, b) for a, b in zip(traj, traj[1:]))
+
+
+def _record(job: Job, final, traj, min_dist, collisions, wall_s, **extra) -> dict:
+    t = job.task
+    final_dist = math.dist((final.x, final.y), t.goal_xy)
+    min_dist = min(min_dist, final_dist)
+    rec = {
+        "key": job.key, "id": t.id, "trial": t.trial, "scene": t.scene, "method": job.method,
+        "model": job.model, "family": t.family, "kind": t.kind, "instruction": t.instruction,
+        "start": [round(v, 4) for v in t.start], "target": [round(v, 4) for v in t.goal_xy], "truth": t.goals,
+        "reachable": t.reachable, "final": [round(final.x, 4), round(final.y, 4), round(final.yaw, 4)],
+        "final_dist_m": round(final_dist, 4), "min_dist_m": round(min_dist, 4),
+        "path_length_m": round(_path_length(traj), 4), "shortest_m": t.shortest_m,
+        "success": is_success(final_dist), "su": None, "collisions": collisions,
+        "steps": None, "tokens": None, "model_s": None, "wall_s": round(wall_s, 3), "stop": None,
+        "goals": None, "trajectory": _downsample(traj),
+    }
+    rec.update(extra)
+    return rec
+
+
+def run_conventional(nav, job: Job) -> dict:
+    """The reference workflow on the ground-truth goal(s): Navigator.go, leg by leg."""
+    from llmnav_local.robotics.goals import Target
+
+    t0 = time.perf_counter()
+    task = job.task
+    traj, collisions, min_dist, stops = [], 0, math.inf, []
+    for k, goal in enumerate(task.goals):
+        target = Target(obj=nav.scene.object(goal["object"])) if goal["object"] else Target(xy=tuple(goal["xy"]))
+        res = nav.go(target, start=task.start if k == 0 else None)
+        if res.drive is None:
+            stops.append(f"no plan: {res.plan.reason}")
+            if not traj:
+                traj = [res.start[:2]]
+            break
+        d = res.drive
+        traj += d.trajectory if not traj else d.trajectory[1:]
+        collisions += d.collisions
+        stops.append(d.reason)
+        if len(task.goals) == 1:
+            min_dist = d.min_goal_dist_m  # the drive tracked the distance to goal_xy itself
+    final = nav.world.get_husky_position()
+    if len(task.goals) > 1:
+        min_dist = min(math.dist(p, task.goal_xy) for p in traj)
+    return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0, stop=",".join(stops))
+
+
+def run_agent(nav, model, config, job: Job) -> dict:
+    """The LLM loop on the instruction, from the trial's start, in a fresh session."""
+    from llmnav_local.agent.loop import Agent
+    from llmnav_local.agent.session import Session
+
+    t0 = time.perf_counter()
+    task = job.task
+    nav.world.reset_pose(*task.start)
+    session = Session(nav.scene, nav.world)
+    res = Agent(model, session, config).run(task.instruction)
+    final = nav.world.get_husky_position()
+    traj = [tuple(task.start[:2])]
+    collisions = 0
+    for d in session.drives:
+        traj += [tuple(p) for p in d["trajectory"]]
+        collisions += d["collisions"]
+    traj.append((final.x, final.y))
+    min_dist = min(math.dist(p, task.goal_xy) for p in traj)
+    goals = [{"object": g.get("object"), "xy": [round(v, 4) for v in g["xy"]] if g.get("xy") else None}
+             for g in res.goals]
+    return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0,
+                   su=understood(task.goals, goals), steps=len(res.steps), tokens=res.tokens,
+                   model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result)
+
+
+# --- per-process state ------------------------------------------------------------------------
+
+class DefaultModels:
+    """Loads a models.toml model; with several workers each gets its share of the cores."""
+
+    def __init__(self, n_threads: int = 0):
+        self.n_threads = n_threads
+
+    def __call__(self, name: str):
+        from llmnav_local.llm.config import resolve_model
+        from llmnav_local.llm.load import load_model
+
+        spec = resolve_model(name)
+        if self.n_threads and not spec.n_threads:
+            spec = replace(spec, n_threads=self.n_threads)
+        return load_model(spec)
+
+
+class TrialRunner:
+    """One process's Navigators (one per scene) and models (one per name), reused across trials."""
+
+    def __init__(self, model_factory: ModelFactory | None = None, agent_configs: dict | None = None):
+        self.model_factory = model_factory or DefaultModels()
+        self.agent_configs = agent_configs or {}
+        self.navs: dict = {}
+        self.models: dict = {}
+
+    def nav(self, scene: str):
+        if scene not in self.navs:
+            from llmnav_local.sim.navigate import Navigator
+
+            self.navs[scene] = Navigator(load_scene(scene))
+        return self.navs[scene]
+
+    def run(self, job: Job) -> dict:
+        nav = self.nav(job.task.scene)
+        if job.method == "conventional":
+            return run_conventional(nav, job)
+        if job.model not in self.models:
+            self.models[job.model] = self.model_factory(job.model)
+        return run_agent(nav, self.models[job.model], self.agent_configs[job.model], job)
+
+    def close(self) -> None:
+        for nav in self.navs.values():
+            nav.close()
+        self.navs.clear()
+        for m in self.models.values():
+            close = getattr(m, "close", None)
+            if close:
+                close()
+        self.models.clear()
+
+
+def worker_main(jobs: list[Job], results, model_factory, agent_configs, deadline: float | None = None) -> None:
+    runner = TrialRunner(model_factory, agent_configs)
+    try:
+        for job in jobs:
+            if deadline is not None and time.time() >= deadline:
+                break
+            results.put(("record", runner.run(job)))
+        results.put(("done", None))
+    except BaseException:  # noqa: BLE001 - the parent re-raises it with the traceback
+        results.put(("error", traceback.format_exc()))
+    finally:
+        runner.close()
