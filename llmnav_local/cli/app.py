@@ -95,25 +95,6 @@ def navigate(
 ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name (see `llmnav-local models`) or a path to any .gguf file.")]
 
 
-@app.command()
-@friendly
-def models() -> None:
-    """List the models of models.toml and whether their GGUF file is present."""
-    from llmnav_local.llm.config import config_files, load_models
-
-    _, entries = load_models()
-    typer.echo(f"{'name':<16} {'present':<8} {'n_ctx':>6} {'reasoning':<9} file")
-    for name, spec in entries.items():
-        path = spec.path()
-        present = path is not None and path.exists()
-        mark = typer.style("yes", fg=typer.colors.GREEN) if present else typer.style("no", fg=typer.colors.YELLOW)
-        where = str(path) if path else f"(package {spec.package} not installed)"
-        typer.echo(f"{name:<16} {mark:<{8 + len(mark) - 3}} {spec.n_ctx:>6} {spec.reasoning:<9} {where}")
-        if spec.description:
-            typer.echo(f"{'':<16} {spec.description}")
-    typer.echo("config files: " + ", ".join(str(f) for f in config_files()))
-
-
 def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Optional[str], temperature: Optional[float],
                  max_steps: Optional[int], verbose: bool = False):
     """Load scene, world, model; return (agent, spec, world)."""
@@ -286,15 +267,14 @@ def _slug(text: str) -> str:
     return "".join(c if c.isalnum() else "_" for c in text).strip("_")
 
 
-def _register_plugins() -> None:
-    try:
-        from llmnav_local.cli.bench import register
-    except ImportError:  # the harness is optional at import time
-        return
-    register(app)
+def _register_commands() -> None:
+    from llmnav_local.cli import bench, models
+
+    models.register(app)
+    bench.register(app)
 
 
-_register_plugins()
+_register_commands()
 
 
 def main() -> None:
