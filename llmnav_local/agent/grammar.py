@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from llmnav_local.llm.config import REASONING_MODES
 from llmnav_local.llm.gbnf import GrammarBuilder, alternatives, literal, rule_name
 from llmnav_local.paths import data_path
+from llmnav_local.robotics.relations import ONE_OBJECT
 from llmnav_local.agent.navtools import registry as default_registry
 from llmnav_local.agent.registry import Offer, Registry, Tool
 from llmnav_local.agent.session import Session
@@ -38,9 +39,24 @@ GUARD_TEXT_CHARS = 48
 
 @dataclass
 class TurnState:
-    """What the grammar needs to know about the session besides its maps and paths."""
+    """What the grammar needs to know about the conversation besides the session's maps and paths."""
 
     called: list[str] = field(default_factory=list)  # tool names called so far, in order
+    failed: list[bool] = field(default_factory=list)  # per call: did the tool fail
+    goal_mark: int = 0  # index into `called` where the current goal (or instruction) began
+    finished: bool = False  # the agent stated that every goal of the instruction is reached
+
+    def record(self, tool: str, ok: bool = True) -> None:
+        self.called.append(tool)
+        self.failed.append(not ok)
+
+    def new_goal(self, finished: bool = False) -> None:
+        self.goal_mark, self.finished = len(self.called), finished
+
+    def since_goal(self) -> tuple[tuple[str, bool], ...]:
+        """(tool, succeeded) for every call since the current goal was set."""
+        failed = self.failed + [False] * (len(self.called) - len(self.failed))
+        return tuple((tool, not bad) for tool, bad in zip(self.called[self.goal_mark:], failed[self.goal_mark:]))
 
 
 def common_rules() -> dict[str, str]:
@@ -61,11 +77,18 @@ def goal_words(session: Session) -> list[str]:
 
 def offered_tools(reg: Registry, session: Session, state: TurnState, guard: bool,
                   stated_goal: str | None = None) -> list[Tool]:
-    """Tools the model may call now: their ids exist, and with the guard, their own progress rule holds."""
-    offer = Offer(session, tuple(state.called), stated_goal)
-    return [tool for tool in reg
-            if not (tool.needs and not session.ids(tool.needs))
-            and not (guard and not tool.makes_progress(offer))]
+    """Tools the model may call now: their ids exist, and with the guard, their own progress rule
+    holds, the last call is not repeated (same call, same answer) and a finished goal list leaves
+    only the tools that end the task."""
+    ending = [tool for tool in reg if tool.ends_task]
+    if guard and state.finished:
+        return ending
+    offer = Offer(session, tuple(state.called), stated_goal, state.since_goal(), state.finished)
+    tools = [tool for tool in reg
+             if not (tool.needs and not session.ids(tool.needs))
+             and not (guard and not tool.makes_progress(offer))
+             and not (guard and state.called and tool.name == state.called[-1])]
+    return tools or ending
 
 
 def build_grammar(session: Session, state: TurnState | None = None, *, reasoning: str = "off",
@@ -133,11 +156,17 @@ def _add_common(builder: GrammarBuilder) -> None:
 GOAL_PREFIX = "<thinking>Goal: the "
 GOAL_SUFFIX = ".</thinking>\n"
 POINT_WORD = "point "  # "Goal: the point 1.2, -0.5."
+PLACE_WORD = "space "  # "Goal: the space between the sofa and the tv."
+FINISHED = "All goals reached."  # "<thinking>All goals reached.</thinking>": nothing left but to complete
 
 
 def stated_goal_value(stated: str) -> str:
-    """The goal parameter that repeats a stated goal: "point 1.2, -0.5" -> "1.2, -0.5"."""
-    return stated[len(POINT_WORD):] if stated.startswith(POINT_WORD) else stated
+    """The goal parameter that repeats a stated goal: "point 1.2, -0.5" -> "1.2, -0.5",
+    "space left of the bed" -> "left of the bed"."""
+    for word in (POINT_WORD, PLACE_WORD):
+        if stated.startswith(word):
+            return stated[len(word):]
+    return stated
 
 
 def point_grammar() -> str:
@@ -151,16 +180,35 @@ def point_grammar() -> str:
 def goal_grammar(session: Session) -> str:
     """Phase one of a "goal" turn: after GOAL_PREFIX, an object word or coordinates, then GOAL_SUFFIX."""
     builder = GrammarBuilder()
-    builder.add("root", f"( object-name | {literal(POINT_WORD)} coordinates ) {literal(GOAL_SUFFIX)}")
+    builder.add("root", f"( object-name | {literal(POINT_WORD)} coordinates | {literal(PLACE_WORD)} place ) "
+                        f"{literal(GOAL_SUFFIX)}")
     builder.add("object-name", alternatives(goal_words(session)))
+    _add_place(builder)
     _add_common(builder)
     return builder.text()
+
+
+def finish_grammar() -> str:
+    """After "<thinking>": either every goal is reached, or another goal follows."""
+    builder = GrammarBuilder()
+    builder.add("root", alternatives([FINISHED, GOAL_PREFIX[len("<thinking>"):]]))
+    return builder.text()
+
+
+def _add_place(builder: GrammarBuilder) -> None:
+    """place ::= "between the " object " and the " object | "left of the " object | ..."""
+    if "place" in builder:
+        return
+    one = alternatives([f"{rel} the " for rel in ONE_OBJECT])
+    builder.add("place", f'{literal("between the ")} object-name {literal(" and the ")} object-name | '
+                         f"( {one} ) object-name")
 
 
 def _goal_body(builder: GrammarBuilder, session: Session) -> str:
     if "object-name" not in builder:
         builder.add("object-name", alternatives(goal_words(session)))
-    return "object-name | coordinates"
+    _add_place(builder)
+    return "object-name | coordinates | place"
 
 
 def _value_rule(builder: GrammarBuilder, p, session: Session, guard: bool) -> str:

@@ -9,15 +9,14 @@ are blanked in one large chunk, not one by one, so the cache is rebuilt rarely.
 from __future__ import annotations
 
 import json
-import re
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 from llmnav_local.errors import ToolError
 from llmnav_local.agent.config import AgentConfig
-from llmnav_local.agent.grammar import (GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, TurnState, build_grammar,
-                      goal_grammar, goal_words, point_grammar, stated_goal_value)
+from llmnav_local.agent.goals import GoalChooser
+from llmnav_local.agent.grammar import FINISHED, GOAL_PREFIX, GOAL_SUFFIX, TurnState, build_grammar, stated_goal_value
 from llmnav_local.llm.base import Completion
 from llmnav_local.agent.prompt import system_prompt
 from llmnav_local.agent.navtools import registry as default_registry
@@ -26,8 +25,6 @@ from llmnav_local.agent.session import Session
 from llmnav_local.agent.xmlcall import CallError, parse_turn
 
 DROPPED = "[older result removed to save context]"
-NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
-GRAMMAR_NUMBER = re.compile(r"-?[0-9]{1,3}(?:\.[0-9]{1,3})?")  # grammars/common.gbnf: number
 
 
 @dataclass
@@ -52,6 +49,7 @@ class RunResult:
     result: str
     goals: list[dict] = field(default_factory=list)  # every goal the agent planned to
     drives: list[dict] = field(default_factory=list)
+    arrived: bool = False  # every goal of the instruction was driven to and reached
 
     @property
     def completed(self) -> bool:
@@ -79,7 +77,9 @@ class Agent:
         self.system = system_prompt(session.scene, self.config.reasoning, self.reg)
         self.messages: list[dict] = [{"role": "system", "content": self.system}]
         self.state = TurnState()
-        self.goal: str | None = None  # "goal" mode: the goal stated for the current instruction
+        self.goal: str | None = None  # "goal" mode: the goal stated now (FINISHED: all goals reached)
+        self.reached: list[str] = []  # goals of the current instruction the robot arrived at
+        self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals)
         self.instruction = ""
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
@@ -87,14 +87,14 @@ class Agent:
         emit = on_event or (lambda kind, data: None)
         cfg = self.config
         session = self.session
-        session.done, session.result = False, ""
-        self.goal = None
+        session.begin_instruction()
+        self.state.new_goal()
+        self.goal, self.reached = None, []
         self.instruction = instruction
         self.messages.append({"role": "user", "content": instruction})
         steps: list[Step] = []
         errors_in_a_row = 0
         stop = "step_limit"
-        goals0, drives0 = len(session.goals), len(session.drives)
         for index in range(cfg.max_steps):
             prompt = self._prompt()
             if prompt is None:
@@ -110,17 +110,19 @@ class Agent:
                 parsed = parse_turn(raw, self.reg)
                 call = parsed.as_dict()
                 emit("call", call)
-                self.state.called.append(parsed.tool)
+                self.state.record(parsed.tool)
                 tool = self.reg[parsed.tool]
                 result = self.reg.call(session, parsed.tool, parsed.args)
                 ended = tool.ends_task
-                if tool.reaches_goal and result.get("arrived"):
-                    self.goal = None  # a multi-goal instruction may go on to its next goal
+                if tool.reaches_goal and result.get("arrived") and self.goal not in (None, FINISHED):
+                    self.reached.append(self._goal_name(self.goal))
+                    self.goal = None  # the next turn decides: another goal, or all goals reached
                 observation = f"Result of {parsed.tool}: " + _compact(result, cfg.observation_chars)
             except CallError as exc:
                 error = str(exc)
                 observation = f"Error: {error}. Write one valid tool call."
             except ToolError as exc:
+                self.state.failed[-1] = True
                 error = str(exc)
                 observation = f"Error from {call['tool']}: {error}. Fix the parameter and call again."
             tool_s = time.perf_counter() - t1
@@ -135,8 +137,11 @@ class Agent:
             if errors_in_a_row >= cfg.max_consecutive_errors:
                 stop = "errors"
                 break
-        return RunResult(instruction, steps, stop, session.result, session.goals[goals0:],
-                         [{k: v for k, v in d.items() if k != "trajectory"} for d in session.drives[drives0:]])
+        if stop != "completed":
+            session.result = f"Stopped ({stop.replace('_', ' ')}) before completing. {session.report()}"
+        goals, drives = session.since_instruction()
+        return RunResult(instruction, steps, stop, session.result, goals,
+                         [{k: v for k, v in d.items() if k != "trajectory"} for d in drives], session.arrived())
 
     def _generate(self, prompt: str, index: int, emit: Event) -> Completion:
         """One turn of model output. In "goal" mode it has two phases: the model first completes
@@ -152,54 +157,31 @@ class Agent:
             grammar = build_grammar(session, self.state, reasoning=cfg.reasoning, guard=cfg.guard, reg=self.reg)
             return self.model.complete(prompt, grammar, **kw)
         first = Completion.empty()
-        if self.goal is None:  # decided once per instruction, again after each arrival
-            first = self._decide_goal(prompt, kw)
-            self.goal = first.text
-        thinking = GOAL_PREFIX + self.goal + GOAL_SUFFIX
+        if self.goal is None:  # decided at the start of an instruction, again after each arrival
+            decide = self.chooser.next_or_finish if self.reached else self.chooser.first
+            decision = decide(prompt, self.instruction, self.reached, kw)
+            first = decision.completion
+            self.goal = decision.stated or FINISHED
+            self.state.new_goal(finished=decision.stated is None)
+            if decision.stated is None:
+                first = Completion(text="", seconds=first.seconds, prompt_tokens=first.prompt_tokens,
+                                   completion_tokens=first.completion_tokens, cached_tokens=first.cached_tokens)
+        finished = self.goal == FINISHED
+        thinking = f"<thinking>{FINISHED}</thinking>\n" if finished else GOAL_PREFIX + self.goal + GOAL_SUFFIX
         if not first.text:
             emit("text", thinking)
         grammar = build_grammar(session, self.state, reasoning="off", guard=cfg.guard, reg=self.reg,
-                                stated_goal=stated_goal_value(self.goal))
+                                stated_goal=None if finished else stated_goal_value(self.goal))
         second = self.model.complete(prompt + thinking, grammar, **kw)
-        return Completion(thinking + second.text, first.prompt_tokens + second.prompt_tokens,
-                          first.completion_tokens + second.completion_tokens,
-                          first.cached_tokens + second.cached_tokens, first.seconds + second.seconds,
-                          second.stop_reason)
+        return Completion(text=thinking + second.text, prompt_tokens=first.prompt_tokens + second.prompt_tokens,
+                          completion_tokens=first.completion_tokens + second.completion_tokens,
+                          cached_tokens=first.cached_tokens + second.cached_tokens,
+                          seconds=first.seconds + second.seconds, stop_reason=second.stop_reason)
 
-    def _decide_goal(self, prompt: str, kw: dict) -> Completion:
-        """Complete "<thinking>Goal: the " with an object word or "point x, y".
-
-        A scoring model ranks every object word by full log-likelihood (SayCan-style) against
-        "point "; greedy over the goal grammar otherwise. Example: options ["fridge.", "sink.",
-        ..., "point "], best "fridge." -> stated "fridge". With the guard, a point is a candidate
-        only when the instruction has two numbers, and they are copied, not written.
-        """
-        emit = kw["on_text"]
-        emit(GOAL_PREFIX)
-        quiet = dict(kw, on_text=None)
-        head = prompt + GOAL_PREFIX
-        if self.config.rank_goals and getattr(self.model, "supports_scoring", False):
-            words = goal_words(self.session)
-            copied = instruction_point(self.instruction) if self.config.guard else None
-            point = copied is not None or not self.config.guard
-            options = [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point
-            t0 = time.perf_counter()
-            best, _ = self.model.best_option(head, options)
-            seconds = time.perf_counter() - t0
-            if best < len(words) or copied:
-                stated = words[best] if best < len(words) else POINT_WORD + copied
-                emit(stated + GOAL_SUFFIX)
-                return Completion(text=stated, seconds=seconds)
-            out = self.model.complete(head + POINT_WORD, point_grammar(), **quiet)
-            stated = POINT_WORD + (out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip())
-            emit(stated + GOAL_SUFFIX)
-            return Completion(stated, out.prompt_tokens, out.completion_tokens, out.cached_tokens,
-                              out.seconds + seconds, out.stop_reason)
-        out = self.model.complete(head, goal_grammar(self.session), **quiet)
-        stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
-        emit(stated + GOAL_SUFFIX)
-        return Completion(stated, out.prompt_tokens, out.completion_tokens, out.cached_tokens, out.seconds,
-                          out.stop_reason)
+    def _goal_name(self, stated: str) -> str:
+        """What `reached` records: the object's name for an object goal, else the stated text."""
+        obj = self.session.scene.find(stated)
+        return obj.name if obj is not None else stated
 
     def _prompt(self) -> str | None:
         """The chat prompt, trimming old observations in one chunk when it would not fit."""
@@ -213,16 +195,6 @@ class Agent:
             self.messages[k] = {"role": "user", "content": DROPPED}
         prompt = self.model.format_chat(self.messages)
         return prompt if self.model.count_tokens(prompt) <= budget else None
-
-
-def instruction_point(instruction: str) -> str | None:
-    """The first two numbers of an instruction, as written, as a goal's coordinates
-    ("x=-0.4 y=2.73" -> "-0.4, 2.73"); None when it has fewer than two, or one does not fit the
-    grammar's number rule."""
-    nums = [n.replace("\u2212", "-").lstrip("+") for n in NUMBER.findall(instruction)[:2]]
-    if len(nums) < 2 or not all(GRAMMAR_NUMBER.fullmatch(n) for n in nums):
-        return None
-    return f"{nums[0]}, {nums[1]}"
 
 
 def _compact(result: dict, limit: int) -> str:

@@ -15,6 +15,7 @@ from llmnav_local.robotics.astar import plan
 from llmnav_local.robotics.control import HUSKY_MAX_SPEED_MPS, ControllerParams
 from llmnav_local.robotics.goals import SUCCESS_MARGIN_M, check_in_room, split_goal
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, DEFAULT_RESOLUTION_M, build_occupancy
+from llmnav_local.robotics.relations import TWO_OBJECTS, relation_point, split_relation
 from llmnav_local.robotics.scene import SceneObject
 from llmnav_local.robotics.shortcut import reduction, shorten_path
 
@@ -49,8 +50,27 @@ def _undriven_path(offer: Offer) -> bool:
     return bool(offer.session.ids("path_id", guard=True))
 
 
-def _something_done(offer: Offer) -> bool:
-    return bool(offer.session.drives) or len(offer.called) >= 4
+def _goal_settled(offer: Offer) -> bool:
+    """Complete only after a drive toward the current goal, or a plan to it that failed (no false success)."""
+    return offer.finished or any((tool == "motion_control" and ok) or (tool == "plan_global_path" and not ok)
+                                 for tool, ok in offer.since_goal)
+
+
+def goal_key(session: Session, goal: str) -> tuple:
+    """What a goal text names, comparable across spellings: ("object", "sofa"), ("point", (1.2, -0.5))
+    or ("relation", "between", "sofa", "tv"); None when it names nothing."""
+    relation = split_relation(goal)
+    if relation is not None:
+        rel, a, b = relation
+        obj_a, obj_b = session.scene.find(a), session.scene.find(b) if b else None
+        if obj_a is None or (b and obj_b is None):
+            return None
+        return ("relation", rel, obj_a.name, obj_b.name if obj_b else None)
+    word, xy = split_goal(goal)
+    if xy is not None:
+        return ("point", (round(xy[0], 3), round(xy[1], 3)))
+    obj = session.scene.find(word)
+    return ("object", obj.name) if obj else None
 
 
 def arrived_at(session: Session, stated_goal: str | None) -> bool:
@@ -58,16 +78,7 @@ def arrived_at(session: Session, stated_goal: str | None) -> bool:
     if not session.drives or not session.drives[-1]["arrived"] or stated_goal is None:
         return False
     rec = session.paths.get(session.drives[-1]["path_id"])
-    if rec is None:
-        return False
-    obj = session.scene.find(stated_goal)
-    if obj is not None:
-        return rec.goal_object == obj.name
-    try:
-        xy = tuple(float(v) for v in stated_goal.split(","))
-    except ValueError:
-        return False
-    return rec.goal_object is None and len(xy) == 2 and math.dist(xy, rec.plan.goal_requested) < 1e-6
+    return rec is not None and rec.goal_key is not None and rec.goal_key == goal_key(session, stated_goal)
 
 
 # --- the tools --------------------------------------------------------------------------------
@@ -115,27 +126,28 @@ def create_grid_map(session: Session,
 @registry.tool(progress=_nothing_to_drive)
 def plan_global_path(session: Session,
                      map_id: Annotated[str, Spec("a grid map id from create_grid_map", "map_id")],
-                     goal: Annotated[str, Spec("an object name from the scene, or 'x, y' in metres", "goal")]) -> dict:
+                     goal: Annotated[str, Spec("an object name from the scene, 'x, y' in metres, or a place such as "
+                                               "'between the A and the B' or 'left of the A'", "goal")]) -> dict:
     """8-directional A* from the robot to a goal (object: the nearest reachable free point next to it), then shortened."""
     grid = session.maps.get(map_id)
     if grid is None:
         raise ToolError(f"no map '{map_id}'; call create_grid_map first" if not session.maps
                         else f"no map '{map_id}'; maps: {', '.join(session.maps)}")
     pose = session.world.get_husky_position()
-    obj, xy = parse_goal(session, goal)
+    obj, xy, label = parse_goal(session, goal, (pose.x, pose.y))
     if obj is not None:
         p = plan(grid, (pose.x, pose.y), goal_distance=obj.distance_array)
-        label = obj.name
     else:
         p = plan(grid, (pose.x, pose.y), xy)
-        label = f"{xy[0]:.2f}, {xy[1]:.2f}"
-    session.goals.append({"object": obj.name if obj else None, "xy": list(xy) if xy else None})
+    session.goals.append({"object": obj.name if obj else None, "xy": list(xy) if xy else None, "label": label})
     if not p.ok:
+        session.goals[-1]["failed"] = p.reason
         raise ToolError(f"no path to {label}: {p.reason}")
     cells = shorten_path(p.cells, grid.cells)
     waypoints = [(pose.x, pose.y)] + [grid.to_world(c) for c in cells[1:]]
     path_id = f"path{len(session.paths) + 1}"
-    session.paths[path_id] = PathRecord(p, waypoints, map_id, label, obj.name if obj else None)
+    session.paths[path_id] = PathRecord(p, waypoints, map_id, label, obj.name if obj else None,
+                                        goal_key=goal_key(session, goal))
     out = {"path_id": path_id, "goal": label, "goal_point": [round(v, 2) for v in p.goal_used],
            "length_m": round(p.length_m, 2), "waypoints": len(p.cells), "waypoints_after_shortening": len(cells),
            "waypoint_reduction": round(reduction(p.cells, cells), 2)}
@@ -169,19 +181,21 @@ def motion_control(session: Session,
            "final_pose": {k: v for k, v in drive.final.as_dict().items() if k in ("x", "y", "yaw_deg")}, "distance_to_goal_m": round(dist, 2),
            "driven_m": round(drive.distance_m, 2), "time_s": round(drive.sim_time_s, 1),
            "collisions": drive.collisions}
-    session.drives.append(out | {"path_id": path_id, "trajectory": drive.trajectory})
+    session.drives.append(out | {"path_id": path_id, "goal": rec.goal_label, "trajectory": drive.trajectory})
     if session.on_drive is not None:
         session.on_drive(session, rec, drive)
     return out
 
 
-@registry.tool(ends_task=True, progress=_something_done)
+@registry.tool(ends_task=True, progress=_goal_settled)
 def attempt_completion(session: Session,
-                       result: Annotated[str, Spec("what was done, for the user (one short sentence)", "text", max_len=80)]) -> dict:
-    """End the task and report the result to the user."""
+                       result: Annotated[str, Spec("a note for the user (the report itself is written from the "
+                                                   "tool results)", "text", max_len=80)] = "") -> dict:
+    """End the task; the user gets a report of what really happened (goal, arrived or not, distance)."""
     session.done = True
-    session.result = result.strip()
-    return {"done": True}
+    session.note = result.strip()
+    session.result = session.report()
+    return {"done": True, "report": session.result}
 
 
 # --- helpers ----------------------------------------------------------------------------------
@@ -191,13 +205,28 @@ def _check_range(name: str, value: float, lo: float, hi: float) -> None:
         raise ToolError(f"{name} must be between {lo} and {hi}, got {value}")
 
 
-def parse_goal(session: Session, goal: str) -> tuple[SceneObject | None, tuple[float, float] | None]:
-    """'sofa' / 'the couch' -> object; '1.2, -0.5' -> point (must lie in the room)."""
-    word, xy = split_goal(goal)
-    if xy is None:
-        return session.resolve_object(word), None
+def parse_goal(session: Session, goal: str, viewer_xy: tuple[float, float]
+               ) -> tuple[SceneObject | None, tuple[float, float] | None, str]:
+    """(object, point, label): 'sofa' / 'the couch' -> object; '1.2, -0.5' -> point;
+    'between the sofa and the tv' / 'left of the bed' -> the point the relation names (seen from
+    the robot). A point must lie in the room."""
+    relation = split_relation(goal)
+    if relation is not None:
+        rel, a, b = relation
+        obj_a = session.resolve_object(a)
+        obj_b = session.resolve_object(b) if b else None
+        if rel in TWO_OBJECTS and obj_b is None:
+            raise ToolError(f"'{rel}' needs two objects: '{rel} the A and the B'")
+        xy = relation_point(rel, obj_a, obj_b, viewer_xy=viewer_xy)
+        label = f"between the {obj_a.name} and the {obj_b.name}" if obj_b else f"{rel} the {obj_a.name}"
+    else:
+        word, xy = split_goal(goal)
+        if xy is None:
+            obj = session.resolve_object(word)
+            return obj, None, obj.name
+        label = f"{xy[0]:.2f}, {xy[1]:.2f}"
     try:
         check_in_room(session.scene, *xy)
     except UserError as exc:
         raise ToolError(str(exc)) from None
-    return None, xy
+    return None, xy, label

@@ -63,8 +63,10 @@ class Offer:
     """What a tool's `progress` rule sees when the grammar of the next turn is built."""
 
     session: Any
-    called: tuple[str, ...]  # tool names called so far, in order
-    stated_goal: str | None  # the goal the model stated this turn ("goal" reasoning), if any
+    called: tuple[str, ...]  # tool names called so far in the conversation, in order
+    stated_goal: str | None = None  # the goal the model stated this turn ("goal" reasoning), if any
+    since_goal: tuple[tuple[str, bool], ...] = ()  # (tool, succeeded) since the current goal was set
+    finished: bool = False  # the agent stated that every goal of the instruction is reached
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from llmnav_local.errors import ToolError
 from llmnav_local.robotics.astar import Plan
 from llmnav_local.robotics.control import ControllerParams
 from llmnav_local.robotics.grid import OccupancyGrid
+from llmnav_local.robotics.relations import RELATIONS
 from llmnav_local.robotics.scene import Scene, SceneObject
 
 
@@ -21,6 +22,7 @@ class PathRecord:
     goal_label: str
     goal_object: str | None
     driven: bool = False
+    goal_key: tuple | None = None  # what the goal names, to tell "arrived at the stated goal" (navtools.goal_key)
 
 
 @dataclass
@@ -33,7 +35,9 @@ class Session:
     drives: list[dict] = field(default_factory=list)  # every motion_control result
     goals: list[dict] = field(default_factory=list)  # every goal the agent planned to (for SU)
     done: bool = False
-    result: str = ""
+    result: str = ""  # the report of the current instruction, written from the tool results
+    note: str = ""  # what the model added to attempt_completion, if anything
+    instruction_mark: tuple[int, int] = (0, 0)  # len(goals), len(drives) when the instruction began
     params: ControllerParams = field(default_factory=ControllerParams)
     on_drive: Callable[["Session", PathRecord, Any], None] | None = None  # e.g. write a PNG
 
@@ -44,6 +48,15 @@ class Session:
                             + ", ".join(o.name for o in self.scene.objects))
         return obj
 
+    def begin_instruction(self) -> None:
+        self.done, self.result, self.note = False, "", ""
+        self.instruction_mark = (len(self.goals), len(self.drives))
+
+    def since_instruction(self) -> tuple[list[dict], list[dict]]:
+        """The goals planned and the drives made for the current instruction."""
+        goals0, drives0 = self.instruction_mark
+        return self.goals[goals0:], self.drives[drives0:]
+
     def ids(self, kind: str, *, guard: bool = False) -> list[str]:
         """Ids of a kind that a call may name now; with the guard, a driven path is not offered again."""
         if kind == "map_id":
@@ -51,3 +64,34 @@ class Session:
         if kind == "path_id":
             return [k for k, r in self.paths.items() if not r.driven] if guard else list(self.paths)
         raise ValueError(f"no ids of kind {kind!r}")
+
+    def arrived(self) -> bool:
+        """True when every goal of the current instruction was driven to and reached (its last drive arrived)."""
+        goals, drives = self.since_instruction()
+        last = {d["goal"]: d["arrived"] for d in drives}
+        return bool(drives) and all(last.get(g["label"], False) for g in goals)
+
+    def report(self) -> str:
+        """One sentence per goal of the current instruction, from the tool results, never from the model.
+
+        e.g. "Arrived at the fridge (0.21 m from the goal point)." or "No path to the bed: goal unreachable."
+        """
+        goals, drives = self.since_instruction()
+        outcome: dict[str, str] = {}
+        for goal in goals:
+            if goal.get("failed"):
+                outcome[goal["label"]] = f"No path to {_name(goal['label'])}: {goal['failed']}."
+        for drive in drives:
+            where = _name(drive["goal"])
+            outcome[drive["goal"]] = (f"Arrived at {where} ({drive['distance_to_goal_m']:.2f} m from the goal point)."
+                                      if drive["arrived"] else
+                                      f"Did not reach {where}: the drive ended {drive['reason']}, "
+                                      f"{drive['distance_to_goal_m']:.2f} m from the goal point.")
+        return " ".join(outcome.values()) or "Nothing was planned or driven."
+
+
+def _name(label: str) -> str:
+    """How a report names a goal label: "fridge" -> "the fridge", "1.20, -0.50" -> "(1.20, -0.50)"."""
+    if label[:1].isdigit() or label[:1] in "-+":
+        return f"({label})"
+    return f"the place {label}" if label.startswith(RELATIONS) else f"the {label}"

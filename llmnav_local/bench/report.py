@@ -6,8 +6,11 @@
 Table 1: rows scene x method (conventional, and the agent with the first model), as the paper's
 Table 1. Table 2: rows scene x model for the agent, as the paper's Table 2. Then SR and SU per
 instruction family, the share of unreachable targets, and the paper's own numbers for comparison.
-Rates are percentages with 95 % Wilson intervals, means with 95 % normal intervals
-(`metrics.summarize`).
+Success is the in-order rule (`metrics.record_success`): every goal reached in order, ending at
+the last. Every row shows `distinct`, the number of distinct trials (`metrics.distinct_key`: the
+simulator is deterministic, so records sharing one are copies). Table 1 has 95 % Wilson (rates)
+and normal (means) intervals over records; Table 2 and the family table have 95 % cluster
+bootstrap intervals over the distinct trials (`metrics.summarize(..., intervals="cluster")`).
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from llmnav_local.bench.metrics import summarize
+from llmnav_local.bench.metrics import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, record_success, summarize
 
 # The paper's Tables 1 and 2 (Results), verbatim. TL, NE in m; SR in %; PL, SPL, SU ratios.
 PAPER_TABLE1 = [
@@ -53,6 +56,15 @@ MAIN_COLUMNS = [("TL", "TL [m]", 2, True), ("NE", "NE [m]", 3, True), ("SR", "SR
 FAMILY_COLUMNS = [("SR", "SR@0.5m [%]", 1, True), ("SR_reachable", "SR reachable [%]", 1, True),
                   ("SU", "SU [%]", 1, True), ("NE", "NE [m]", 3, True), ("SPL", "SPL", 3, True),
                   ("steps", "steps", 1, False), ("wall_s", "wall [s/trial]", 2, False)]
+
+
+INDEPENDENT_NOTE = ("Intervals here: Wilson (rates) and normal (means), which assume the n records are "
+                    "independent trials; where `distinct` is well below n they are too narrow (Table 2 and "
+                    "the family table account for it).")
+CLUSTER_NOTE = (f"Intervals here: percentile cluster bootstrap ({BOOTSTRAP_RESAMPLES} resamples of the distinct "
+                f"trials with replacement, each with all its records; seed {BOOTSTRAP_SEED}), which assumes the "
+                "distinct trials are independent and the copies of one trial are one observation; a row with "
+                "one distinct trial has none, and one whose distinct trials all agree has a zero-width interval.")
 
 
 @dataclass
@@ -98,14 +110,15 @@ def _markdown(head: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def _table(groups, names: list[str], columns) -> tuple[str, list[dict]]:
+def _table(groups, names: list[str], columns, intervals: str = "independent") -> tuple[str, list[dict]]:
     """Markdown and CSV rows for summaries of `groups` (key tuple -> records)."""
-    head = names + ["n"] + [c[1] for c in columns]
+    head = names + ["n", "distinct"] + [c[1] for c in columns]
     md_rows, csv_rows = [], []
     for key, recs in groups.items():
-        s = summarize(recs)
-        md_rows.append([*map(str, key), str(s["n"])] + [_cell(s, k, d, ci) for k, _, d, ci in columns])
-        row = dict(zip(names, key)) | {"n": s["n"]}
+        s = summarize(recs, intervals=intervals)
+        md_rows.append([*map(str, key), str(s["n"]), str(s["distinct"])]
+                       + [_cell(s, k, d, ci) for k, _, d, ci in columns])
+        row = dict(zip(names, key)) | {"n": s["n"], "distinct": s["distinct"]}
         for k, _, _, _ in columns:
             row[k] = s.get(k)
             lo, hi = s.get(f"{k}_ci") or (None, None)
@@ -132,6 +145,16 @@ def unreachable_shares(records) -> dict[str, float]:
     return {sc: 100.0 * sum(not v for v in d.values()) / len(d) for sc, d in seen.items() if d}
 
 
+def _rescored(records) -> str:
+    """The sentence on records from before `goals_reached` (their `success` used the last goal only)."""
+    old = [r for r in records if "goals_reached" not in r]
+    if not old:
+        return ""
+    changed = sum(bool(r.get("success")) != record_success(r) for r in old)
+    return (f"{len(old)} records predate this rule (no `goals_reached`) and are re-scored from their stored "
+            f"trajectory (every 5th control step); {changed} of them changed. ")
+
+
 def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark",
                  unreachable: dict[str, float] | None = None) -> Report:
     """Write every table and picture into `out`. `unreachable`: scene -> share (0..1) of all the
@@ -146,22 +169,27 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
     t1_md, t1_csv = _table(_groups(t1_records, lambda r: (r["scene"], method_label(r))), ["scene", "method"],
                            MAIN_COLUMNS)
     parts = [f"# {title}", "",
-             f"{len(records)} trials. Success: final position within 0.5 m of the target. Rates in % "
-             "with 95 % Wilson intervals; means with 95 % normal intervals, in parentheses. PL over "
-             "successful trials; SPL as a fraction; SU only where an instruction was given.", "",
-             "## Table 1: scene x method", "", t1_md, ""]
+             f"{len(records)} trials. Success: the robot came within {SUCCESS_MARGIN_M:g} m of each goal in "
+             f"order and ended within {SUCCESS_MARGIN_M:g} m of the last (one goal: the final position). "
+             f"{_rescored(records)}Rates in %, 95 % intervals in parentheses. PL over successful trials; "
+             "SPL as a fraction; SU only where an instruction was given; OSR is judged at the last goal. "
+             "`distinct`: the distinct trials among the n (scene, start, goal points, goals driven to; "
+             "the simulator is deterministic, so records sharing these are copies of one trial).", "",
+             "## Table 1: scene x method", "", t1_md, "", INDEPENDENT_NOTE, ""]
     files = [_write_csv(out / "table1.csv", t1_csv)]
     if agent_models:
         agent = [r for r in records if r["method"] == "agent"]
-        t2_md, t2_csv = _table(_groups(agent, lambda r: (r["scene"], r["model"])), ["scene", "model"], MAIN_COLUMNS)
-        parts += ["## Table 2: scene x model (agent)", "", t2_md, ""]
+        t2_md, t2_csv = _table(_groups(agent, lambda r: (r["scene"], r["model"])), ["scene", "model"], MAIN_COLUMNS,
+                               intervals="cluster")
+        parts += ["## Table 2: scene x model (agent)", "", t2_md, "", CLUSTER_NOTE, ""]
         files.append(_write_csv(out / "table2.csv", t2_csv))
     fam_md, fam_csv = _table(_groups(sorted(records, key=lambda r: (r["scene"], method_label(r), r["family"])),
                                      lambda r: (r["scene"], method_label(r), r["family"])),
-                             ["scene", "method", "family"], FAMILY_COLUMNS)
+                             ["scene", "method", "family"], FAMILY_COLUMNS, intervals="cluster")
     parts += ["## By instruction family", "",
               "The conventional method gets the ground-truth goal (no language); the agent gets the "
-              "instruction. `coordinates` are the random point targets (the paper's setting).", "", fam_md, ""]
+              "instruction. `coordinates` are the random point targets (the paper's setting).", "", fam_md, "",
+              CLUSTER_NOTE, ""]
     files.append(_write_csv(out / "families.csv", fam_csv))
     if unreachable:
         shares, over = {sc: 100.0 * v for sc, v in unreachable.items()}, "all generated point trials"
@@ -204,21 +232,21 @@ def _plot_rates(records, path: Path) -> Path:
                 recs = groups.get((sc, label))
                 if not recs:
                     continue
-                s = summarize(recs)
+                s = summarize(recs, intervals="cluster")
                 v, (lo, hi) = s[key], s[f"{key}_ci"]
                 if not all(math.isfinite(u) for u in (lo, hi)):
                     lo = hi = v
                 xs.append(i + (m - (len(labels) - 1) / 2) * width)
                 ys.append(v * scale)
-                err[0].append((v - lo) * scale)
-                err[1].append((hi - v) * scale)
+                err[0].append(max(0.0, v - lo) * scale)  # yerr must be >= 0
+                err[1].append(max(0.0, hi - v) * scale)
             ax.bar(xs, ys, width, yerr=err, capsize=3, label=label)
         ax.set_xticks(range(len(scenes)), scenes)
         ax.set_ylabel(name)
         ax.set_ylim(0, 100 if key == "SR" else 1)
         ax.grid(axis="y", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle("SR and SPL per scene and method (95 % CI)", fontsize=10)
+    fig.suptitle("SR and SPL per scene and method (95 % cluster-bootstrap CI over distinct trials)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -243,13 +271,13 @@ def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
             pick = sorted(np.random.default_rng(0).choice(len(mrecs), min(per_method, len(mrecs)), replace=False))
             for r in (mrecs[i] for i in pick):
                 traj = r.get("trajectory") or []
-                colour = "#2ca02c" if r["success"] else "#d62728"
+                colour = "#2ca02c" if record_success(r) else "#d62728"
                 if len(traj) > 1:
                     xs, ys = zip(*traj)
                     ax.plot(xs, ys, "-", color=colour, lw=1.4, alpha=0.85)
                 ax.plot(*r["start"][:2], "o", ms=6, mfc="white", mec=colour)
                 ax.plot(*r["target"], "*", ms=11, mfc=colour, mec="k")
-            ok = sum(r["success"] for r in mrecs)
+            ok = sum(record_success(r) for r in mrecs)
             ax.set_title(f"{scene.title}, {label}: sample trajectories (green success, red failure); "
                          f"SR {100 * ok / len(mrecs):.0f}% of {len(mrecs)}", fontsize=8)
         fig.tight_layout()

@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 from typing import Callable
 
 from llmnav_local.bench.instructions import Task
-from llmnav_local.bench.metrics import success as is_success, understood
+from llmnav_local.bench.metrics import goal_points, goals_reached, understood
 from llmnav_local.robotics.scene import load_scene
 
 TRAJECTORY_EVERY = 5  # keep every 5th trajectory point in a record (for pictures)
@@ -43,6 +43,9 @@ def _record(job: Job, final, traj, min_dist, collisions, wall_s, **extra) -> dic
     t = job.task
     final_dist = math.dist((final.x, final.y), t.goal_xy)
     min_dist = min(min_dist, final_dist)
+    # judged on the full trajectory, before downsampling; one goal: final_dist <= margin
+    points = goal_points(t.goals, t.goal_xy)
+    reached = goals_reached([*traj, (final.x, final.y)], points)
     rec = {
         "key": job.key, "id": t.id, "trial": t.trial, "scene": t.scene, "method": job.method,
         "model": job.model, "family": t.family, "kind": t.kind, "instruction": t.instruction,
@@ -50,7 +53,7 @@ def _record(job: Job, final, traj, min_dist, collisions, wall_s, **extra) -> dic
         "reachable": t.reachable, "final": [round(final.x, 4), round(final.y, 4), round(final.yaw, 4)],
         "final_dist_m": round(final_dist, 4), "min_dist_m": round(min_dist, 4),
         "path_length_m": round(_path_length(traj), 4), "shortest_m": t.shortest_m,
-        "success": is_success(final_dist), "su": None, "collisions": collisions,
+        "success": reached == len(points), "goals_reached": reached, "su": None, "collisions": collisions,
         "steps": None, "tokens": None, "model_s": None, "wall_s": round(wall_s, 3), "stop": None,
         "goals": None, "trajectory": _downsample(traj),
     }

@@ -60,12 +60,14 @@ def tools_of(res: RunResult) -> list:
 def test_completion_stops_the_loop_with_the_result(kitchen):
     res, model, _, _ = run([SCENE_INFO, GRID, PLAN_FRIDGE, DRIVE, DONE, POSITION], kitchen)
     assert res.stop == "completed" and res.completed
-    assert res.result == "You are at the fridge."
+    # the report is written from the tool results, not taken from the model's text
+    assert res.result == "Arrived at the fridge (0.00 m from the goal point)." and res.arrived
     assert tools_of(res) == ["get_scene_info", "create_grid_map", "plan_global_path", "motion_control",
                              "attempt_completion"]
     assert list(model.outputs) == [POSITION]  # the model was not asked again
-    assert res.steps[-1].observation == 'Result of attempt_completion: {"done": true}'
-    assert res.goals == [{"object": "fridge", "xy": None}]
+    assert res.steps[-1].observation == ('Result of attempt_completion: {"done": true, "report": '
+                                         '"Arrived at the fridge (0.00 m from the goal point)."}')
+    assert res.goals == [{"object": "fridge", "xy": None, "label": "fridge"}]
     assert [d["arrived"] for d in res.drives] == [True] and "trajectory" not in res.drives[0]
 
 
@@ -74,7 +76,8 @@ def test_step_limit(kitchen):
                            AgentConfig(reasoning="off", max_steps=3))
     assert res.stop == "step_limit" and not res.completed
     assert tools_of(res) == ["get_scene_info", "create_grid_map", "get_husky_position"]
-    assert res.result == "" and len(model.outputs) == 1
+    assert res.result == "Stopped (step limit) before completing. Nothing was planned or driven."
+    assert not res.arrived and len(model.outputs) == 1
 
 
 def test_a_malformed_call_is_fed_back_and_the_corrected_call_runs(kitchen):
@@ -82,9 +85,10 @@ def test_a_malformed_call_is_fed_back_and_the_corrected_call_runs(kitchen):
     res, model, _, events = run([GRID, bad, PLAN_FRIDGE, DONE], kitchen)
     step = res.steps[1]
     assert step.call is None and step.raw == bad
-    assert step.error == "<plan_global_path> needs <goal> (an object name from the scene, or 'x, y' in metres)"
-    assert step.observation == ("Error: <plan_global_path> needs <goal> (an object name from the scene, "
-                                "or 'x, y' in metres). Write one valid tool call.")
+    goal_text = ("an object name from the scene, 'x, y' in metres, or a place such as 'between the A and the B' "
+                 "or 'left of the A'")
+    assert step.error == f"<plan_global_path> needs <goal> ({goal_text})"
+    assert step.observation == f"Error: <plan_global_path> needs <goal> ({goal_text}). Write one valid tool call."
     assert model.prompts[2].endswith(f"<|user|>\n{step.observation}\n<|assistant|>\n")  # the model reads it
     assert res.steps[2].error is None and res.steps[2].observation.startswith('Result of plan_global_path: {"path_id": "path1"')
     assert ("error", step.observation) in events
@@ -159,14 +163,15 @@ def test_each_step_gets_the_grammar_of_its_state(kitchen):
         assert '"<plan_global_path>\\n"' in model.grammars[2] and '"<motion_control>\\n"' not in model.grammars[2]
         assert 'path-id ::= "path1"' in model.grammars[4]
         # rebuild every step's state independently and compare the whole grammar
-        fresh, called = fake_session(kitchen), []
+        fresh, state = fake_session(kitchen), TurnState()
         for k, step in enumerate(res.steps):
-            assert model.grammars[k] == build_grammar(fresh, TurnState(list(called)), reasoning="off", guard=guard)
-            called.append(step.call["tool"])
+            snapshot = TurnState(list(state.called), list(state.failed))
+            assert model.grammars[k] == build_grammar(fresh, snapshot, reasoning="off", guard=guard)
             try:
                 registry.call(fresh, step.call["tool"], step.call["args"])
+                state.record(step.call["tool"])
             except ToolError:
-                pass
+                state.record(step.call["tool"], ok=False)
 
 
 def test_reasoning_free_passes_the_free_grammar(kitchen):
@@ -177,22 +182,23 @@ def test_reasoning_free_passes_the_free_grammar(kitchen):
 
 
 def test_goal_mode_states_the_goal_then_calls(kitchen):
-    outputs = ["fridge" + GOAL_SUFFIX, GRID, PLAN_FRIDGE, DRIVE, "fridge" + GOAL_SUFFIX, DONE]
+    outputs = ["fridge" + GOAL_SUFFIX, GRID, PLAN_FRIDGE, DRIVE, DONE]
     res, model, agent, events = run(outputs, kitchen, AgentConfig(reasoning="goal"))
     thinking = GOAL_PREFIX + "fridge" + GOAL_SUFFIX
-    assert res.stop == "completed"
-    assert [s.raw for s in res.steps] == [thinking + GRID, thinking + PLAN_FRIDGE, thinking + DRIVE, thinking + DONE]
-    assert [s.call["thinking"] for s in res.steps] == ["Goal: the fridge."] * 4
-    # two model calls on the first turn (goal, then call), one per turn after, two again after arriving
-    assert len(model.prompts) == 6
+    finished = "<thinking>All goals reached.</thinking>\n"
+    assert res.stop == "completed" and res.arrived
+    assert [s.raw for s in res.steps] == [thinking + GRID, thinking + PLAN_FRIDGE, thinking + DRIVE, finished + DONE]
+    assert [s.call["thinking"] for s in res.steps] == ["Goal: the fridge."] * 3 + ["All goals reached."]
+    # two model calls on the first turn (goal, then call), one per turn after; after arriving at the
+    # one goal the instruction names, "all goals reached" needs no model call
+    assert len(model.prompts) == 5
     assert model.prompts[0].endswith("<|assistant|>\n" + GOAL_PREFIX)
     assert model.prompts[1] == model.prompts[0] + "fridge" + GOAL_SUFFIX
-    assert model.prompts[4].endswith(GOAL_PREFIX) and model.prompts[5].endswith(thinking)
+    assert model.prompts[4].endswith(finished)
     session = fake_session(kitchen)
     assert model.grammars[0] == goal_grammar(session)
     assert model.grammars[1] == build_grammar(session, TurnState(), reasoning="off", guard=True, stated_goal="fridge")
-    assert model.grammars[4] == model.grammars[0]
-    assert '"<plan_global_path>\\n"' not in model.grammars[5]  # arrived at the stated goal: no replanning
+    assert offered_names(model.grammars[4]) == ["attempt_completion"]  # nothing left to do but report
     for k in range(len(model.prompts) - 1):  # each prompt extends the last one by what the model wrote
         assert model.prompts[k + 1].startswith(model.prompts[k] + outputs[k])
     texts, k = "", 0  # the streamed text of each step is exactly its raw output
@@ -205,13 +211,19 @@ def test_goal_mode_states_the_goal_then_calls(kitchen):
     assert k == 4
 
 
+def offered_names(grammar: str) -> list[str]:
+    """Tool names the grammar's `call` rule offers: 'call ::= call-attempt-completion' -> ['attempt_completion']."""
+    line = next(ln for ln in grammar.splitlines() if ln.startswith("call ::= "))
+    return [ref[len("call-"):].replace("-", "_") for ref in line[len("call ::= "):].split(" | ")]
+
+
 def test_goal_mode_point_goal(kitchen):
     plan = "<plan_global_path>\n<map_id>map1</map_id>\n<goal>1.2, -0.5</goal>\n</plan_global_path>"
     res, model, _, _ = run(["point 1.2, -0.5" + GOAL_SUFFIX, GRID, plan], kitchen,
                            AgentConfig(reasoning="goal", max_steps=2))
     assert res.steps[1].raw == GOAL_PREFIX + "point 1.2, -0.5" + GOAL_SUFFIX + plan
     assert 'stated-goal ::= "1.2, -0.5"' in model.grammars[2]
-    assert res.goals == [{"object": None, "xy": [1.2, -0.5]}]
+    assert res.goals == [{"object": None, "xy": [1.2, -0.5], "label": "1.20, -0.50"}]
 
 
 def test_the_conversation_continues_across_instructions(kitchen):
@@ -269,7 +281,7 @@ def test_transcript_round_trip(kitchen, tmp_path):
     assert header == {"type": "header", "instruction": "go to the fridge", "scene": "kitchen", "model": "queued",
                       "config": asdict(config)}
     assert steps == [{"type": "step", **asdict(s)} for s in res.steps]
-    assert result == {"type": "result", "stop": "completed", "result": "You are at the fridge.",
+    assert result == {"type": "result", "stop": "completed", "result": "Arrived at the fridge (0.00 m from the goal point).",
                       "goals": res.goals, "drives": json.loads(json.dumps(res.drives))}
     assert len(path.read_text().splitlines()) == 1 + 6 + 1
 
@@ -376,7 +388,7 @@ class RankingModel(QueuedModel):
     ("go to x = 5, y = 1 and then the fridge", "5, 1"),
 ])
 def test_guarded_point_goals_copy_the_instructions_numbers(kitchen, instruction, point):
-    from llmnav_local.agent.loop import instruction_point
+    from llmnav_local.agent.goals import instruction_point
 
     assert instruction_point(instruction) == point
     plan = f"<plan_global_path>\n<map_id>map1</map_id>\n<goal>{point}</goal>\n</plan_global_path>"
@@ -403,6 +415,6 @@ def test_unguarded_ranking_writes_the_point_under_the_grammar(kitchen):
     plan = "<plan_global_path>\n<map_id>map1</map_id>\n<goal>1.2, -0.5</goal>\n</plan_global_path>"
     res, model, _, _ = run(["1.2, -0.5" + GOAL_SUFFIX, GRID, plan], kitchen,
                            AgentConfig(reasoning="goal", guard=False, max_steps=2), model=model)
-    assert model.option_lists[0][-1] == "point "
+    assert "point " in model.option_lists[0] and "space between the " in model.option_lists[0]
     assert model.prompts[0].endswith(GOAL_PREFIX + "point ")
     assert res.steps[1].raw == GOAL_PREFIX + "point 1.2, -0.5" + GOAL_SUFFIX + plan

@@ -8,6 +8,7 @@ goal), so a map, a path and a finished drive can exist without PyBullet.
 """
 import re
 from pathlib import Path
+from typing import Annotated
 
 import pytest
 from conftest import FakeWorld, fake_session
@@ -19,6 +20,7 @@ from llmnav_local.llm.llama import Vocab, grammar_allows
 from llmnav_local.agent.prompt import system_prompt, tool_section
 from llmnav_local.robotics.scene import load_scene
 from llmnav_local.agent.navtools import registry
+from llmnav_local.agent.registry import Registry, Spec
 from llmnav_local.agent.session import Session
 from llmnav_local.agent.xmlcall import CallError, parse_turn
 
@@ -128,7 +130,7 @@ def test_system_prompt_example_uses_only_registered_tags():
 def test_object_names_and_aliases_are_the_goal_alternatives():
     g = build_grammar(with_map(), guard=False)
     assert alternatives_of(rules(g)["object-name"]) == KITCHEN_WORDS
-    assert rules(g)["goal-value"] == "object-name | coordinates"
+    assert rules(g)["goal-value"] == "object-name | coordinates | place"
     assert rules(g)["coordinates"] == 'number ", " number'
 
 
@@ -205,19 +207,42 @@ def test_guard_offers_the_pose_query_only_while_its_answer_is_unknown():
 
 
 def test_guard_keeps_small_model_text_short():
+    """Free text in a required parameter is cut to GUARD_TEXT_CHARS; an optional one is left out."""
+    reg = Registry()
+
+    @reg.tool
+    def say(session, text: Annotated[str, Spec("what to say", "text", max_len=80)]) -> dict:
+        """Say something."""
+        return {}
+
+    s = kitchen_session()
+    assert "{0,47}" in build_grammar(s, guard=True, reg=reg) and "{0,79}" in build_grammar(s, guard=False, reg=reg)
+    driven_state = TurnState(["create_grid_map", "plan_global_path", "motion_control"])
+    assert "<result>" not in build_grammar(driven("fridge"), driven_state, guard=True)  # optional: left out
+    assert "{0,79}" in build_grammar(driven("fridge"), driven_state, guard=False)
+
+
+def test_guard_offers_completion_only_once_the_goal_is_settled():
+    """No false success: completion needs a drive (or a failed plan) since the goal was set."""
+    s = with_map()
+    assert "attempt_completion" not in offered(build_grammar(s, TurnState(["get_scene_info"] * 6), guard=True))
+    assert "attempt_completion" in offered(build_grammar(s, TurnState(["get_scene_info"]), guard=False))
+    failed = TurnState(["create_grid_map", "plan_global_path"], [False, True])
+    assert "attempt_completion" in offered(build_grammar(s, failed, guard=True))
     s = driven("fridge")
     state = TurnState(["create_grid_map", "plan_global_path", "motion_control"])
-    assert "{0,47}" in build_grammar(s, state, guard=True)
-    assert "{0,79}" in build_grammar(s, state, guard=False)
+    assert "attempt_completion" in offered(build_grammar(s, state, guard=True))
+    state.new_goal()  # a new instruction (chat) or the next goal: the old drive does not count
+    assert "attempt_completion" not in offered(build_grammar(s, state, guard=True))
+    state.new_goal(finished=True)
+    assert offered(build_grammar(s, state, guard=True)) == ["attempt_completion"]
 
 
-@pytest.mark.parametrize("n_calls, completion_offered", [(0, False), (3, False), (4, True), (6, True)])
-def test_guard_drops_completion_before_any_drive_in_the_first_four_calls(n_calls, completion_offered):
-    s = with_map()
-    state = TurnState(["get_husky_position", "get_scene_info"] * 3)
-    state.called = state.called[:n_calls]
-    assert ("attempt_completion" in offered(build_grammar(s, state, guard=True))) is completion_offered
-    assert "attempt_completion" in offered(build_grammar(s, state, guard=False))
+def test_guard_never_offers_the_same_call_twice_in_a_row():
+    s = kitchen_session()
+    assert "get_scene_info" in offered(build_grammar(s, TurnState(), guard=True))
+    assert "get_husky_position" not in offered(build_grammar(s, TurnState(["get_husky_position"]), guard=True))
+    assert "get_husky_position" in offered(build_grammar(s, TurnState(["get_husky_position"]), guard=False))
 
 
 def test_guard_drops_planning_again_to_the_object_just_reached():
@@ -257,12 +282,13 @@ def test_goal_mode_root_states_the_goal_then_calls():
     assert alternatives_of(rules(g)["object-name"]) == KITCHEN_WORDS
 
 
-def test_goal_grammar_is_an_object_word_or_a_point_then_the_suffix():
+def test_goal_grammar_is_an_object_word_a_point_or_a_place_then_the_suffix():
     g = goal_grammar(kitchen_session())
-    assert rules(g)["root"] == '( object-name | "point " coordinates ) ".</thinking>\\n"'
+    assert rules(g)["root"] == '( object-name | "point " coordinates | "space " place ) ".</thinking>\\n"'
     assert GOAL_SUFFIX == ".</thinking>\n"
     assert alternatives_of(rules(g)["object-name"]) == KITCHEN_WORDS
-    assert set(rules(g)) == {"root", "object-name", "coordinates", "number"}
+    assert set(rules(g)) == {"root", "object-name", "coordinates", "number", "place"}
+    assert rules(g)["place"].startswith("\"between the \" object-name \" and the \" object-name | ")
 
 
 def test_reasoning_modes_change_only_the_root():
@@ -324,6 +350,8 @@ ALLOWED = [
     ("goal", "kitchen island.</thinking>\n"),
     ("goal", "point 1.5, -2.0.</thinking>\n"),
     ("stated", "<plan_global_path>\n<map_id>map1</map_id>\n<goal>fridge</goal>\n</plan_global_path>"),
+    ("goal", "space between the sink and the stove.</thinking>\n"),
+    ("goal", "space left of the fridge.</thinking>\n"),
 ]
 REJECTED = [
     ("map", "<plan_global_path>\n<map_id>map1</map_id>\n<goal>toaster</goal>\n</plan_global_path>"),  # no such object
@@ -335,6 +363,8 @@ REJECTED = [
     ("path", "<plan_global_path>\n<goal>fridge</goal>\n<map_id>map1</map_id>\n</plan_global_path>"),  # order fixed
     ("path", "<get_scene_info>\n</get_scene_info>\n<get_scene_info>\n</get_scene_info>"),  # one call per turn
     ("goal", "toaster.</thinking>\n"),
+    ("goal", "space between the sink.</thinking>\n"),  # "between" needs two objects
+    ("goal", "space under the sink.</thinking>\n"),  # not a relation the geometry knows
     ("stated", "<plan_global_path>\n<map_id>map1</map_id>\n<goal>sink</goal>\n</plan_global_path>"),  # not the stated goal
 ]
 

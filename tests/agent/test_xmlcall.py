@@ -16,6 +16,8 @@ from llmnav_local.agent.xmlcall import MAX_CALL_BYTES, CallError, ParsedCall, pa
 
 TOOL_LIST = ("get_husky_position, get_scene_info, create_grid_map, plan_global_path, motion_control, "
              "attempt_completion")
+GOAL_TEXT = ("an object name from the scene, 'x, y' in metres, or a place such as 'between the A and the B' "
+             "or 'left of the A'")
 
 # --- known answers ------------------------------------------------------------------------
 
@@ -114,10 +116,10 @@ REJECTED = [
     ("parameter of a tool without any", "<get_scene_info>\n<scene>kitchen</scene>\n</get_scene_info>",
      "<get_scene_info> has no parameter <scene>; parameters: none"),
     ("missing required", "<plan_global_path>\n<map_id>map1</map_id>\n</plan_global_path>",
-     "<plan_global_path> needs <goal> (an object name from the scene, or 'x, y' in metres)"),
+     f"<plan_global_path> needs <goal> ({GOAL_TEXT})"),
     ("missing all required", "<plan_global_path>\n</plan_global_path>",
      "<plan_global_path> needs <map_id> (a grid map id from create_grid_map), "
-     "<goal> (an object name from the scene, or 'x, y' in metres)"),
+     f"<goal> ({GOAL_TEXT})"),
     ("duplicate", "<plan_global_path>\n<map_id>map1</map_id>\n<goal>sink</goal>\n<goal>fridge</goal>\n"
      "</plan_global_path>", "parameter <goal> given twice"),
     ("non-numeric", "<motion_control>\n<path_id>path1</path_id>\n<max_speed>fast</max_speed>\n</motion_control>",
@@ -135,9 +137,10 @@ REJECTED = [
     ("nested tags", "<plan_global_path>\n<map_id><id>map1</id></map_id>\n<goal>sink</goal>\n</plan_global_path>",
      "<map_id> must hold a plain value, not nested tags"),
     ("empty value", "<plan_global_path>\n<map_id>map1</map_id>\n<goal></goal>\n</plan_global_path>",
-     "<goal> of <plan_global_path> is empty; give an object name from the scene, or 'x, y' in metres"),
+     f"<goal> of <plan_global_path> is empty; give {GOAL_TEXT}"),
     ("blank value", "<attempt_completion>\n<result>  \n </result>\n</attempt_completion>",
-     "<result> of <attempt_completion> is empty; give what was done, for the user (one short sentence)"),
+     "<result> of <attempt_completion> is empty; give a note for the user (the report itself is written from "
+     "the tool results)"),
     ("text too long", "<attempt_completion><result>" + "x" * 81 + "</result></attempt_completion>",
      "<result> is longer than 80 characters"),
     ("no tag at all", "Sure! I will drive to the fridge now.", NO_CALL),

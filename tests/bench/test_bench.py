@@ -5,6 +5,7 @@ import math
 from pathlib import Path
 import shutil
 from collections import deque
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,7 +18,8 @@ from llmnav_local.cli.bench import register
 from llmnav_local.bench.instructions import TaskBuilder, load_families, parse_family
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.report import write_report
-from llmnav_local.bench.metrics import understood
+from llmnav_local.bench.metrics import record_goals_reached, record_success, understood
+from llmnav_local.bench.trial import TRAJECTORY_EVERY, Job, _record
 from llmnav_local.bench.records import RECORDS_FILE, TIMING_FIELDS, read_records
 from llmnav_local.bench.runner import run_bench
 from llmnav_local.bench.trials import N_STARTS, N_TARGETS, SceneTrials, generate_trials
@@ -227,6 +229,7 @@ def test_conventional_records_have_the_metric_fields(conventional_run):
         assert r["final_dist_m"] == pytest.approx(math.dist(r["final"][:2], r["target"]), abs=1e-3)
         assert r["min_dist_m"] <= r["final_dist_m"] + 1e-9
         assert r["success"] == (r["final_dist_m"] <= 0.5)
+        assert r["goals_reached"] == int(r["success"])  # one goal: the same rule as before
         assert r["path_length_m"] > 0 and len(r["trajectory"]) >= 2
         assert r["trajectory"][0] == pytest.approx(r["start"][:2], abs=0.1)  # settles a few cm
 
@@ -284,6 +287,49 @@ def test_agent_records_carry_su(conventional_run, builders, tmp_path):
     assert [r.split(" | ")[1] for r in rows] == ["conventional", "agent (queued)"]
     assert "| bedroom | agent (queued) | object | 2 |" in rep.markdown.read_text()
     assert {p.name for p in rep.png} == {"sr_spl.png", "trajectories_bedroom.png"}
+
+
+def pose(xy):
+    return SimpleNamespace(x=xy[0], y=xy[1], yaw=0.0)
+
+
+def test_a_multi_record_succeeds_only_through_every_goal_in_order(builders):
+    task = next(t for t in builders["bedroom"].build(load_families()["multi"], 30)
+                if math.dist(t.start[:2], t.goals[0]["xy"]) > 1.5 and math.dist(*(g["xy"] for g in t.goals)) > 1.5)
+    start, g1, g2 = tuple(task.start[:2]), tuple(task.goals[0]["xy"]), tuple(task.goals[1]["xy"])
+    job = Job("k", "agent", "m", task)
+    skipped = _record(job, pose(g2), [start] * 5 + [g2] * 5, math.inf, 0, 1.0)
+    assert skipped["final_dist_m"] == 0.0 and not skipped["success"] and skipped["goals_reached"] == 0
+    # within 0.4 m of goal 1 only at point 3, which the stored trajectory (every 5th) drops
+    near = (g1[0] + 0.4, g1[1])
+    passed = _record(job, pose(g2), [start] * 3 + [near] + [g2] * 6, math.inf, 0, 1.0)
+    assert 3 % TRAJECTORY_EVERY and list(near) not in passed["trajectory"]
+    assert passed["success"] and passed["goals_reached"] == 2
+    assert record_success(passed) and record_goals_reached(passed) == 1  # the full trajectory decided
+    stopped = _record(job, pose(near), [start, near], math.inf, 0, 1.0)
+    assert not stopped["success"] and stopped["goals_reached"] == 1
+
+
+def test_a_one_goal_record_keeps_the_final_distance_rule(builders):
+    task = builders["kitchen"].build(load_families()["object"], 1)[0]
+    goal, job = task.goal_xy, Job("k", "agent", "m", task)
+    away = (goal[0] + 0.6, goal[1])
+    passed = _record(job, pose(away), [task.start[:2], goal, away], math.inf, 0, 1.0)
+    assert passed["final_dist_m"] == pytest.approx(0.6) and not passed["success"] and passed["goals_reached"] == 0
+    ended = _record(job, pose((goal[0], goal[1] + 0.5)), [task.start[:2], goal], math.inf, 0, 1.0)
+    assert ended["success"] and ended["goals_reached"] == 1
+
+
+@pytest.mark.parametrize("pick", [[0], [0, 1], [0, 0], [0, 1, 2]])
+def test_the_report_works_for_a_few_agent_records(conventional_run, tmp_path, pick):
+    base = conventional_run.records
+    agent = [base[i] | {"method": "agent", "model": "m", "goals": base[i]["truth"], "su": i % 2 == 0}
+             for i in pick]
+    rep = write_report(agent, tmp_path / "report")
+    text = rep.markdown.read_text()
+    assert f"| bedroom | m | {len(pick)} | {len(set(pick))} |" in text.split("## Table 2")[1]
+    assert "cluster bootstrap" in text and "re-scored" not in text  # new records carry goals_reached
+    assert all(p.stat().st_size > 0 for p in rep.png)
 
 
 # --- command ----------------------------------------------------------------------------------

@@ -1,0 +1,139 @@
+"""Choosing the goal: the model states it where plain language expects it, and a local model's
+likelihood picks among the candidates the grammar allows (SayCan-style).
+
+    "<thinking>Goal: the " + one of
+        "fridge." | "sink." | ...                    every object word of the scene
+        "point "                                     then x, y copied from the instruction
+        "space between the " / "space left of the "  then the object(s), each ranked in turn
+
+After the robot arrives, the next turn decides between "All goals reached." and "Goal: the "
+(another goal of a multi-goal instruction). With the guard on, a point, a relation and a second
+goal are candidates only when the instruction has the words for them (two numbers; "between",
+"left", ...; "then", "after", or two object names): a small model otherwise finds them likelier
+than the one object the person named.
+"""
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass
+
+from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, PLACE_WORD, POINT_WORD, finish_grammar,
+                                        goal_grammar, goal_words, point_grammar)
+from llmnav_local.agent.session import Session
+from llmnav_local.llm.base import Completion
+from llmnav_local.robotics.relations import RELATIONS, TWO_OBJECTS
+from llmnav_local.robotics.scene import normalize_word
+
+NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
+GRAMMAR_NUMBER = re.compile(r"-?[0-9]{1,3}(?:\.[0-9]{1,3})?")  # grammars/common.gbnf: number
+SEQUENCE_WORDS = re.compile(r"\b(then|after|afterwards|next|finally|before|also|and)\b")
+RELATION_WORDS = {"between": r"\bbetween\b|\bmidway\b|\bhalfway\b", "left of": r"\bleft\b", "right of": r"\bright\b",
+                  "in front of": r"\bfront\b", "behind": r"\bbehind\b", "next to": r"\bnext to\b|\bbeside\b"}
+
+
+@dataclass
+class Decision:
+    stated: str | None  # "fridge", "point 1.2, -0.5", "space left of the bed"; None: all goals reached
+    completion: Completion
+
+
+def instruction_point(instruction: str) -> str | None:
+    """The first two numbers of an instruction, as written ("x=-0.4 y=2.73" -> "-0.4, 2.73");
+    None when it has fewer than two, or one does not fit the grammar's number rule."""
+    nums = [n.replace("\u2212", "-").lstrip("+") for n in NUMBER.findall(instruction)[:2]]
+    if len(nums) < 2 or not all(GRAMMAR_NUMBER.fullmatch(n) for n in nums):
+        return None
+    return f"{nums[0]}, {nums[1]}"
+
+
+def cued_relations(instruction: str) -> list[str]:
+    """Relations whose words the instruction uses: "stop between the bed and the desk" -> ["between"]."""
+    text = instruction.lower()
+    return [rel for rel in RELATIONS if re.search(RELATION_WORDS[rel], text)]
+
+
+def names_several_goals(instruction: str, session: Session) -> bool:
+    """True when the instruction reads as more than one goal: a sequence word, or two objects named."""
+    text = " " + normalize_word(re.sub(r"[^\w\s-]", " ", instruction)) + " "
+    named = {o.name for o in session.scene.objects for w in o.words if f" {normalize_word(w)} " in text}
+    return bool(SEQUENCE_WORDS.search(text)) or len(named) >= 2
+
+
+class GoalChooser:
+    """Decides the stated goal of a "goal" turn with the model (ranked when it can score)."""
+
+    def __init__(self, model, session: Session, guard: bool, rank: bool = True):
+        self.model, self.session, self.guard = model, session, guard
+        self.rank = rank and getattr(model, "supports_scoring", False)
+
+    def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
+        """Complete "<thinking>Goal: the " (the prompt ends before it)."""
+        emit = kw["on_text"]
+        emit(GOAL_PREFIX)
+        head = prompt + GOAL_PREFIX
+        t0 = time.perf_counter()
+        if not self.rank:
+            out = self.model.complete(head, goal_grammar(self.session), **dict(kw, on_text=None))
+            stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
+            emit(stated + GOAL_SUFFIX)
+            return Decision(stated, out)
+        words = [w for w in goal_words(self.session) if self.session.scene.find(w).name not in reached]
+        copied = instruction_point(instruction) if self.guard else None
+        if copied is not None and "point " + copied in reached:
+            copied = None
+        relations = cued_relations(instruction) if self.guard else list(RELATIONS)
+        heads = [POINT_WORD] * (copied is not None or not self.guard) + [f"{PLACE_WORD}{rel} the " for rel in relations]
+        best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + heads)
+        extra = Completion.empty()
+        if best < len(words):
+            stated = words[best]
+        elif heads[best - len(words)] == POINT_WORD:
+            stated, extra = self._point(head, copied, kw)
+        else:
+            stated = self._place(head, heads[best - len(words)], words)
+        emit(stated + GOAL_SUFFIX)
+        return Decision(stated, _plus(Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds), extra))
+
+    def next_or_finish(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
+        """After an arrival: "All goals reached." or another goal (only if the instruction names several)."""
+        if self.guard and not names_several_goals(instruction, self.session):
+            return Decision(None, Completion.empty())
+        head = prompt + "<thinking>"
+        t0 = time.perf_counter()
+        if self.rank:
+            best, _ = self.model.best_option(head, [FINISHED, GOAL_PREFIX[len("<thinking>"):]])
+            done, spent = best == 0, Completion(text="", seconds=time.perf_counter() - t0)
+        else:
+            spent = self.model.complete(head, finish_grammar(), **dict(kw, on_text=None))
+            done = spent.text.startswith(FINISHED)
+        if done:
+            return Decision(None, spent)
+        decision = self.first(prompt, instruction, reached, kw)
+        return Decision(decision.stated, _plus(spent, decision.completion))
+
+    def _point(self, head: str, copied: str | None, kw: dict) -> tuple[str, Completion]:
+        if copied is not None:  # the copy constraint: the instruction's numbers, as written
+            return POINT_WORD + copied, Completion.empty()
+        out = self.model.complete(head + POINT_WORD, point_grammar(), **dict(kw, on_text=None))
+        text = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
+        return POINT_WORD + text, out
+
+    def _place(self, head: str, lead: str, words: list[str]) -> str:
+        """Rank the relation's object(s): "space between the " -> "sofa" -> " and the " -> "tv"."""
+        two = lead[len(PLACE_WORD):-len(" the ")] in TWO_OBJECTS
+        first, _ = self.model.best_option(head + lead, [w + (" and the " if two else GOAL_SUFFIX[0]) for w in words])
+        stated = lead + words[first]
+        if not two:
+            return stated
+        taken = self.session.scene.find(words[first]).name
+        others = [w for w in words if self.session.scene.find(w).name != taken]
+        second, _ = self.model.best_option(head + stated + " and the ", [w + GOAL_SUFFIX[0] for w in others])
+        return f"{stated} and the {others[second]}"
+
+
+def _plus(a: Completion, b: Completion) -> Completion:
+    return Completion(text=b.text or a.text, prompt_tokens=a.prompt_tokens + b.prompt_tokens,
+                      completion_tokens=a.completion_tokens + b.completion_tokens,
+                      cached_tokens=a.cached_tokens + b.cached_tokens, seconds=a.seconds + b.seconds,
+                      stop_reason=b.stop_reason)
