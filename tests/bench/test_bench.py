@@ -305,7 +305,7 @@ def test_a_multi_record_succeeds_only_through_every_goal_in_order(builders):
     passed = _record(job, pose(g2), [start] * 3 + [near] + [g2] * 6, math.inf, 0, 1.0)
     assert 3 % TRAJECTORY_EVERY and list(near) not in passed["trajectory"]
     assert passed["success"] and passed["goals_reached"] == 2
-    assert record_success(passed) and record_goals_reached(passed) == 1  # the full trajectory decided
+    assert record_success(passed) and record_goals_reached(passed) == 0  # the full trajectory decided
     stopped = _record(job, pose(near), [start, near], math.inf, 0, 1.0)
     assert not stopped["success"] and stopped["goals_reached"] == 1
 
@@ -330,6 +330,17 @@ def test_the_report_works_for_a_few_agent_records(conventional_run, tmp_path, pi
     assert f"| bedroom | m | {len(pick)} | {len(set(pick))} |" in text.split("## Table 2")[1]
     assert "cluster bootstrap" in text and "re-scored" not in text  # new records carry goals_reached
     assert all(p.stat().st_size > 0 for p in rep.png)
+
+
+def test_the_report_says_which_records_it_re_scored(conventional_run):
+    from llmnav_local.bench.report import _rescored
+
+    new = conventional_run.records[:3]
+    old = [{k: v for k, v in r.items() if k != "goals_reached"} for r in new]
+    won = next(r for r in old if r["success"])
+    won["truth"] = [{"object": "x", "xy": [99.0, 99.0]}, *won["truth"]]  # a first goal it never came near
+    assert _rescored(new) == ""
+    assert _rescored(old).startswith("3 records predate this rule") and "; 1 of them changed" in _rescored(old)
 
 
 # --- command ----------------------------------------------------------------------------------

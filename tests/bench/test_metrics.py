@@ -241,8 +241,9 @@ def test_distinct_key_is_scene_start_goal_points_and_driven_goals():
 def test_cluster_bootstrap_known_values():
     assert cluster_bootstrap_ci([1, 1, 1, 0], "aaab") == pytest.approx((0.0, 1.0))
     assert cluster_bootstrap_ci([1, 0, 1], "aaa") == (pytest.approx(math.nan, nan_ok=True),) * 2
-    assert cluster_bootstrap_ci([1] * 5 + [0] * 5, "abcdefghij") == cluster_bootstrap_ci([1] * 5 + [0] * 5, "abcdefghij")
-    lo, hi = cluster_bootstrap_ci([1] * 5 + [0] * 5, "abcdefghij")
+    half = [1] * 5 + [0] * 5
+    lo, hi = cluster_bootstrap_ci(half, "abcdefghij")
+    assert cluster_bootstrap_ci(half, "abcdefghij") == (lo, hi)  # the fixed seed: the same every time
     assert 0.1 <= lo < 0.5 < hi <= 0.9  # about 0.5 ± 1.96 * sqrt(0.25 / 10) = (0.19, 0.81)
     assert cluster_bootstrap_ci([2.0, -1.0], "ab", low=0.0, high=1.0) == (0.0, 1.0)  # clipped
     with pytest.raises(ValueError):
