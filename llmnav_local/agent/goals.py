@@ -27,7 +27,7 @@ from llmnav_local.robotics.scene import normalize_word
 
 NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
 GRAMMAR_NUMBER = re.compile(r"-?[0-9]{1,3}(?:\.[0-9]{1,3})?")  # grammars/common.gbnf: number
-SEQUENCE_WORDS = re.compile(r"\b(then|after|afterwards|next|finally|before|also|and)\b")
+SEQUENCE_WORDS = re.compile(r"\b(then|after|afterwards|finally|before|also)\b")
 RELATION_WORDS = {"between": r"\bbetween\b|\bmidway\b|\bhalfway\b", "left of": r"\bleft\b", "right of": r"\bright\b",
                   "in front of": r"\bfront\b", "behind": r"\bbehind\b", "next to": r"\bnext to\b|\bbeside\b"}
 
@@ -53,11 +53,14 @@ def cued_relations(instruction: str) -> list[str]:
     return [rel for rel in RELATIONS if re.search(RELATION_WORDS[rel], text)]
 
 
-def names_several_goals(instruction: str, session: Session) -> bool:
-    """True when the instruction reads as more than one goal: a sequence word, or two objects named."""
+def names_several_goals(instruction: str, session: Session, reached: list[str] = ()) -> bool:
+    """True when the instruction may hold another goal: a sequence word ("then", "after"), or an
+    object it names that no goal reached so far involves ("between the sink and the stove" is one)."""
     text = " " + normalize_word(re.sub(r"[^\w\s-]", " ", instruction)) + " "
     named = {o.name for o in session.scene.objects for w in o.words if f" {normalize_word(w)} " in text}
-    return bool(SEQUENCE_WORDS.search(text)) or len(named) >= 2
+    involved = {o.name for goal in reached for o in session.scene.objects
+                if any(f" {normalize_word(w)} " in f" {normalize_word(goal)} " for w in o.words)}
+    return bool(SEQUENCE_WORDS.search(text)) or bool(named - involved)
 
 
 class GoalChooser:
@@ -97,7 +100,7 @@ class GoalChooser:
 
     def next_or_finish(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
         """After an arrival: "All goals reached." or another goal (only if the instruction names several)."""
-        if self.guard and not names_several_goals(instruction, self.session):
+        if self.guard and not names_several_goals(instruction, self.session, reached):
             return Decision(None, Completion.empty())
         head = prompt + "<thinking>"
         t0 = time.perf_counter()

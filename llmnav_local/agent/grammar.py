@@ -84,10 +84,15 @@ def offered_tools(reg: Registry, session: Session, state: TurnState, guard: bool
     if guard and state.finished:
         return ending
     offer = Offer(session, tuple(state.called), stated_goal, state.since_goal(), state.finished)
+    # the same call again gives the same answer: after a success, or after a failure whose
+    # arguments the stated goal fixes; a failed call the model writes itself may be corrected
+    last = state.called[-1] if guard and state.called else None
+    if last is not None and state.since_goal() and state.since_goal()[-1][1] is False and stated_goal is None:
+        last = None
     tools = [tool for tool in reg
              if not (tool.needs and not session.ids(tool.needs))
              and not (guard and not tool.makes_progress(offer))
-             and not (guard and state.called and tool.name == state.called[-1])]
+             and tool.name != last]
     return tools or ending
 
 

@@ -16,7 +16,8 @@ from typing import Callable
 from llmnav_local.errors import ToolError
 from llmnav_local.agent.config import AgentConfig
 from llmnav_local.agent.goals import GoalChooser
-from llmnav_local.agent.grammar import FINISHED, GOAL_PREFIX, GOAL_SUFFIX, TurnState, build_grammar, stated_goal_value
+from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, TurnState, build_grammar, offered_tools,
+                                        stated_goal_value)
 from llmnav_local.llm.base import Completion
 from llmnav_local.agent.prompt import system_prompt
 from llmnav_local.agent.navtools import registry as default_registry
@@ -79,6 +80,7 @@ class Agent:
         self.state = TurnState()
         self.goal: str | None = None  # "goal" mode: the goal stated now (FINISHED: all goals reached)
         self.reached: list[str] = []  # goals of the current instruction the robot arrived at
+        self.offered: list[str] | None = None  # the tools this turn's grammar offers
         self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals)
         self.instruction = ""
 
@@ -112,6 +114,8 @@ class Agent:
                 emit("call", call)
                 self.state.record(parsed.tool)
                 tool = self.reg[parsed.tool]
+                if self.offered is not None and parsed.tool not in self.offered:
+                    raise ToolError(f"{parsed.tool} cannot make progress now; possible: {', '.join(self.offered)}")
                 result = self.reg.call(session, parsed.tool, parsed.args)
                 ended = tool.ends_task
                 if tool.reaches_goal and result.get("arrived") and self.goal not in (None, FINISHED):
@@ -151,9 +155,11 @@ class Agent:
         cfg, session = self.config, self.session
         kw = dict(max_tokens=cfg.max_tokens, temperature=cfg.temperature, seed=cfg.seed + index,
                   on_text=lambda t: emit("text", t))
+        self.offered = None  # without a grammar (a replay), every registered tool may run
         if not cfg.grammar:
             return self.model.complete(prompt, None, **kw)
         if cfg.reasoning != "goal":
+            self.offered = [t.name for t in offered_tools(self.reg, session, self.state, cfg.guard)]
             grammar = build_grammar(session, self.state, reasoning=cfg.reasoning, guard=cfg.guard, reg=self.reg)
             return self.model.complete(prompt, grammar, **kw)
         first = Completion.empty()
@@ -170,8 +176,10 @@ class Agent:
         thinking = f"<thinking>{FINISHED}</thinking>\n" if finished else GOAL_PREFIX + self.goal + GOAL_SUFFIX
         if not first.text:
             emit("text", thinking)
+        stated = None if finished else stated_goal_value(self.goal)
+        self.offered = [t.name for t in offered_tools(self.reg, session, self.state, cfg.guard, stated)]
         grammar = build_grammar(session, self.state, reasoning="off", guard=cfg.guard, reg=self.reg,
-                                stated_goal=None if finished else stated_goal_value(self.goal))
+                                stated_goal=stated)
         second = self.model.complete(prompt + thinking, grammar, **kw)
         return Completion(text=thinking + second.text, prompt_tokens=first.prompt_tokens + second.prompt_tokens,
                           completion_tokens=first.completion_tokens + second.completion_tokens,

@@ -134,7 +134,11 @@ def plan_global_path(session: Session,
         raise ToolError(f"no map '{map_id}'; call create_grid_map first" if not session.maps
                         else f"no map '{map_id}'; maps: {', '.join(session.maps)}")
     pose = session.world.get_husky_position()
-    obj, xy, label = parse_goal(session, goal, (pose.x, pose.y))
+    try:
+        obj, xy, label = parse_goal(session, goal, (pose.x, pose.y))
+    except ToolError as exc:
+        session.goals.append({"object": None, "xy": None, "label": goal.strip(), "failed": str(exc)})
+        raise
     if obj is not None:
         p = plan(grid, (pose.x, pose.y), goal_distance=obj.distance_array)
     else:

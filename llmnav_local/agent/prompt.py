@@ -51,5 +51,5 @@ def system_prompt(scene: Scene, reasoning: str = "off", reg: Registry | None = N
         scene_title=scene.title.lower(), tools=tool_section(reg), thinking_rule=THINKING_RULES[reasoning],
         resolution=DEFAULT_RESOLUTION_M, robot_id=ROBOT_ID, max_speed=HUSKY_MAX_SPEED_MPS,
         x_min=xmin, x_max=xmax, y_min=ymin, y_max=ymax,
-        objects=", ".join(o.name for o in scene.objects),
+        objects="; ".join(o.name + (f" ({', '.join(o.uses[:3])})" if o.uses else "") for o in scene.objects),
     ).strip() + "\n"

@@ -92,6 +92,7 @@ def navigate(
         raise typer.Exit(2)
 
 
+QUIT_WORDS = {"quit", "exit", "bye", "q", "goodbye", "stop chat"}  # end `chat`; never taken as an instruction
 ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name (see `llmnav-local models`) or a path to any .gguf file.")]
 
 
@@ -147,7 +148,7 @@ def _printer():
 
 
 def _report(res) -> None:
-    ok = res.completed and bool(res.drives) and res.drives[-1]["arrived"]
+    ok = res.completed and res.arrived
     colour = typer.colors.GREEN if ok else typer.colors.YELLOW
     typer.secho(f"\n{res.stop}: {res.result or '(no result message)'}", fg=colour, bold=True)
     m = res.model_s
@@ -185,7 +186,7 @@ def run(
     path = save_transcript(transcript or out / f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}.jsonl",
                            res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
     typer.secho(f"  transcript: {path}", dim=True)
-    if not (res.drives and res.drives[-1]["arrived"]):
+    if not res.arrived:  # every goal of the instruction reached, or exit 2
         raise typer.Exit(2)
 
 
@@ -204,7 +205,7 @@ def chat(
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose)
     sc = agent.session.scene
     typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
-    typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or /quit.", dim=True)
+    typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or quit (also exit, bye).", dim=True)
     try:
         while True:
             try:
@@ -213,7 +214,7 @@ def chat(
                 break
             if not line:
                 continue
-            if line in ("/quit", "/exit", "/q"):
+            if line.lower().strip("/!. ") in QUIT_WORDS:
                 break
             if line == "/pose":
                 typer.echo(json.dumps(world.get_husky_position().as_dict()))

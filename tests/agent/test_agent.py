@@ -82,7 +82,7 @@ def test_step_limit(kitchen):
 
 def test_a_malformed_call_is_fed_back_and_the_corrected_call_runs(kitchen):
     bad = "<plan_global_path>\n<map_id>map1</map_id>\n</plan_global_path>"
-    res, model, _, events = run([GRID, bad, PLAN_FRIDGE, DONE], kitchen)
+    res, model, _, events = run([GRID, bad, PLAN_FRIDGE, DRIVE, DONE], kitchen)
     step = res.steps[1]
     assert step.call is None and step.raw == bad
     goal_text = ("an object name from the scene, 'x, y' in metres, or a place such as 'between the A and the B' "
@@ -96,7 +96,7 @@ def test_a_malformed_call_is_fed_back_and_the_corrected_call_runs(kitchen):
 
 
 def test_text_without_a_call_is_an_error_observation(kitchen):
-    res, _, _, _ = run(["I will go to the fridge.", DONE], kitchen)
+    res, _, _, _ = run(["I will go to the fridge.", GRID], kitchen, AgentConfig(reasoning="off", max_steps=2))
     assert res.steps[0].observation.startswith("Error: no tool call found; answer with exactly one XML tool call")
 
 
@@ -134,9 +134,9 @@ def test_consecutive_errors_stop_the_loop(kitchen):
 
 
 def test_a_good_call_resets_the_error_count(kitchen):
-    res, _, _, _ = run(["x", "x", "x", GRID, "x", "x", "x", DONE], kitchen,
+    res, _, _, _ = run(["x", "x", "x", GRID, "x", "x", "x", PLAN_FRIDGE, DRIVE, DONE], kitchen,
                        AgentConfig(reasoning="off", max_consecutive_errors=4))
-    assert res.stop == "completed" and len(res.steps) == 8
+    assert res.stop == "completed" and len(res.steps) == 10
 
 
 # --- the prompt history and the grammar of each step ---------------------------------------
@@ -176,7 +176,7 @@ def test_each_step_gets_the_grammar_of_its_state(kitchen):
 
 def test_reasoning_free_passes_the_free_grammar(kitchen):
     think = "<thinking>The fridge is in the north-east.</thinking>\n" + GRID
-    res, model, _, _ = run([think, DONE], kitchen, AgentConfig(reasoning="free"))
+    res, model, _, _ = run([think], kitchen, AgentConfig(reasoning="free", max_steps=1))
     assert res.steps[0].call["thinking"] == "The fridge is in the north-east."
     assert model.grammars[0] == build_grammar(fake_session(kitchen), reasoning="free", guard=True)
 
@@ -227,21 +227,23 @@ def test_goal_mode_point_goal(kitchen):
 
 
 def test_the_conversation_continues_across_instructions(kitchen):
-    model = QueuedModel().enqueue(GRID, DONE, POSITION, DONE)
+    plan_sink = PLAN_FRIDGE.replace("fridge", "sink")
+    model = QueuedModel().enqueue(GRID, PLAN_FRIDGE, DRIVE, DONE, plan_sink, DRIVE.replace("path1", "path2"), DONE)
     agent = Agent(model, fake_session(kitchen), AgentConfig(reasoning="off"))
-    first = agent.run("make a map")
-    second = agent.run("where are you?")
-    assert first.stop == second.stop == "completed"
-    assert model.prompts[2].startswith(model.prompts[1] + DONE)
-    assert model.prompts[2].endswith("<|user|>\nwhere are you?\n<|assistant|>\n")
-    assert [s.call["tool"] for s in second.steps] == ["get_husky_position", "attempt_completion"]
+    first = agent.run("go to the fridge")
+    second = agent.run("now the sink")
+    assert first.stop == second.stop == "completed" and first.arrived and second.arrived
+    assert model.prompts[4].startswith(model.prompts[3] + DONE)
+    assert model.prompts[4].endswith("<|user|>\nnow the sink\n<|assistant|>\n")
+    assert [s.call["tool"] for s in second.steps] == ["plan_global_path", "motion_control", "attempt_completion"]
+    assert second.result.startswith("Arrived at the sink") and "fridge" not in second.result
 
 
 # --- trimming the context ---------------------------------------------------------------
 
 def prompt_tokens(outputs, scene) -> list[int]:
     """Token counts of each step's prompt with room to spare (the baseline for a tight context)."""
-    _, model, _, _ = run(outputs, scene)
+    _, model, _, _ = run(outputs, scene, AgentConfig(reasoning="off", max_steps=len(outputs)))
     return [model.count_tokens(p) for p in model.prompts]
 
 
@@ -263,7 +265,7 @@ def test_old_observations_are_dropped_when_the_context_fills(kitchen):
 
 
 def test_a_context_that_cannot_fit_stops_the_loop(kitchen):
-    full = prompt_tokens([SCENE_INFO, DONE], kitchen)
+    full = prompt_tokens([SCENE_INFO, GRID], kitchen)
     model = QueuedModel(n_ctx=full[0] + 200 + 2)  # the first prompt fits, no second one can
     res, model, agent, _ = run([SCENE_INFO, GRID], kitchen, AgentConfig(reasoning="off", max_tokens=200), model=model)
     assert res.stop == "context" and len(res.steps) == 1 and list(model.outputs) == [GRID]

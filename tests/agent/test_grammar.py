@@ -122,7 +122,8 @@ def test_system_prompt_example_uses_only_registered_tags():
     real = set(TOOLS) | {p for ps in PARAMS.values() for p in ps}
     assert tags(text) - sections <= real
     assert {"get_scene_info", "create_grid_map", "plan_global_path", "motion_control", "attempt_completion",
-            "map_id", "goal", "path_id", "result"} <= tags(text)  # the reference workflow is shown
+            "map_id", "goal", "path_id"} <= tags(text)  # the reference workflow is shown
+    assert "1.0" not in text.split("<example>")[1] and "sofa" not in text  # no number or object to copy
 
 
 # --- (b) enumeration from the live state ---------------------------------------------------

@@ -1,0 +1,120 @@
+"""The loop's goal rules with queued fake models (this is about the loop's logic, not a model):
+several goals in order, no completion before this instruction's own drive, relation goals planned
+to the geometry's point, and calls the grammar did not offer refused at run time too."""
+import math
+
+import pytest
+from conftest import fake_session
+
+from llmnav_local.agent.config import AgentConfig
+from llmnav_local.agent.goals import cued_relations, names_several_goals
+from llmnav_local.agent.grammar import FINISHED, GOAL_PREFIX, GOAL_SUFFIX
+from llmnav_local.agent.loop import Agent
+from llmnav_local.llm.fakes import QueuedModel
+from llmnav_local.robotics.relations import relation_point
+
+GRID = "<create_grid_map>\n</create_grid_map>"
+DRIVE1 = "<motion_control>\n<path_id>path1</path_id>\n</motion_control>"
+DRIVE2 = "<motion_control>\n<path_id>path2</path_id>\n</motion_control>"
+DONE = "<attempt_completion>\n</attempt_completion>"
+
+
+def plan(goal: str) -> str:
+    return f"<plan_global_path>\n<map_id>map1</map_id>\n<goal>{goal}</goal>\n</plan_global_path>"
+
+
+class ScriptedRanker(QueuedModel):
+    """A queued model that also ranks: each best_option call picks the next scripted option."""
+
+    supports_scoring = True
+
+    def __init__(self, picks: list[str]):
+        super().__init__()
+        self.picks, self.option_lists = list(picks), []
+
+    def best_option(self, prompt, options):
+        self.option_lists.append(list(options))
+        return options.index(self.picks.pop(0)), [None] * len(options)
+
+
+def goal_agent(model, scene="kitchen") -> Agent:
+    return Agent(model, fake_session(scene), AgentConfig(reasoning="goal", guard=True))
+
+
+def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
+    model = ScriptedRanker(["fridge.", "Goal: the ", "sink.", FINISHED])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, plan("sink"), DRIVE2, DONE)
+    agent = goal_agent(model)
+    res = agent.run("Go to the fridge, then the sink.")
+    assert [s.call["tool"] for s in res.steps] == ["create_grid_map", "plan_global_path", "motion_control",
+                                                   "plan_global_path", "motion_control", "attempt_completion"]
+    assert [d["goal"] for d in res.drives] == ["fridge", "sink"] and res.arrived
+    assert res.result.startswith("Arrived at the fridge (") and "Arrived at the sink (" in res.result
+    assert res.steps[3].raw.startswith(GOAL_PREFIX + "sink" + GOAL_SUFFIX)
+    assert res.steps[5].raw.startswith(f"<thinking>{FINISHED}</thinking>\n")
+    assert "fridge." not in model.option_lists[2]  # a goal just reached is not a candidate again
+    assert "<attempt_completion>" not in model.grammars[3]  # the second goal is not driven yet
+
+
+def test_a_single_goal_instruction_finishes_without_asking_the_model():
+    model = ScriptedRanker(["fridge."])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, DONE)
+    res = goal_agent(model).run("Take me to the fridge.")
+    assert res.stop == "completed" and res.arrived and len(model.option_lists) == 1
+
+
+def test_a_second_chat_instruction_cannot_complete_before_its_own_drive():
+    model = ScriptedRanker(["fridge.", "sink."])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, DONE,  # the first instruction
+                  DONE, plan("sink"), DRIVE2, DONE)  # the second tries to complete at once
+    agent = goal_agent(model)
+    first = agent.run("Take me to the fridge.")
+    assert first.arrived
+    second = agent.run("Now go to the sink.")
+    assert "<attempt_completion>" not in model.grammars[4]  # the grammar did not offer it ...
+    assert second.steps[0].error.startswith("attempt_completion cannot make progress now")  # ... nor did the loop
+    assert second.stop == "completed" and second.arrived
+    assert [d["goal"] for d in second.drives] == ["sink"]
+    assert second.result.startswith("Arrived at the sink (") and "fridge" not in second.result
+
+
+def test_a_relation_goal_is_chosen_object_by_object_and_planned_to_its_point():
+    model = ScriptedRanker(["space between the ", "sink and the ", "stove."])
+    model.enqueue(GRID, plan("between the sink and the stove"), DRIVE1, DONE)
+    agent = goal_agent(model)
+    res = agent.run("Stop between the sink and the stove.")
+    assert res.steps[0].raw.startswith(GOAL_PREFIX + "space between the sink and the stove" + GOAL_SUFFIX)
+    assert "space between the " in model.option_lists[0] and "space left of the " not in model.option_lists[0]
+    assert all(not o.startswith("sink") for o in model.option_lists[2])  # the second object is another one
+    scene = agent.session.scene
+    want = relation_point("between", scene.object("sink"), scene.object("stove"), viewer_xy=(0, 0))
+    assert res.goals[0]["object"] is None and math.dist(res.goals[0]["xy"], want) < 1e-9
+    assert res.arrived and "the place between the sink and the stove" in res.result
+
+
+def test_an_unreachable_goal_is_reported_honestly():
+    model = QueuedModel().enqueue(GRID, plan("40, 40"), DONE)
+    res = Agent(model, fake_session("kitchen"), AgentConfig(reasoning="off", guard=True)).run("go to 40, 40")
+    assert res.steps[1].error.startswith("goal (40.0, 40.0) is off the map")
+    assert res.stop == "completed" and not res.arrived
+    assert res.result.startswith("No path to (40, 40): goal (40.0, 40.0) is off the map")
+
+
+@pytest.mark.parametrize("instruction, reached, several", [
+    ("Go to the fridge, then the sink.", ["fridge"], True),
+    ("Take me to the fridge and after that to the stove.", ["fridge"], True),
+    ("Take me to the fridge and the stove.", ["fridge"], True),  # the stove is not reached yet
+    ("Take me to the fridge and the stove.", ["fridge", "stove"], False),
+    ("Stop between the sink and the stove.", ["space between the sink and the stove"], False),
+    ("Take me to the fridge.", ["fridge"], False),
+    ("I'm thirsty", ["fridge"], False),
+    ("Go to x = 1.2, y = -0.5.", ["point 1.2, -0.5"], False),
+])
+def test_names_several_goals(instruction, reached, several):
+    assert names_several_goals(instruction, fake_session("kitchen"), reached) is several
+
+
+def test_cued_relations():
+    assert cued_relations("Wait midway between the bed and the desk") == ["between"]
+    assert cued_relations("park left of the sofa") == ["left of"]
+    assert cued_relations("take me to the fridge") == []
