@@ -3,6 +3,7 @@
     .venv/bin/python scripts/bench_agent.py latency [--model NAME]   # cold vs warm turns, KV reuse
     .venv/bin/python scripts/bench_agent.py objects [--model NAME]   # "go to the <object>" for every object
     .venv/bin/python scripts/bench_agent.py decoder [--model NAME]   # skipping forced text vs llama.cpp's sampler
+    .venv/bin/python scripts/bench_agent.py goals [--model NAME]     # the first goal stated, per family, no driving
 
 `latency` runs one instruction twice in the kitchen: the first run's first turn is cold (the
 ~1.3k-token system prompt is evaluated), later turns and the second run reuse the KV cache of
@@ -107,14 +108,48 @@ def decoder(spec, llm) -> None:
     print(f"llama.cpp sampler {a:.1f} s, skipping forced text {b:.1f} s: {a / b:.2f}x faster")
 
 
+def goals(spec, llm, per_family: int = 3, seed: int = 1) -> None:
+    """The first goal the agent states for benchmark-style instructions, no driving: a fast probe
+    of goal choice per family (seed 1 by default, so the benchmark's seed-0 tasks stay unseen)."""
+    from llmnav_local.agent.grammar import POINT_WORD
+    from llmnav_local.bench.instructions import TaskBuilder, load_families
+    from llmnav_local.bench.reference import ReferencePlanner
+    from llmnav_local.bench.trials import load_or_generate
+    from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
+    from tempfile import mkdtemp
+
+    right, total, t0 = {}, {}, time.perf_counter()
+    for name in ("living_room", "kitchen", "bedroom"):
+        scene = load_scene(name)
+        grid = build_occupancy(scene)
+        ref = ReferencePlanner(scene, radius_m=DEFAULT_INFLATION_M)
+        builder = TaskBuilder(scene, load_or_generate(scene, seed, mkdtemp(), grid=grid, ref=ref), grid, ref)
+        for family in load_families().values():
+            for task in builder.build(family, per_family):
+                agent = Agent(llm, Session(scene, None), agent_config(spec))
+                agent.messages.append({"role": "user", "content": task.instruction})
+                t = time.perf_counter()
+                stated = agent.chooser.first(llm.format_chat(agent.messages), task.instruction, [],
+                                             dict(max_tokens=64, temperature=0.0, seed=0, on_text=lambda s: None)).stated
+                want = task.goals[0]
+                obj = scene.find(stated)
+                ok = (obj is not None and obj.name == want["object"]) if want["object"] else stated.startswith(POINT_WORD)
+                right[family.name] = right.get(family.name, 0) + ok
+                total[family.name] = total.get(family.name, 0) + 1
+                print(f"{name:<12} {family.name:<12} {'ok ' if ok else 'BAD'} {task.instruction!r:60} -> {stated!r} "
+                      f"(want {want['object'] or want['xy']}) {time.perf_counter() - t:.1f}s", flush=True)
+    print("first goal right: " + ", ".join(f"{f} {right[f]}/{total[f]}" for f in total)
+          + f" ({time.perf_counter() - t0:.0f} s)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["latency", "objects", "decoder"])
+    ap.add_argument("what", choices=["latency", "objects", "decoder", "goals"])
     ap.add_argument("--model", default="smollm2-135m")
     args = ap.parse_args()
     spec = resolve_model(args.model)
     llm = load_model(spec)
-    {"latency": latency, "objects": objects, "decoder": decoder}[args.what](spec, llm)
+    {"latency": latency, "objects": objects, "decoder": decoder, "goals": goals}[args.what](spec, llm)
 
 
 if __name__ == "__main__":

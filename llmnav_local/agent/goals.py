@@ -3,13 +3,14 @@ likelihood picks among the candidates the grammar allows (SayCan-style).
 
     "<thinking>Goal: the " + one of
         "fridge." | "sink." | ...                    every object word of the scene
-        "point "                                     then x, y copied from the instruction
-        "space between the " / "space left of the "  then the object(s), each ranked in turn
+        "point "                                     then x, y copied from the instruction, or a
+                                                     relation: "between the " / "left of the " ...
+                                                     and its object(s), each ranked in turn
 
 After the robot arrives, the next turn decides between "All goals reached." and "Goal: the "
-(another goal of a multi-goal instruction). With the guard on, a point, a relation and a second
-goal are candidates only when the instruction has the words for them (two numbers; "between",
-"left", ...; "then", "after", or two object names): a small model otherwise finds them likelier
+(another goal of a multi-goal instruction). A relation is a candidate only when the instruction
+has its words ("between", "left", ...); with the guard on, so is a point (two numbers) and a second
+goal ("then", "after", or an object not reached yet): a small model otherwise finds them likelier
 than the one object the person named.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ import re
 import time
 from dataclasses import dataclass
 
-from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, PLACE_WORD, POINT_WORD, finish_grammar,
+from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
 from llmnav_local.agent.session import Session
 from llmnav_local.llm.base import Completion
@@ -34,7 +35,7 @@ RELATION_WORDS = {"between": r"\bbetween\b|\bmidway\b|\bhalfway\b", "left of": r
 
 @dataclass
 class Decision:
-    stated: str | None  # "fridge", "point 1.2, -0.5", "space left of the bed"; None: all goals reached
+    stated: str | None  # "fridge", "point 1.2, -0.5", "point left of the bed"; None: all goals reached
     completion: Completion
 
 
@@ -83,18 +84,16 @@ class GoalChooser:
             return Decision(stated, out)
         words = [w for w in goal_words(self.session) if self.session.scene.find(w).name not in reached]
         copied = instruction_point(instruction) if self.guard else None
-        if copied is not None and "point " + copied in reached:
+        if copied is not None and POINT_WORD + copied in reached:
             copied = None
-        relations = cued_relations(instruction) if self.guard else list(RELATIONS)
-        heads = [POINT_WORD] * (copied is not None or not self.guard) + [f"{PLACE_WORD}{rel} the " for rel in relations]
-        best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + heads)
+        relations = cued_relations(instruction)
+        point = copied is not None or bool(relations) or not self.guard
+        best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point)
         extra = Completion.empty()
         if best < len(words):
             stated = words[best]
-        elif heads[best - len(words)] == POINT_WORD:
-            stated, extra = self._point(head, copied, kw)
         else:
-            stated = self._place(head, heads[best - len(words)], words)
+            stated, extra = self._point(head + POINT_WORD, copied, relations, words, kw)
         emit(stated + GOAL_SUFFIX)
         return Decision(stated, _plus(Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds), extra))
 
@@ -115,16 +114,24 @@ class GoalChooser:
         decision = self.first(prompt, instruction, reached, kw)
         return Decision(decision.stated, _plus(spent, decision.completion))
 
-    def _point(self, head: str, copied: str | None, kw: dict) -> tuple[str, Completion]:
-        if copied is not None:  # the copy constraint: the instruction's numbers, as written
-            return POINT_WORD + copied, Completion.empty()
-        out = self.model.complete(head + POINT_WORD, point_grammar(), **dict(kw, on_text=None))
+    def _point(self, head: str, copied: str | None, relations: list[str], words: list[str],
+               kw: dict) -> tuple[str, Completion]:
+        """After "Goal: the point ": the instruction's numbers (copied, as written), a relation to
+        objects ("between the "), or, unguarded, coordinates the model writes under the grammar."""
+        leads = [f"{rel} the " for rel in relations]
+        options = ([copied + GOAL_SUFFIX[0]] if copied is not None else []) + leads
+        if options:
+            best, _ = self.model.best_option(head, options) if len(options) > 1 else (0, None)
+            if copied is not None and best == 0:
+                return POINT_WORD + copied, Completion.empty()
+            return POINT_WORD + self._place(head, options[best], words), Completion.empty()
+        out = self.model.complete(head, point_grammar(), **dict(kw, on_text=None))
         text = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
         return POINT_WORD + text, out
 
     def _place(self, head: str, lead: str, words: list[str]) -> str:
-        """Rank the relation's object(s): "space between the " -> "sofa" -> " and the " -> "tv"."""
-        two = lead[len(PLACE_WORD):-len(" the ")] in TWO_OBJECTS
+        """Rank the relation's object(s): "between the " -> "sink" -> " and the " -> "stove"."""
+        two = lead[:-len(" the ")] in TWO_OBJECTS
         first, _ = self.model.best_option(head + lead, [w + (" and the " if two else GOAL_SUFFIX[0]) for w in words])
         stated = lead + words[first]
         if not two:

@@ -161,17 +161,13 @@ def _add_common(builder: GrammarBuilder) -> None:
 GOAL_PREFIX = "<thinking>Goal: the "
 GOAL_SUFFIX = ".</thinking>\n"
 POINT_WORD = "point "  # "Goal: the point 1.2, -0.5."
-PLACE_WORD = "space "  # "Goal: the space between the sofa and the tv."
 FINISHED = "All goals reached."  # "<thinking>All goals reached.</thinking>": nothing left but to complete
 
 
 def stated_goal_value(stated: str) -> str:
     """The goal parameter that repeats a stated goal: "point 1.2, -0.5" -> "1.2, -0.5",
-    "space left of the bed" -> "left of the bed"."""
-    for word in (POINT_WORD, PLACE_WORD):
-        if stated.startswith(word):
-            return stated[len(word):]
-    return stated
+    "point left of the bed" -> "left of the bed"."""
+    return stated[len(POINT_WORD):] if stated.startswith(POINT_WORD) else stated
 
 
 def point_grammar() -> str:
@@ -185,8 +181,7 @@ def point_grammar() -> str:
 def goal_grammar(session: Session) -> str:
     """Phase one of a "goal" turn: after GOAL_PREFIX, an object word or coordinates, then GOAL_SUFFIX."""
     builder = GrammarBuilder()
-    builder.add("root", f"( object-name | {literal(POINT_WORD)} coordinates | {literal(PLACE_WORD)} place ) "
-                        f"{literal(GOAL_SUFFIX)}")
+    builder.add("root", f"( object-name | {literal(POINT_WORD)} ( coordinates | place ) ) {literal(GOAL_SUFFIX)}")
     builder.add("object-name", alternatives(goal_words(session)))
     _add_place(builder)
     _add_common(builder)

@@ -417,6 +417,6 @@ def test_unguarded_ranking_writes_the_point_under_the_grammar(kitchen):
     plan = "<plan_global_path>\n<map_id>map1</map_id>\n<goal>1.2, -0.5</goal>\n</plan_global_path>"
     res, model, _, _ = run(["1.2, -0.5" + GOAL_SUFFIX, GRID, plan], kitchen,
                            AgentConfig(reasoning="goal", guard=False, max_steps=2), model=model)
-    assert "point " in model.option_lists[0] and "space between the " in model.option_lists[0]
+    assert model.option_lists[0][-1] == "point " and len(model.option_lists) == 1  # no relation words: write x, y
     assert model.prompts[0].endswith(GOAL_PREFIX + "point ")
     assert res.steps[1].raw == GOAL_PREFIX + "point 1.2, -0.5" + GOAL_SUFFIX + plan

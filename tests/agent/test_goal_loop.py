@@ -79,13 +79,13 @@ def test_a_second_chat_instruction_cannot_complete_before_its_own_drive():
 
 
 def test_a_relation_goal_is_chosen_object_by_object_and_planned_to_its_point():
-    model = ScriptedRanker(["space between the ", "sink and the ", "stove."])
+    model = ScriptedRanker(["point ", "sink and the ", "stove."])  # one relation cued: no choice to rank
     model.enqueue(GRID, plan("between the sink and the stove"), DRIVE1, DONE)
     agent = goal_agent(model)
     res = agent.run("Stop between the sink and the stove.")
-    assert res.steps[0].raw.startswith(GOAL_PREFIX + "space between the sink and the stove" + GOAL_SUFFIX)
-    assert "space between the " in model.option_lists[0] and "space left of the " not in model.option_lists[0]
-    assert all(not o.startswith("sink") for o in model.option_lists[2])  # the second object is another one
+    assert res.steps[0].raw.startswith(GOAL_PREFIX + "point between the sink and the stove" + GOAL_SUFFIX)
+    assert "point " in model.option_lists[0] and model.option_lists[1][0] == "fridge and the "
+    assert all(not o.startswith("sink") for o in model.option_lists[-1])  # the second object is another one
     scene = agent.session.scene
     want = relation_point("between", scene.object("sink"), scene.object("stove"), viewer_xy=(0, 0))
     assert res.goals[0]["object"] is None and math.dist(res.goals[0]["xy"], want) < 1e-9

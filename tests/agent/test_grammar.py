@@ -285,7 +285,7 @@ def test_goal_mode_root_states_the_goal_then_calls():
 
 def test_goal_grammar_is_an_object_word_a_point_or_a_place_then_the_suffix():
     g = goal_grammar(kitchen_session())
-    assert rules(g)["root"] == '( object-name | "point " coordinates | "space " place ) ".</thinking>\\n"'
+    assert rules(g)["root"] == '( object-name | "point " ( coordinates | place ) ) ".</thinking>\\n"'
     assert GOAL_SUFFIX == ".</thinking>\n"
     assert alternatives_of(rules(g)["object-name"]) == KITCHEN_WORDS
     assert set(rules(g)) == {"root", "object-name", "coordinates", "number", "place"}
@@ -351,8 +351,8 @@ ALLOWED = [
     ("goal", "kitchen island.</thinking>\n"),
     ("goal", "point 1.5, -2.0.</thinking>\n"),
     ("stated", "<plan_global_path>\n<map_id>map1</map_id>\n<goal>fridge</goal>\n</plan_global_path>"),
-    ("goal", "space between the sink and the stove.</thinking>\n"),
-    ("goal", "space left of the fridge.</thinking>\n"),
+    ("goal", "point between the sink and the stove.</thinking>\n"),
+    ("goal", "point left of the fridge.</thinking>\n"),
 ]
 REJECTED = [
     ("map", "<plan_global_path>\n<map_id>map1</map_id>\n<goal>toaster</goal>\n</plan_global_path>"),  # no such object
@@ -364,8 +364,8 @@ REJECTED = [
     ("path", "<plan_global_path>\n<goal>fridge</goal>\n<map_id>map1</map_id>\n</plan_global_path>"),  # order fixed
     ("path", "<get_scene_info>\n</get_scene_info>\n<get_scene_info>\n</get_scene_info>"),  # one call per turn
     ("goal", "toaster.</thinking>\n"),
-    ("goal", "space between the sink.</thinking>\n"),  # "between" needs two objects
-    ("goal", "space under the sink.</thinking>\n"),  # not a relation the geometry knows
+    ("goal", "point between the sink.</thinking>\n"),  # "between" needs two objects
+    ("goal", "point under the sink.</thinking>\n"),  # not a relation the geometry knows
     ("stated", "<plan_global_path>\n<map_id>map1</map_id>\n<goal>sink</goal>\n</plan_global_path>"),  # not the stated goal
 ]
 

@@ -33,7 +33,7 @@ def test_path_named_like_an_entry_takes_its_settings(tmp_path):
 
 def test_any_gguf_path_gets_defaults(tmp_path):
     spec = resolve_model(str(tmp_path / "mystery.gguf"))
-    assert spec.name == "mystery" and spec.reasoning == "free"
+    assert spec.name == "mystery" and spec.reasoning == "goal" and spec.guard  # every model gets the guarded default
 
 
 def test_unknown_model_is_a_clear_error():

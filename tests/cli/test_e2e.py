@@ -56,7 +56,7 @@ def test_every_step_is_a_registered_tool_call(fridge_run):
     for step in res.steps:
         assert step.call is not None, step.raw  # the grammar never lets it write a non-call
         assert step.call["tool"] in registry
-        assert step.raw.startswith("<thinking>Goal: the ")
+        assert step.raw.startswith(("<thinking>Goal: the ", "<thinking>All goals reached.</thinking>"))
         assert step.completion_tokens > 0
     assert res.stop in ("completed", "step_limit")
 
@@ -69,7 +69,8 @@ def test_it_maps_and_plans_to_the_fridge(fridge_run):
     assert tools.index("create_grid_map") < tools.index("plan_global_path")  # the feedforward rule
     assert ran["plan_global_path"].observation.startswith('Result of plan_global_path: {"path_id": "path1", '
                                                           '"goal": "fridge"')
-    assert res.goals[0] == {"object": "fridge", "xy": None}
+    assert res.goals[0] == {"object": "fridge", "xy": None, "label": "fridge"}
+    assert res.arrived and res.result.startswith("Arrived at the fridge (")  # the report, from the tool results
     assert (out / "maps" / "map1.json").is_file()
 
 
