@@ -55,13 +55,16 @@ def cued_relations(instruction: str) -> list[str]:
 
 
 def names_several_goals(instruction: str, session: Session, reached: list[str] = ()) -> bool:
-    """True when the instruction may hold another goal: a sequence word ("then", "after"), or an
-    object it names that no goal reached so far involves ("between the sink and the stove" is one)."""
+    """True when the instruction may hold another goal: a sequence word ("then", "after"), or two
+    objects named of which one is in no goal reached so far ("between the sink and the stove" is
+    one goal). Never more goals than the instruction names objects, and at least two."""
     text = " " + normalize_word(re.sub(r"[^\w\s-]", " ", instruction)) + " "
     named = {o.name for o in session.scene.objects for w in o.words if f" {normalize_word(w)} " in text}
+    if len(reached) >= max(2, len(named)):
+        return False
     involved = {o.name for goal in reached for o in session.scene.objects
                 if any(f" {normalize_word(w)} " in f" {normalize_word(goal)} " for w in o.words)}
-    return bool(SEQUENCE_WORDS.search(text)) or bool(named - involved)
+    return bool(SEQUENCE_WORDS.search(text)) or (len(named) >= 2 and bool(named - involved))
 
 
 class GoalChooser:

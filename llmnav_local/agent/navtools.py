@@ -40,10 +40,15 @@ def _no_map(offer: Offer) -> bool:
     return not offer.session.maps
 
 
+MAX_DRIVES_PER_GOAL = 2  # a goal the robot failed to reach twice is reported, not retried forever
+
+
 def _nothing_to_drive(offer: Offer) -> bool:
-    """Drive the path just planned first; do not plan again to where the robot already is."""
+    """Drive the path just planned first; do not plan again to where the robot already is, nor
+    after MAX_DRIVES_PER_GOAL drives toward the current goal."""
     undriven = offer.session.ids("path_id", guard=True)
-    return not undriven and not arrived_at(offer.session, offer.stated_goal)
+    drives = sum(tool == "motion_control" for tool, _ in offer.since_goal)
+    return not undriven and not arrived_at(offer.session, offer.stated_goal) and drives < MAX_DRIVES_PER_GOAL
 
 
 def _undriven_path(offer: Offer) -> bool:

@@ -109,6 +109,9 @@ def test_an_unreachable_goal_is_reported_honestly():
     ("Take me to the fridge.", ["fridge"], False),
     ("I'm thirsty", ["fridge"], False),
     ("Go to x = 1.2, y = -0.5.", ["point 1.2, -0.5"], False),
+    ("I'd like to go to the bin, please.", ["sink"], False),  # one object named: a wrong first goal ends it
+    ("Go to the fridge, then the sink, then the stove.", ["fridge", "sink"], True),
+    ("Go to the fridge, then the sink, then the stove.", ["fridge", "sink", "stove"], False),
 ])
 def test_names_several_goals(instruction, reached, several):
     assert names_several_goals(instruction, fake_session("kitchen"), reached) is several

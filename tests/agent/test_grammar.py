@@ -239,6 +239,15 @@ def test_guard_offers_completion_only_once_the_goal_is_settled():
     assert offered(build_grammar(s, state, guard=True)) == ["attempt_completion"]
 
 
+def test_guard_stops_replanning_after_two_drives_toward_one_goal():
+    s = driven("fridge")
+    s.drives[-1]["arrived"] = False  # the drive ended short (stuck)
+    once = TurnState(["create_grid_map", "plan_global_path", "motion_control"])
+    assert "plan_global_path" in offered(build_grammar(s, once, guard=True, stated_goal="fridge"))
+    twice = TurnState(once.called + ["plan_global_path", "motion_control"])
+    assert offered(build_grammar(s, twice, guard=True, stated_goal="fridge")) == ["attempt_completion"]
+
+
 def test_guard_never_offers_the_same_call_twice_in_a_row():
     s = kitchen_session()
     assert "get_scene_info" in offered(build_grammar(s, TurnState(), guard=True))

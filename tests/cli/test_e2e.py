@@ -8,7 +8,7 @@ cores, mostly evaluating the 1.3k-token system prompt and the scene-info result 
 """
 import pytest
 
-from llmnav_local.agent.config import AgentConfig
+from llmnav_local.agent.config import agent_config
 from llmnav_local.agent.loop import Agent
 from llmnav_local.agent.transcript import load_transcript, save_transcript
 from llmnav_local.llm.config import load_models
@@ -30,8 +30,7 @@ def spec():
 @pytest.fixture(scope="module")
 def fridge_run(spec, tmp_path_factory):
     out = tmp_path_factory.mktemp("e2e")
-    config = AgentConfig(reasoning=spec.reasoning, guard=spec.guard, max_tokens=spec.max_tokens, max_steps=8,
-                         temperature=0.0)
+    config = agent_config(spec, max_steps=8, temperature=0.0)
     # one thread: llama.cpp's spinning worker threads stall when other processes share the cores
     model = LlamaModel.load(spec.require_path(), n_ctx=spec.n_ctx, n_threads=1)
     scene = load_scene("kitchen")
