@@ -348,3 +348,13 @@ def _same_goal(a: dict, b: dict) -> bool:
     if a.get("object") or b.get("object"):
         return a.get("object") == b.get("object")
     return bool(a.get("xy") and b.get("xy")) and math.dist(a["xy"], b["xy"]) < 0.01
+
+
+def false_success(rec: dict) -> bool | None:
+    """True when an agent record claims arrival (its report, and `run`'s exit 0) while the robot
+    ends more than SUCCESS_MARGIN_M from the goal point of its last drive, as the simulator saw it;
+    None for records without the claim fields (conventional, or written by older code)."""
+    if "claims_arrival" not in rec:
+        return None
+    return bool(rec["claims_arrival"]) and (rec.get("claim_dist_m") is None
+                                            or rec["claim_dist_m"] > SUCCESS_MARGIN_M)

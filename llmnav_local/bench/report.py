@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from llmnav_local.bench.metrics import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, record_success, summarize
+from llmnav_local.bench.metrics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, false_success,
+                                        record_success, summarize)
 
 # The paper's Tables 1 and 2 (Results), verbatim. TL, NE in m; SR in %; PL, SPL, SU ratios.
 PAPER_TABLE1 = [
@@ -155,6 +156,16 @@ def _rescored(records) -> str:
             f"trajectory (every 5th control step); {changed} of them changed. ")
 
 
+def _false_successes(records) -> str:
+    """The sentence on claims of arrival the simulator does not confirm (agent records that carry the claim)."""
+    checked = [r for r in records if false_success(r) is not None]
+    if not checked:
+        return ""
+    bad = sum(false_success(r) for r in checked)
+    return (f"False successes: {bad} of {len(checked)} agent records claim arrival with the robot more than "
+            f"{SUCCESS_MARGIN_M:g} m from the goal point of its last drive. ")
+
+
 def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark",
                  unreachable: dict[str, float] | None = None) -> Report:
     """Write every table and picture into `out`. `unreachable`: scene -> share (0..1) of all the
@@ -171,7 +182,7 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
     parts = [f"# {title}", "",
              f"{len(records)} trials. Success: the robot came within {SUCCESS_MARGIN_M:g} m of each goal in "
              f"order and ended within {SUCCESS_MARGIN_M:g} m of the last (one goal: the final position). "
-             f"{_rescored(records)}Rates in %, 95 % intervals in parentheses. PL over successful trials; "
+             f"{_rescored(records)}{_false_successes(records)}Rates in %, 95 % intervals in parentheses. PL over successful trials; "
              "SPL as a fraction; SU only where an instruction was given; OSR is judged at the last goal. "
              "`distinct`: the distinct trials among the n (scene, start, goal points, goals driven to; "
              "the simulator is deterministic, so records sharing these are copies of one trial).", "",

@@ -108,9 +108,14 @@ def run_agent(nav, model, config, job: Job) -> dict:
     min_dist = min(math.dist(p, task.goal_xy) for p in traj)
     goals = [{"object": g.get("object"), "xy": [round(v, 4) for v in g["xy"]] if g.get("xy") else None}
              for g in res.goals]
+    # for the false-success check: what the agent claims, and the robot's final distance to the
+    # goal point of its last drive, measured here from the simulator, not taken from the tools
+    last = session.paths.get(session.drives[-1]["path_id"]) if session.drives else None
+    claim_dist = math.dist((final.x, final.y), last.plan.goal_used) if last else None
     return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0,
                    su=understood(task.goals, goals), steps=len(res.steps), tokens=res.tokens,
-                   model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result)
+                   model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result,
+                   claims_arrival=res.arrived, claim_dist_m=None if claim_dist is None else round(claim_dist, 4))
 
 
 # --- per-process state ------------------------------------------------------------------------

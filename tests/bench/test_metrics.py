@@ -286,3 +286,13 @@ def test_cluster_intervals_stay_inside_the_quantitys_range():
                 assert math.isnan(lo) and math.isnan(hi)
             else:
                 assert 0.0 <= lo <= hi <= high, key
+
+
+def test_false_success_needs_the_claim_and_the_simulators_distance():
+    from llmnav_local.bench.metrics import false_success
+
+    assert false_success({"claims_arrival": True, "claim_dist_m": 0.24}) is False
+    assert false_success({"claims_arrival": True, "claim_dist_m": 0.51}) is True
+    assert false_success({"claims_arrival": True, "claim_dist_m": None}) is True  # claims it without a drive
+    assert false_success({"claims_arrival": False, "claim_dist_m": 3.0}) is False  # an honest failure
+    assert false_success({"method": "conventional"}) is None
