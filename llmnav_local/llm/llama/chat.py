@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 
 from llmnav_local.errors import ModelError
+from llmnav_local.llm.llama.logs import llama_chat_format, need_llama_cpp
 
 # ChatML, as Hugging Face writes it; used when a GGUF carries no chat template.
 CHATML_TEMPLATE = (
@@ -17,9 +18,8 @@ CHATML_TEMPLATE = (
 
 def named_chat_formatter(name: str):
     """llama-cpp-python's registered formatter function for a chat_format name."""
-    from llama_cpp.llama_chat_format import LlamaChatCompletionHandlerRegistry
-
-    handlers = LlamaChatCompletionHandlerRegistry()._chat_handlers
+    need_llama_cpp()
+    handlers = llama_chat_format.LlamaChatCompletionHandlerRegistry()._chat_handlers
     handler = handlers.get(name)
     code = getattr(handler, "__code__", None)
     if handler is None or code is None or "chat_formatter" not in code.co_freevars:
@@ -39,9 +39,7 @@ def chat_template(chat_format: str | None, metadata: dict) -> str | None:
 
 @functools.lru_cache(maxsize=32)
 def _jinja_formatter(template: str, bos_token: str, eos_token: str, add_generation_prompt: bool):
-    from llama_cpp.llama_chat_format import Jinja2ChatFormatter
-
-    return Jinja2ChatFormatter(
+    return llama_chat_format.Jinja2ChatFormatter(
         template=template,
         eos_token=eos_token,
         bos_token=bos_token,

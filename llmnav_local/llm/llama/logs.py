@@ -29,8 +29,9 @@ try:
     import llama_cpp
     from llama_cpp import Llama, LlamaGrammar
     from llama_cpp import _internals as llama_internals
+    from llama_cpp import llama_chat_format
 except ImportError:  # pragma: no cover - the package stays importable without the wheel
-    llama_cpp = Llama = LlamaGrammar = llama_internals = None
+    llama_cpp = Llama = LlamaGrammar = llama_internals = llama_chat_format = None
 
 LOG_TAIL: deque[str] = deque(maxlen=40)
 _log_verbose = False
