@@ -133,10 +133,10 @@ def build_grammar(session: Session, state: TurnState | None = None, *, reasoning
     elif reasoning == "free":
         builder.add("root", f'( {literal("<thinking>")} think {literal("</thinking>")} "\\n" )? call')
         builder.add("think", f"[^<]{{1,{THINK_MAX_CHARS}}}")
-    else:  # "goal": the model states its goal where plain language expects it, then calls
-        if "goal-value" not in builder:
-            builder.add("goal-value", _goal_body(builder, session))
-        builder.add("root", f"{literal(GOAL_PREFIX)} goal-value {literal(GOAL_SUFFIX)} call")
+    else:  # "goal": the model states its goal where plain language expects it (as goal_grammar), then calls
+        _goal_body(builder, session)
+        builder.add("stated", f"object-name | {literal(POINT_WORD)} ( coordinates | place )")
+        builder.add("root", f"{literal(GOAL_PREFIX)} stated {literal(GOAL_SUFFIX)} call")
     _add_common(builder)
     return builder.text()
 

@@ -287,7 +287,8 @@ def test_stated_goal_restricts_the_goal_slot_to_that_literal():
 
 def test_goal_mode_root_states_the_goal_then_calls():
     g = build_grammar(with_map(), reasoning="goal", guard=True)
-    assert rules(g)["root"] == f'"{GOAL_PREFIX}" goal-value ".</thinking>\\n" call'
+    assert rules(g)["root"] == f'"{GOAL_PREFIX}" stated ".</thinking>\\n" call'
+    assert rules(g)["stated"] == 'object-name | "point " ( coordinates | place )'  # as the two-phase turn says it
     assert GOAL_PREFIX == "<thinking>Goal: the "
     assert alternatives_of(rules(g)["object-name"]) == KITCHEN_WORDS
 

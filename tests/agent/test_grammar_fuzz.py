@@ -4,7 +4,7 @@ The real model is the point here: at temperature >= 1.2 it wanders into every co
 grammar leaves open (optional parameters, numbers, free text, long reasoning), which a hand-written
 list would miss. Each generation must parse with `xmlcall.parse_turn` into a tool the grammar
 offered, with typed parameters inside their limits and ids/objects that exist; goal_grammar output
-must be "<object word>" or "point x, y" followed by GOAL_SUFFIX. A generation cut by max_tokens
+must be "<object word>", "point x, y" or "point <place>" followed by GOAL_SUFFIX. A generation cut by max_tokens
 counts as a failure (max_tokens is sized above the longest output the grammar allows).
 
 Cost: grammar-constrained sampling runs at ~15-28 tokens/s on one core of this machine (about
@@ -26,6 +26,7 @@ from llmnav_local.llm.llama import LlamaModel
 from llmnav_local.agent.navtools import registry
 from llmnav_local.agent.session import Session
 from llmnav_local.agent.xmlcall import CallError, parse_turn
+from llmnav_local.robotics.relations import split_relation
 
 pytestmark = pytest.mark.slow
 
@@ -35,7 +36,6 @@ INSTRUCTIONS = ["I'm thirsty, take me to the fridge", "go to x = 1.0, y = -0.5",
                 "finish the task"]
 NUMBER = r"-?[0-9]{1,3}(\.[0-9]{1,3})?"
 COORDINATES = re.compile(rf"^{NUMBER}, {NUMBER}$")
-POINT = re.compile(rf"^point {NUMBER}, {NUMBER}$")
 # max_tokens: every token is at least one character, so an output's length in characters bounds
 # its tokens. The longest call is attempt_completion with 80 characters of text (140 characters).
 LONGEST_CALL = 160
@@ -91,6 +91,24 @@ def model():
     m.close()
 
 
+def is_place(text: str, s: Session) -> bool:
+    """'between the sink and the stove' / 'left of the fridge', with objects of the scene."""
+    parsed = split_relation(text)
+    if parsed is None or not text.startswith(parsed[0] + " the "):
+        return False
+    rel, a, b = parsed
+    return a in goal_words(s) and (b in goal_words(s) if rel == "between" else b is None)
+
+
+def is_goal(text: str, s: Session, *, point_word: bool) -> bool:
+    """An object word, coordinates, or a place ("point " before the last two when `point_word`)."""
+    if text in goal_words(s):
+        return True
+    if point_word:
+        return text.startswith("point ") and (bool(COORDINATES.match(text[6:])) or is_place(text[6:], s))
+    return bool(COORDINATES.match(text)) or is_place(text, s)
+
+
 def check_call(text: str, s: Session, state: TurnState, reasoning: str, guard: bool, stated: str | None) -> str | None:
     """Why `text` is not a valid call for this state, or None."""
     try:
@@ -104,7 +122,7 @@ def check_call(text: str, s: Session, state: TurnState, reasoning: str, guard: b
         return "thinking too long"
     if reasoning == "goal":
         m = re.fullmatch(r"Goal: the (.+)\.", call.thinking)
-        if not m or not (m.group(1) in goal_words(s) or COORDINATES.match(m.group(1))):
+        if not m or not is_goal(m.group(1), s, point_word=True):
             return f"goal thinking {call.thinking!r}"
     if reasoning == "off" and call.thinking:
         return "thinking without reasoning"
@@ -126,7 +144,7 @@ def check_call(text: str, s: Session, state: TurnState, reasoning: str, guard: b
             return f"path_id={v!r}"
         if kind == "goal":
             want = stated.removeprefix("point ") if stated else None
-            if (want is not None and v != want) or not (v in goal_words(s) or COORDINATES.match(v)):
+            if (want is not None and v != want) or not is_goal(v, s, point_word=False):
                 return f"goal={v!r}"
         if kind == "text" and not (isinstance(v, str) and 0 < len(v) <= p.spec.max_len and "<" not in v):
             return f"{p.name}={v!r}"
@@ -137,7 +155,7 @@ def check_goal(text: str, s: Session) -> str | None:
     if not text.endswith(GOAL_SUFFIX):
         return "no goal suffix"
     body = text[: -len(GOAL_SUFFIX)]
-    return None if body in goal_words(s) or POINT.match(body) else f"goal {body!r}"
+    return None if is_goal(body, s, point_word=True) else f"goal {body!r}"
 
 
 def test_the_fuzz_covers_enough():
@@ -155,7 +173,8 @@ def test_every_generation_is_a_valid_call(model, sid, stage, kind, reasoning, gu
     s = session(stage, scene or "kitchen")
     state = TurnState(list(CALLED[stage]))
     if kind == "goal":
-        longest = max(LONGEST_POINT, *(len(w) for w in goal_words(s)))
+        word = max(len(w) for w in goal_words(s))
+        longest = max(LONGEST_POINT, word, len("point between the  and the ") + 2 * word)
         grammar, max_tokens = goal_grammar(s), longest + len(GOAL_SUFFIX) + 5
     else:
         goal_value = stated and stated.removeprefix("point ")
