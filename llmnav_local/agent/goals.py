@@ -98,7 +98,7 @@ class GoalChooser:
         else:
             stated, extra = self._point(head + POINT_WORD, copied, relations, words, kw)
         emit(stated + GOAL_SUFFIX)
-        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra, stated))
+        return Decision(stated, _plus(Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds), extra))
 
     def next_or_finish(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
         """After an arrival: "All goals reached." or another goal (only if the instruction names several)."""
@@ -115,7 +115,7 @@ class GoalChooser:
         if done:
             return Decision(None, spent)
         decision = self.first(prompt, instruction, reached, kw)
-        return Decision(decision.stated, spent.then(decision.completion))
+        return Decision(decision.stated, _plus(spent, decision.completion))
 
     def _point(self, head: str, copied: str | None, relations: list[str], words: list[str],
                kw: dict) -> tuple[str, Completion]:
@@ -143,3 +143,10 @@ class GoalChooser:
         others = [w for w in words if self.session.scene.find(w).name != taken]
         second, _ = self.model.best_option(head + stated + " and the ", [w + GOAL_SUFFIX[0] for w in others])
         return f"{stated} and the {others[second]}"
+
+
+def _plus(a: Completion, b: Completion) -> Completion:
+    return Completion(text=b.text or a.text, prompt_tokens=a.prompt_tokens + b.prompt_tokens,
+                      completion_tokens=a.completion_tokens + b.completion_tokens,
+                      cached_tokens=a.cached_tokens + b.cached_tokens, seconds=a.seconds + b.seconds,
+                      stop_reason=b.stop_reason)

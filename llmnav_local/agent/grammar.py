@@ -97,8 +97,7 @@ def offered_tools(reg: Registry, session: Session, state: TurnState, guard: bool
 
 
 def build_grammar(session: Session, state: TurnState | None = None, *, reasoning: str = "off",
-                  guard: bool = False, reg: Registry | None = None, stated_goal: str | None = None,
-                  tools: list[Tool] | None = None) -> str:
+                  guard: bool = False, reg: Registry | None = None, stated_goal: str | None = None) -> str:
     """GBNF text for the next turn (validated).
 
     `stated_goal`: the goal the model just wrote in its reasoning ("goal" mode's two-phase turn);
@@ -111,8 +110,7 @@ def build_grammar(session: Session, state: TurnState | None = None, *, reasoning
     reg = reg or default_registry
     state = state or TurnState()
     builder = GrammarBuilder()
-    if tools is None:  # the caller may pass the offered tools it computed already
-        tools = offered_tools(reg, session, state, guard, stated_goal)
+    tools = offered_tools(reg, session, state, guard, stated_goal)
     calls = []
     for tool in tools:
         parts = [literal(f"<{tool.name}>\n")]

@@ -159,10 +159,8 @@ class Agent:
         if not cfg.grammar:
             return self.model.complete(prompt, None, **kw)
         if cfg.reasoning != "goal":
-            tools = offered_tools(self.reg, session, self.state, cfg.guard)
-            self.offered = [t.name for t in tools]
-            grammar = build_grammar(session, self.state, reasoning=cfg.reasoning, guard=cfg.guard, reg=self.reg,
-                                    tools=tools)
+            self.offered = [t.name for t in offered_tools(self.reg, session, self.state, cfg.guard)]
+            grammar = build_grammar(session, self.state, reasoning=cfg.reasoning, guard=cfg.guard, reg=self.reg)
             return self.model.complete(prompt, grammar, **kw)
         first = Completion.empty()
         if self.goal is None:  # decided at the start of an instruction, again after each arrival
@@ -171,17 +169,22 @@ class Agent:
             first = decision.completion
             self.goal = decision.stated or FINISHED
             self.state.new_goal(finished=decision.stated is None)
+            if decision.stated is None:
+                first = Completion(text="", seconds=first.seconds, prompt_tokens=first.prompt_tokens,
+                                   completion_tokens=first.completion_tokens, cached_tokens=first.cached_tokens)
         finished = self.goal == FINISHED
         thinking = f"<thinking>{FINISHED}</thinking>\n" if finished else GOAL_PREFIX + self.goal + GOAL_SUFFIX
-        if finished or not first.text:  # the chooser streamed a stated goal itself
+        if not first.text:
             emit("text", thinking)
         stated = None if finished else stated_goal_value(self.goal)
-        tools = offered_tools(self.reg, session, self.state, cfg.guard, stated)
-        self.offered = [t.name for t in tools]
+        self.offered = [t.name for t in offered_tools(self.reg, session, self.state, cfg.guard, stated)]
         grammar = build_grammar(session, self.state, reasoning="off", guard=cfg.guard, reg=self.reg,
-                                stated_goal=stated, tools=tools)
+                                stated_goal=stated)
         second = self.model.complete(prompt + thinking, grammar, **kw)
-        return first.then(second, text=thinking + second.text)
+        return Completion(text=thinking + second.text, prompt_tokens=first.prompt_tokens + second.prompt_tokens,
+                          completion_tokens=first.completion_tokens + second.completion_tokens,
+                          cached_tokens=first.cached_tokens + second.cached_tokens,
+                          seconds=first.seconds + second.seconds, stop_reason=second.stop_reason)
 
     def _goal_name(self, stated: str) -> str:
         """What `reached` records: the object's name for an object goal, else the stated text."""

@@ -28,14 +28,6 @@ class Completion:
         """Nothing generated, no model call made."""
         return cls()
 
-    def then(self, later: Completion, text: str | None = None) -> Completion:
-        """Two calls as one: counts and seconds added, `later`'s stop reason, `text` (default: the later text, else this one)."""
-        return Completion(text=(later.text or self.text) if text is None else text,
-                          prompt_tokens=self.prompt_tokens + later.prompt_tokens,
-                          completion_tokens=self.completion_tokens + later.completion_tokens,
-                          cached_tokens=self.cached_tokens + later.cached_tokens,
-                          seconds=self.seconds + later.seconds, stop_reason=later.stop_reason)
-
 
 @runtime_checkable
 class Model(Protocol):
