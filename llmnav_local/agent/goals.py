@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
+from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
 from llmnav_local.llm.base import Completion
 from llmnav_local.robotics.relations import RELATIONS, TWO_OBJECTS
@@ -85,7 +86,7 @@ class GoalChooser:
             stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
             emit(stated + GOAL_SUFFIX)
             return Decision(stated, out)
-        words = [w for w in goal_words(self.session) if self.session.scene.find(w).name not in reached]
+        words = self._candidates(reached)
         copied = instruction_point(instruction) if self.guard else None
         if copied is not None and POINT_WORD + copied in reached:
             copied = None
@@ -99,6 +100,17 @@ class GoalChooser:
             stated, extra = self._point(head + POINT_WORD, copied, relations, words, kw)
         emit(stated + GOAL_SUFFIX)
         return Decision(stated, _plus(Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds), extra))
+
+    def _candidates(self, reached: list[str]) -> list[str]:
+        """Object words not reached yet for this instruction; with the guard, not the object the
+        robot already stands at either (a person does not ask to be taken where they are, and a
+        small model otherwise re-states the previous instruction's goal and completes without a
+        drive). Never empty while the scene has an object left."""
+        words = [w for w in goal_words(self.session) if self.session.scene.find(w).name not in reached]
+        if self.guard:
+            away = [w for w in words if not arrived_at(self.session, w)]
+            words = away or words
+        return words
 
     def next_or_finish(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
         """After an arrival: "All goals reached." or another goal (only if the instruction names several)."""

@@ -78,6 +78,18 @@ def test_a_second_chat_instruction_cannot_complete_before_its_own_drive():
     assert second.result.startswith("Arrived at the sink (") and "fridge" not in second.result
 
 
+def test_the_object_the_robot_stands_at_is_not_a_candidate_of_the_next_instruction():
+    # a small model re-stated the previous goal and completed without a drive (seen in CI)
+    model = ScriptedRanker(["fridge.", "sink."])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, DONE, plan("sink"), DRIVE2, DONE)
+    agent = goal_agent(model)
+    assert agent.run("Take me to the fridge.").arrived
+    second = agent.run("Now the other one.")
+    assert "fridge." in model.option_lists[0] and "fridge." not in model.option_lists[1]
+    assert "refrigerator." not in model.option_lists[1]  # nor any alias of it
+    assert second.arrived and [d["goal"] for d in second.drives] == ["sink"]
+
+
 def test_a_relation_goal_is_chosen_object_by_object_and_planned_to_its_point():
     model = ScriptedRanker(["point ", "sink and the ", "stove."])  # one relation cued: no choice to rank
     model.enqueue(GRID, plan("between the sink and the stove"), DRIVE1, DONE)
