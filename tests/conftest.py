@@ -1,6 +1,8 @@
 """Shared fixtures and fakes. `FakeWorld` stands in for sim.World where a test is about the
 agent's logic, not the physics: a pose, and a drive that arrives exactly at its goal."""
 import math
+import os
+import tempfile
 
 import pytest
 
@@ -9,6 +11,10 @@ from llmnav_local.robotics.scene import Scene, load_scene
 from llmnav_local.robotics.state import DriveResult, Pose
 
 SCENES = ("living_room", "kitchen", "bedroom")
+
+# the KV prompt cache of every model the tests load (and of the CLI subprocesses they start)
+# goes to a folder of this test session, not the user's ~/.cache
+os.environ["LLMNAV_LOCAL_KV_DIR"] = tempfile.mkdtemp(prefix="llmnav-kv-")
 
 
 class FakeWorld:

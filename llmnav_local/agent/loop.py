@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
-from llmnav_local.errors import ToolError
+from llmnav_local.errors import ModelError, ToolError
 from llmnav_local.agent.config import AgentConfig
 from llmnav_local.agent.goals import GoalChooser
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, TurnState, build_grammar, offered_tools,
@@ -51,6 +51,7 @@ class RunResult:
     goals: list[dict] = field(default_factory=list)  # every goal the agent planned to
     drives: list[dict] = field(default_factory=list)
     arrived: bool = False  # every goal of the instruction was driven to and reached
+    prime: dict | None = None  # the model's shared-prefix warm-up in this run (see LlamaModel.prime)
 
     @property
     def completed(self) -> bool:
@@ -83,6 +84,7 @@ class Agent:
         self.offered: list[str] | None = None  # the tools this turn's grammar offers
         self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals)
         self.instruction = ""
+        self.prime_info: dict | None = None
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
         """Carry out one instruction; the conversation continues across calls (chat)."""
@@ -96,10 +98,13 @@ class Agent:
         self.messages.append({"role": "user", "content": instruction})
         steps: list[Step] = []
         errors_in_a_row = 0
+        primed = self._prime()
         stop = "step_limit"
         for index in range(cfg.max_steps):
             prompt = self._prompt()
             if prompt is None:
+                if index == 0:  # the instruction itself does not fit: nothing can be done, say so
+                    raise self._context_error()
                 stop = "context"
                 break
             t0 = time.perf_counter()
@@ -144,8 +149,20 @@ class Agent:
         if stop != "completed":
             session.result = f"Stopped ({stop.replace('_', ' ')}) before completing. {session.report()}"
         goals, drives = session.since_instruction()
+        if primed is not None and steps:  # the warm-up is model time of the first turn
+            steps[0].model_s += primed["seconds"]
         return RunResult(instruction, steps, stop, session.result, goals,
-                         [{k: v for k, v in d.items() if k != "trajectory"} for d in drives], session.arrived())
+                         [{k: v for k, v in d.items() if k != "trajectory"} for d in drives], session.arrived(),
+                         primed)
+
+    def _prime(self) -> dict | None:
+        """Once per agent: a model that can (`prime`) puts the system prompt's KV state in place,
+        from its disk cache when an earlier process saved it."""
+        prime = getattr(self.model, "prime", None)
+        if self.prime_info is not None or prime is None:
+            return None
+        self.prime_info = prime(self.messages[:1])
+        return self.prime_info
 
     def _generate(self, prompt: str, index: int, emit: Event) -> Completion:
         """One turn of model output. In "goal" mode it has two phases: the model first completes
@@ -190,6 +207,17 @@ class Agent:
         """What `reached` records: the object's name for an object goal, else the stated text."""
         obj = self.session.scene.find(stated)
         return obj.name if obj is not None else stated
+
+    def _context_error(self) -> ModelError:
+        """The error for an instruction whose prompt does not fit the context; the instruction is
+        taken back out of the conversation so a chat can go on with the next one."""
+        need = self.model.count_tokens(self.model.format_chat(self.messages))
+        if self.messages and self.messages[-1]["role"] == "user":
+            self.messages.pop()
+        n_ctx, answer = self.model.n_ctx, self.config.max_tokens
+        return ModelError(f"the prompt needs {need} tokens, the context holds {n_ctx} "
+                          f"({max(0, n_ctx - answer)} once {answer} are kept for the answer); "
+                          "shorten the instruction or raise n_ctx")
 
     def _prompt(self) -> str | None:
         """The chat prompt, trimming old observations in one chunk when it would not fit."""

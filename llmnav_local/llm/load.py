@@ -1,13 +1,22 @@
 """Load the model of a models.toml entry through llama.cpp (the one way in from the layers above)."""
 from __future__ import annotations
 
+from pathlib import Path
+
 from llmnav_local.llm.config import ModelSpec
 
 
-def load_model(spec: ModelSpec, *, verbose: bool = False, n_ctx: int | None = None):
-    """Load the GGUF of a spec (a clear ModelError for any missing or broken file)."""
+def load_model(spec: ModelSpec, *, verbose: bool = False, n_ctx: int | None = None,
+               cache_dir: Path | str | None = None, cache: bool = True):
+    """Load the GGUF of a spec (a clear ModelError for any missing or broken file).
+
+    `cache`: keep the KV state of the system prompt on disk (`cache_dir`, else $LLMNAV_LOCAL_KV_DIR,
+    else ~/.cache/llmnav-local/kv) so later processes start warm.
+    """
     from llmnav_local.llm.llama import LlamaModel
+    from llmnav_local.llm.llama.kvcache import PromptCache
 
     path = spec.require_path()
     return LlamaModel.load(path, n_ctx=n_ctx or spec.n_ctx, n_threads=spec.n_threads or None,
-                           use_mmap=spec.use_mmap, chat_format=spec.chat_format or None, verbose=verbose)
+                           use_mmap=spec.use_mmap, chat_format=spec.chat_format or None, verbose=verbose,
+                           cache=PromptCache(cache_dir, verbose=verbose) if cache else None)

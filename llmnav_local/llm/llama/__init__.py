@@ -7,7 +7,8 @@ guards against in its docstring:
 - `logs`: the llama_cpp import guard, llama.cpp's log lines and stderr;
 - `vocab`: `Vocab`, `GrammarCursor`, `check_grammar`, `grammar_allows` (vocab-only GGUFs work);
 - `chat`: chat templates; `decode`: greedy decoding that skips forced text;
-- `scoring`: option log-likelihoods; `model`: `LlamaModel`, loading and generation.
+- `scoring`: option log-likelihoods; `model`: `LlamaModel`, loading and generation;
+- `kvcache`: `PromptCache`, the system prompt's KV state on disk (llama.cpp's state files).
 """
 from llmnav_local.llm.llama.model import LlamaModel
 from llmnav_local.llm.llama.vocab import GrammarCursor, Vocab, check_grammar, grammar_allows

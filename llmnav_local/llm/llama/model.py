@@ -21,6 +21,7 @@ from llmnav_local.llm.base import Completion
 from llmnav_local.llm.gguf import check_gguf
 from llmnav_local.llm.llama.chat import chat_template, named_chat_formatter, render_chat
 from llmnav_local.llm.llama.decode import ForcedTextDecoder, TextStream
+from llmnav_local.llm.llama.kvcache import PromptCache, model_identity
 from llmnav_local.llm.llama.logs import (LOG_TAIL, Llama, LlamaGrammar, llama_cpp, log_errors, need_llama_cpp,
                                          set_verbose)
 from llmnav_local.llm.llama.scoring import OptionScoring
@@ -31,6 +32,7 @@ TOP_K = 40
 TOP_P = 0.95
 MIN_P = 0.05
 GRAMMAR_CACHE = 64  # compiled grammars kept per model
+MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
 
 
 class LlamaModel(OptionScoring):
@@ -57,6 +59,8 @@ class LlamaModel(OptionScoring):
         # grammar sampler on every token; kept as the reference for tests and benchmarks)
         self.skip_forced = True
         self.decoder = ForcedTextDecoder(self.vocab, llama)
+        self.prompt_cache: PromptCache | None = None  # set by `load(cache=...)`; None: prime() only evaluates
+        self._identity: dict | None = None
 
     @classmethod
     def load(
@@ -69,8 +73,10 @@ class LlamaModel(OptionScoring):
         chat_format: str | None = None,
         seed: int = 0,
         verbose: bool = False,
+        cache: PromptCache | None = None,
     ) -> LlamaModel:
-        """Load a GGUF model; every failure is a ModelError naming the file."""
+        """Load a GGUF model; every failure is a ModelError naming the file. `cache`: where
+        `prime` keeps prefix states across processes (None: no disk cache)."""
         need_llama_cpp()
         path = check_gguf(path)
         set_verbose(verbose)
@@ -90,7 +96,9 @@ class LlamaModel(OptionScoring):
             )
         except (ValueError, RuntimeError, OSError, AssertionError) as err:
             raise ModelError(f"cannot load model {path}: {err}{log_errors()}") from err
-        return cls(llama, path, chat_format=chat_format, seed=seed, verbose=verbose)
+        model = cls(llama, path, chat_format=chat_format, seed=seed, verbose=verbose)
+        model.prompt_cache = cache
+        return model
 
     def close(self) -> None:
         self._llama.close()
@@ -125,6 +133,48 @@ class LlamaModel(OptionScoring):
                 return prefix
             return prefix - 1  # one token is replayed to refresh the logits
         return prefix
+
+    # -- the prefix every turn shares ----------------------------------------------------------
+
+    def prefix_tokens(self, messages: list[dict]) -> list[int]:
+        """The tokens every prompt that starts with `messages` (then a user turn) begins with,
+        whatever the template: the common token prefix of two such prompts, less one token
+        (the boundary token may merge with what follows)."""
+        a = self.tokenize_prompt(self.format_chat(messages + [{"role": "user", "content": "x"}]))
+        b = self.tokenize_prompt(self.format_chat(messages + [{"role": "user", "content": "Go on."}]))
+        return a[: max(0, Llama.longest_token_prefix(a, b) - 1)]
+
+    def prime(self, messages: list[dict]) -> dict:
+        """Make the KV cache hold the shared prefix of prompts starting with `messages`:
+        kept when it is already there, else loaded from the disk cache, else evaluated from
+        position 0 (and saved). Always the same state as a fresh context evaluating it, so a
+        warm start gives the same greedy output as a cold one.
+        Returns {"tokens", "source": kept|disk|computed|short, "seconds", "saved"}."""
+        start = time.perf_counter()
+        tokens = self.prefix_tokens(messages)
+        info = {"tokens": len(tokens), "source": "short", "seconds": 0.0, "saved": False}
+        if len(tokens) < MIN_PRIME_TOKENS or len(tokens) >= self.n_ctx:
+            return info
+        llama = self._llama
+        if llama.n_tokens >= len(tokens) and llama._input_ids[: len(tokens)].tolist() == tokens:
+            info["source"] = "kept"
+        else:
+            llama._ctx.kv_cache_clear()
+            llama.n_tokens = 0
+            fields = None
+            if self.prompt_cache is not None:
+                if self._identity is None:
+                    self._identity = model_identity(self.path)
+                fields = self.prompt_cache.key_fields(self._identity, llama, tokens)
+            if fields is not None and self.prompt_cache.load(llama, fields, tokens):
+                info["source"] = "disk"
+            else:
+                llama.eval(tokens)
+                info["source"] = "computed"
+                if fields is not None:
+                    info["saved"] = self.prompt_cache.save(llama, fields, tokens) is not None
+        info["seconds"] = time.perf_counter() - start
+        return info
 
     # -- generation ---------------------------------------------------------------------------
 
