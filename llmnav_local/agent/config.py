@@ -3,7 +3,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
+from llmnav_local.errors import UserError
 from llmnav_local.llm.config import REASONING_MODES, ModelSpec
+
+MAX_TEMPERATURE = 5.0
+# the allowed range of each whole-number setting (a command-line flag or a transcript's config)
+INT_RANGES = {"max_steps": (1, 1000), "max_tokens": (1, 32768), "seed": (0, 2**31 - 1),
+              "max_consecutive_errors": (1, 1000), "observation_chars": (100, 1_000_000)}
 
 _DEFAULTS = ModelSpec(name="")  # the built-in defaults of a models.toml entry
 
@@ -23,7 +31,17 @@ class AgentConfig:
 
     def __post_init__(self):
         if self.reasoning not in REASONING_MODES:
-            raise ValueError(f"reasoning must be one of {', '.join(REASONING_MODES)}")
+            raise UserError(f"reasoning must be one of {', '.join(REASONING_MODES)}, got {self.reasoning!r}")
+        for name in ("guard", "grammar", "rank_goals"):
+            if not isinstance(getattr(self, name), bool):
+                raise UserError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        for name, (lo, hi) in INT_RANGES.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+                raise UserError(f"{name} must be a whole number in [{lo}, {hi}], got {value!r}")
+        t = self.temperature
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or not 0 <= t <= MAX_TEMPERATURE:
+            raise UserError(f"temperature must be a number in [0, {MAX_TEMPERATURE:g}], got {t!r}")
 
 
 def agent_config(spec: ModelSpec, **overrides) -> AgentConfig:

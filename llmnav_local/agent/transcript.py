@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 
 from llmnav_local.agent.config import AgentConfig
 from llmnav_local.agent.loop import RunResult
 from llmnav_local.errors import UserError
+from llmnav_local.robotics.scene import SCENE_NAME_RE
 from llmnav_local.llm.fakes import ReplayModel
 
 
@@ -32,7 +33,10 @@ def load_transcript(path: str | Path) -> tuple[dict, list[dict], dict]:
         for n, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
             if not line.strip():
                 continue
-            rec = json.loads(line)
+            try:
+                rec = json.loads(line)
+            except RecursionError:
+                raise ValueError(f"line {n}: JSON nested too deeply") from None
             if not isinstance(rec, dict):
                 raise ValueError(f"line {n}: not a JSON object")
             kind = rec.get("type")
@@ -51,10 +55,40 @@ def load_transcript(path: str | Path) -> tuple[dict, list[dict], dict]:
     for i, st in enumerate(steps):
         if not isinstance(st.get("raw"), str):
             raise UserError(f"{path}: not a transcript: step {i} has no raw output")
+    check_header(header, path)
     return header, steps, result or {}
+
+
+CONFIG_KEYS = tuple(f.name for f in fields(AgentConfig))
+
+
+def check_header(header: dict, path: str | Path = "<transcript>") -> None:
+    """A header names an instruction, a scene by name (never a path), a model, and an AgentConfig's fields."""
+    where = f"{path}: transcript header"
+    for key in ("instruction", "scene"):
+        if key not in header:
+            raise UserError(f"{where} has no '{key}'")
+        if not isinstance(header[key], str) or not header[key].strip():
+            raise UserError(f"{where}: '{key}' must be a non-empty string, got {header[key]!r}")
+    if not SCENE_NAME_RE.match(header["scene"]):
+        raise UserError(f"{where}: 'scene' must be a scene name ([a-z0-9_]+, not a path), got {header['scene']!r}")
+    if not isinstance(header.get("model", ""), str):
+        raise UserError(f"{where}: 'model' must be a string, got {header['model']!r}")
+    config = header.get("config", {})
+    if not isinstance(config, dict):
+        raise UserError(f"{where}: 'config' must be a JSON object, got {config!r}")
+    unknown = [k for k in config if k not in CONFIG_KEYS]
+    if unknown:
+        raise UserError(f"{where}: unknown config key {unknown[0]!r} (known: {', '.join(CONFIG_KEYS)})")
+    try:
+        AgentConfig(**config)
+    except UserError as exc:
+        raise UserError(f"{where}: config: {exc}") from None
 
 
 def replay_model(path: str | Path) -> tuple[ReplayModel, dict]:
     """A model that replays a transcript's raw outputs, and the transcript's header."""
     header, steps, _ = load_transcript(path)
+    if not steps:
+        raise UserError(f"{path}: the transcript has no steps to replay")
     return ReplayModel.of_outputs([s["raw"] for s in steps], name=f"replay:{header.get('model', '?')}"), header

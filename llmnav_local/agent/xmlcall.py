@@ -38,7 +38,13 @@ class ParsedCall:
 
 def parse_turn(text: str, reg: Registry | None = None) -> ParsedCall:
     reg = reg or default_registry
-    if len(text.encode("utf-8", "replace")) > MAX_CALL_BYTES:
+    if not isinstance(text, str):
+        raise CallError(f"a tool call is text, got {type(text).__name__}")
+    try:
+        size = len(text.encode("utf-8"))
+    except UnicodeEncodeError:  # a lone surrogate: no UTF-8 (and no XML) for it
+        raise CallError("the output holds an invalid character (a lone UTF-16 surrogate); write plain text") from None
+    if size > MAX_CALL_BYTES:
         raise CallError(f"output longer than {MAX_CALL_BYTES} bytes; write one short tool call")
     thinking = ""
     m = _THINK_RE.match(text)

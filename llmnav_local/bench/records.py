@@ -7,9 +7,11 @@ import sys
 import time
 from pathlib import Path
 
+from llmnav_local.bench.metrics import REQUIRED_KEYS
 from llmnav_local.errors import UserError
 
 RECORDS_FILE = "records.jsonl"
+RECORD_STR_KEYS = ("key", "scene", "method")  # with metrics.REQUIRED_KEYS, what every trial record holds
 TIMING_FIELDS = ("wall_s", "model_s")  # the only fields that differ between identical runs
 
 
@@ -26,7 +28,7 @@ def read_records(path: Path) -> dict[str, dict]:
         line = data[pos:nl]
         try:
             rec = json.loads(line) if line.strip() else None
-        except ValueError:
+        except (ValueError, RecursionError):
             rec = ...
         if rec is ...:
             if data.find(b"\n", nl + 1) >= 0:
@@ -34,12 +36,29 @@ def read_records(path: Path) -> dict[str, dict]:
                 raise UserError(f"{path}: line {line_no} is not JSON; fix or remove it")
             break  # a garbled last line
         if rec is not None:
+            problem = _record_problem(rec)
+            if problem:
+                line_no = data.count(b"\n", 0, pos) + 1
+                raise UserError(f"{path}: line {line_no} is not a trial record ({problem}); fix or remove it")
             out[rec["key"]] = rec
         pos = good_end = nl + 1
     if good_end < len(data):
         with path.open("r+b") as f:
             f.truncate(good_end)
     return out
+
+
+def _record_problem(rec) -> str:
+    """What makes a parsed line not a trial record, or "" when it is one."""
+    if not isinstance(rec, dict):
+        return f"a JSON {type(rec).__name__}, not an object"
+    for k in RECORD_STR_KEYS:
+        if not isinstance(rec.get(k), str) or not rec[k]:
+            return f"no {k!r}" if k not in rec else f"{k!r} must be a non-empty string"
+    missing = [k for k in REQUIRED_KEYS if k not in rec]
+    if missing:
+        return "no " + ", ".join(repr(k) for k in missing)
+    return ""
 
 
 class Progress:

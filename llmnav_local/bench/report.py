@@ -267,12 +267,12 @@ def _plot_rates(records, path: Path) -> Path:
 def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
     from llmnav_local.robotics.grid import build_occupancy
     from llmnav_local.viz.plot import draw_scene, plt
-    from llmnav_local.robotics.scene import load_scene
+    from llmnav_local.robotics.scene import load_scene_name
 
     paths = []
     for sc_name, recs in _groups(records, lambda r: r["scene"]).items():
         by_method = _groups(recs, method_label)
-        scene = load_scene(sc_name)
+        scene = load_scene_name(sc_name)  # a name from the records file, never a path
         grid = build_occupancy(scene)
         n = len(by_method)
         fig, axes = plt.subplots(1, n, figsize=(7 * n, 6 * scene.depth / scene.width + 1), dpi=100, squeeze=False)

@@ -7,10 +7,12 @@ import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
+import click
 import typer
 
-from llmnav_local.cli.errors import friendly
-from llmnav_local.errors import LlmnavError
+from llmnav_local.cli.errors import friendly, unexpected
+from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
+from llmnav_local.errors import LlmnavError, UserError
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
 app = typer.Typer(
@@ -61,18 +63,21 @@ def navigate(
     sc = load_scene(scene)
     target = parse_target(sc, to)
     start_pose = None
-    if start:
+    if start is not None:  # `--start ''` is an error, not the default
         try:
             vals = [float(v) for v in start.split(",")]
         except ValueError:
             raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}") from None
         if len(vals) not in (2, 3):
             raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}")
-        check_in_room(sc, vals[0], vals[1])
+        if not all(math.isfinite(v) for v in vals):
+            raise UserError(f"--start must be finite numbers (no nan or inf), got {start!r}")
+        check_in_room(sc, vals[0], vals[1], what="start")
         start_pose = (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
+    check_out_dir(out)
     with Navigator(sc, gui=gui) as nav:
         res = nav.go(target, start=start_pose)
-        png = plot_nav_result(out / f"navigate_{sc.name}_{_slug(target.label)}.png", sc, nav.grid, res)
+        png = plot_nav_result(unique_path(out, f"navigate_{sc.name}_{_slug(target.label)}", ".png"), sc, nav.grid, res)
     summary = res.summary() | {"png": str(png)}
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
@@ -98,7 +103,8 @@ ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name
 
 def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Optional[str], temperature: Optional[float],
                  max_steps: Optional[int], verbose: bool = False):
-    """Load scene, world, model; return (agent, spec, world)."""
+    """Check every option, the scene and the output folder, then load the model and the world;
+    return (agent, spec, world). Nothing slow happens before all the input is known to be good."""
     from llmnav_local.agent.config import agent_config
     from llmnav_local.agent.loop import Agent
     from llmnav_local.agent.session import Session
@@ -107,15 +113,32 @@ def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Option
     from llmnav_local.robotics.scene import load_scene
     from llmnav_local.sim.world import World
 
+    check_agent_flags(reasoning, temperature, max_steps)
     spec = resolve_model(model)
+    cfg = agent_config(spec, reasoning=reasoning, max_steps=max_steps, temperature=temperature)
     sc = load_scene(scene)
+    check_out_dir(out / "maps", "--out")
+    spec.require_path()
     typer.secho(f"loading {spec.name} ...", dim=True, err=True)
     llm = load_model(spec, verbose=verbose)
     world = World(sc, gui=gui)
     session = Session(sc, world, out_dir=out / "maps")
     session.on_drive = _drive_picture(out)
-    cfg = agent_config(spec, reasoning=reasoning, max_steps=max_steps, temperature=temperature)
     return Agent(llm, session, cfg), spec, world
+
+
+def check_agent_flags(reasoning: Optional[str], temperature: Optional[float], max_steps: Optional[int]) -> None:
+    """The agent's command-line flags, named as the user typed them (None: the model's entry)."""
+    from llmnav_local.agent.config import INT_RANGES, MAX_TEMPERATURE
+    from llmnav_local.llm.config import REASONING_MODES
+
+    if reasoning is not None and reasoning not in REASONING_MODES:
+        raise UserError(f"--reasoning must be one of {', '.join(REASONING_MODES)}, got {reasoning!r}")
+    if temperature is not None and not (math.isfinite(temperature) and 0 <= temperature <= MAX_TEMPERATURE):
+        raise UserError(f"--temperature must be a number in [0, {MAX_TEMPERATURE:g}], got {temperature:g}")
+    lo, hi = INT_RANGES["max_steps"]
+    if max_steps is not None and not lo <= max_steps <= hi:
+        raise UserError(f"--max-steps must be a whole number in [{lo}, {hi}], got {max_steps}")
 
 
 def _drive_picture(out: Path):
@@ -123,7 +146,7 @@ def _drive_picture(out: Path):
         from llmnav_local.viz.plot import plot_run
 
         n = len(session.drives)
-        png = plot_run(out / f"{session.scene.name}_drive{n}.png", session.scene, session.maps.get(rec.map_id),
+        png = plot_run(unique_path(out, f"{session.scene.name}_drive{n}", ".png"), session.scene, session.maps.get(rec.map_id),
                        astar=rec.plan.waypoints, shortened=rec.waypoints, trajectory=drive.trajectory,
                        start=rec.waypoints[0], goal=rec.plan.goal_used,
                        title=f"{session.scene.title}: drive {n} to {rec.goal_label} ({drive.reason})")
@@ -176,6 +199,10 @@ def run(
     """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived."""
     from llmnav_local.agent.transcript import save_transcript
 
+    if not instruction.strip():
+        raise UserError("the instruction is empty; say what the robot should do, e.g. \"take me to the sofa\"")
+    if transcript is not None:
+        check_new_file(transcript, "--transcript")  # before the run, so a bad path loses no run
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose)
     try:
         typer.secho(f"[{agent.session.scene.title}] {instruction}", bold=True)
@@ -183,8 +210,9 @@ def run(
     finally:
         world.close()
     _report(res)
-    path = save_transcript(transcript or out / f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}.jsonl",
-                           res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
+    if transcript is None:  # a new name every run: a previous run's transcript is never overwritten
+        transcript = unique_path(out, f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}", ".jsonl")
+    path = save_transcript(transcript, res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
     typer.secho(f"  transcript: {path}", dim=True)
     if not res.arrived:  # every goal of the instruction reached, or exit 2
         raise typer.Exit(2)
@@ -219,7 +247,11 @@ def chat(
             if line == "/pose":
                 typer.echo(json.dumps(world.get_husky_position().as_dict()))
                 continue
-            res = agent.run(line, on_event=_printer())
+            try:
+                res = agent.run(line, on_event=_printer())
+            except UserError as exc:  # e.g. a line too long for the context: say so, take the next one
+                typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+                continue
             _report(res)
     finally:
         world.close()
@@ -249,13 +281,14 @@ def replay(
     from llmnav_local.agent.loop import Agent
     from llmnav_local.agent.session import Session
     from llmnav_local.agent.transcript import replay_model
-    from llmnav_local.robotics.scene import load_scene
+    from llmnav_local.robotics.scene import load_scene_name
     from llmnav_local.sim.world import World
 
-    model, h = replay_model(transcript)
+    model, h = replay_model(transcript)  # the header is checked there
     cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
     cfg.max_steps = len(model.outputs)
-    sc = load_scene(h["scene"])
+    sc = load_scene_name(h["scene"])  # a name from a file: never read as a path
+    check_out_dir(out / "maps", "--out")
     with World(sc, gui=gui) as world:
         session = Session(sc, world, out_dir=out / "maps")
         session.on_drive = _drive_picture(out)
@@ -283,6 +316,11 @@ def main() -> None:
         app()
     except BrokenPipeError:  # `llmnav-local scenes | head`
         sys.exit(0)
+    except Exception as exc:  # noqa: BLE001 - the last resort outside a command: one line, exit 1
+        try:
+            unexpected(exc)
+        except click.exceptions.Exit as done:
+            sys.exit(done.exit_code)
 
 
 if __name__ == "__main__":

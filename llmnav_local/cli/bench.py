@@ -1,6 +1,7 @@
 """The `llmnav-local bench` command: run (or resume) the benchmark, then write the report."""
 from __future__ import annotations
 
+import math
 import signal
 from pathlib import Path
 from typing import Annotated, Optional
@@ -8,6 +9,7 @@ from typing import Annotated, Optional
 import typer
 
 from llmnav_local.cli.errors import friendly
+from llmnav_local.cli.outputs import check_out_dir
 from llmnav_local.errors import LlmnavError
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
@@ -35,6 +37,9 @@ def bench(
 
     if quick:
         trials, agent_trials = min(trials, QUICK_TRIALS), min(agent_trials, QUICK_AGENT_TRIALS)
+    if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
+        raise LlmnavError(f"--time-limit must be a number of minutes > 0, got {time_limit:g}")
+    check_out_dir(out)  # a file in the way fails now, not after the trials
     _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
     run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                     families=families, seed=seed, workers=workers, progress=progress,

@@ -2,14 +2,23 @@
 from __future__ import annotations
 
 import functools
+import os
+import sys
 
+import click
 import typer
 
 from llmnav_local.errors import LlmnavError
 
+DEBUG_ENV = "LLMNAV_DEBUG"  # set to 1 to see the traceback of an unexpected error
+
 
 def friendly(fn=None, *, interrupted: str = "interrupted"):
-    """Turn our own errors into `error: message` and exit code 1; Ctrl-C into `interrupted` and 130."""
+    """Turn our own errors into `error: message` and exit code 1; Ctrl-C into `interrupted` and 130.
+
+    Anything else is a bug of ours; it still reaches the user as one `error:` line and exit 1
+    (with --verbose or LLMNAV_DEBUG=1 the traceback is shown instead).
+    """
 
     def wrap(f):
         @functools.wraps(f)
@@ -22,7 +31,22 @@ def friendly(fn=None, *, interrupted: str = "interrupted"):
             except KeyboardInterrupt:
                 typer.secho(interrupted, err=True)
                 raise typer.Exit(130) from None
+            except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+                raise
+            except Exception as exc:  # noqa: BLE001 - the last resort: no traceback for the user
+                unexpected(exc)
 
         return wrapper
 
     return wrap(fn) if fn is not None else wrap
+
+
+def unexpected(exc: BaseException) -> None:
+    """One `error:` line for an exception we did not expect, then exit 1 (or re-raise when debugging)."""
+    if os.environ.get(DEBUG_ENV) or "--verbose" in sys.argv[1:]:
+        raise exc
+    text = str(exc).splitlines()[0] if str(exc).strip() else ""
+    typer.secho(f"error: unexpected {type(exc).__name__}{': ' + text if text else ''} "
+                f"(a bug in llmnav-local; rerun with {DEBUG_ENV}=1 or --verbose to see the traceback)",
+                fg=typer.colors.RED, err=True)
+    raise typer.Exit(1) from None

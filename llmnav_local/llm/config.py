@@ -56,6 +56,13 @@ class ModelSpec:
         return next((c for c in candidates if c.exists()), candidates[0])
 
     def require_path(self) -> Path:
+        try:
+            return self._require_path()
+        except OSError as exc:  # a name too long, a symlink loop, no permission
+            raise ModelError(f"model '{self.name}': cannot use file {self.file or self.package}: "
+                             f"{_os_reason(exc)}") from None
+
+    def _require_path(self) -> Path:
         p = self.path()
         if p is None:
             raise ModelError(f"model '{self.name}': package {self.package} is not installed; "
@@ -120,6 +127,12 @@ def load_models() -> tuple[ModelSpec, dict[str, ModelSpec]]:
             data = tomllib.loads(f.read_text(encoding="utf-8"))
         except (OSError, tomllib.TOMLDecodeError) as exc:
             raise UserError(f"{f}: cannot read models file: {exc}") from None
+        for table in ("defaults", "models"):
+            if not isinstance(data.get(table, {}), dict):
+                raise UserError(f"{f}: '{table}' must be a table ([{table}]), got {data[table]!r}")
+        unknown = sorted(set(data) - {"defaults", "models"})
+        if unknown:
+            raise UserError(f"{f}: unknown top-level key '{unknown[0]}' (allowed: [defaults], [models.NAME])")
         defaults.update(_check(data.get("defaults", {}), f"{f} [defaults]"))
         for name, entry in data.get("models", {}).items():
             if not isinstance(entry, dict):
@@ -135,12 +148,23 @@ def resolve_model(name_or_path: str) -> ModelSpec:
     base, models = load_models()
     if name_or_path in models:
         return models[name_or_path]
+    if not name_or_path.strip():
+        raise ModelError("--model is empty: give a models.toml entry name or a path to a .gguf file")
     p = Path(os.path.expanduser(name_or_path))
-    if p.suffix.lower() == ".gguf" or p.exists():
-        # a file named like a known entry's file takes that entry's settings (phi-4-q4.gguf)
-        for spec in models.values():
-            if spec.file and Path(spec.file).name == p.name:
-                return replace(spec, file=str(p.resolve()), base_dir="")
-        return replace(base, name=p.stem, file=str(p.resolve()))
+    try:
+        if p.suffix.lower() == ".gguf" or p.exists():
+            resolved = str(p.resolve(strict=False))
+            # a file named like a known entry's file takes that entry's settings (phi-4-q4.gguf)
+            for spec in models.values():
+                if spec.file and Path(spec.file).name == p.name:
+                    return replace(spec, file=resolved, base_dir="")
+            return replace(base, name=p.stem, file=resolved)
+    except (OSError, RuntimeError, ValueError) as exc:  # a symlink loop, a name too long, a NUL byte
+        raise ModelError(f"model path {name_or_path!r} cannot be used: {_os_reason(exc)}") from None
     raise ModelError(f"unknown model '{name_or_path}': not a models.toml entry ({', '.join(models)}) "
                      "and not a .gguf path")
+
+
+def _os_reason(exc: BaseException) -> str:
+    """The reason of a failed path operation, without Python's exception class."""
+    return getattr(exc, "strerror", None) or str(exc) or type(exc).__name__

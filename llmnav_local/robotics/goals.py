@@ -46,8 +46,8 @@ def parse_target(scene: Scene, text: str) -> Target:
     return Target(obj=scene.object(word))
 
 
-def check_in_room(scene: Scene, x: float, y: float) -> None:
+def check_in_room(scene: Scene, x: float, y: float, what: str = "goal") -> None:
     xmin, ymin, xmax, ymax = scene.bounds
     if not (math.isfinite(x) and math.isfinite(y) and xmin <= x <= xmax and ymin <= y <= ymax):
-        raise UserError(f"goal ({x}, {y}) is off the map: the {scene.title.lower()} spans "
+        raise UserError(f"{what} ({x}, {y}) is off the map: the {scene.title.lower()} spans "
                         f"x in [{xmin}, {xmax}], y in [{ymin}, {ymax}] m")

@@ -39,9 +39,29 @@ else:  # pragma: no cover
 from llmnav_local.errors import SceneError
 from llmnav_local.paths import data_path
 
-_NAME_RE = re.compile(r"^[a-z0-9_]+$")
+_NAME_RE = re.compile(r"^[a-z0-9_]{1,64}$")
+SCENE_NAME_RE = _NAME_RE  # a scene name, never a path (transcripts and records name scenes this way)
 _OBJ_NAME_RE = re.compile(r"^[a-z][a-z0-9 ]*[a-z0-9]$")
 SHAPES = ("box", "cylinder")
+
+# Limits, checked when a scene is loaded, before any grid, simulator body or prompt is made.
+# The planner's grid has cells of GRID_CELL_M plus one wall cell on each side; its memory grows
+# with the cell count (about GRID_BYTES_PER_CELL while the map is rasterised and planned on), and
+# rasterising costs cells x objects, so both are bounded (see README, "Bad input").
+GRID_CELL_M = 0.05  # = robotics.grid.DEFAULT_RESOLUTION_M
+MAX_GRID_CELLS = 1_000_000  # e.g. 49 x 49 m, or 99 x 24 m
+GRID_BYTES_PER_CELL = 200  # rasterising (float64 coordinate arrays and temporaries) and A* (its dicts)
+MIN_ROOM_M = 1.5  # the Husky (0.99 x 0.67 m) must fit and turn
+MAX_OBJECTS = 200
+MAX_WORDS = 32  # aliases or uses of one object
+MAX_TEXT_CHARS = 80  # a name, title, category, alias or use
+MAX_WALL_THICKNESS_M, MAX_HEIGHT_M = 2.0, 20.0
+MAX_SCENE_BYTES = 1_000_000
+
+
+def grid_cells(width: float, depth: float, cell_m: float = GRID_CELL_M) -> int:
+    """Cells of the planner's grid for a width x depth m interior (one wall cell each side)."""
+    return (math.ceil(width / cell_m) + 2) * (math.ceil(depth / cell_m) + 2)
 
 
 @dataclass(frozen=True)
@@ -157,6 +177,8 @@ class _Reader:
         if kind is str:
             if not isinstance(value, str) or not value.strip():
                 raise self.fail(key, f"expected a non-empty string, got {value!r}")
+            if len(value.strip()) > MAX_TEXT_CHARS:
+                raise self.fail(key, f"longer than {MAX_TEXT_CHARS} characters ({len(value.strip())})")
             return value.strip()
         raise AssertionError(kind)
 
@@ -182,6 +204,10 @@ class _Reader:
         value = self.table.get(key, [])
         if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
             raise self.fail(key, f"expected a list of non-empty strings, got {value!r}")
+        if len(value) > MAX_WORDS:
+            raise self.fail(key, f"at most {MAX_WORDS} entries, got {len(value)}")
+        if any(len(v.strip()) > MAX_TEXT_CHARS for v in value):
+            raise self.fail(key, f"every entry must be at most {MAX_TEXT_CHARS} characters")
         return tuple(v.strip().lower() for v in value)
 
 
@@ -197,20 +223,31 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
             raise r.fail(key, f"unknown field (allowed: {', '.join(sorted(_SCENE_KEYS))})")
     name = r.get("name", str)
     if not _NAME_RE.match(name):
-        raise r.fail("name", f"must match [a-z0-9_]+, got {name!r}")
+        raise r.fail("name", f"must match [a-z0-9_]+ (at most 64 characters), got {name!r}")
     title = r.get("title", str, name.replace("_", " ").title())
     width, depth = r.floats("size_m", 2, positive=True)
+    if min(width, depth) < MIN_ROOM_M:
+        raise r.fail("size_m", f"the room must be at least {MIN_ROOM_M} m on each side (the robot is "
+                               f"0.99 x 0.67 m), got {width:g} x {depth:g} m")
+    cells = grid_cells(width, depth)
+    if cells > MAX_GRID_CELLS:
+        raise r.fail("size_m", f"a {width:g} x {depth:g} m room needs {cells:,} grid cells of {GRID_CELL_M} m "
+                               f"(about {cells * GRID_BYTES_PER_CELL / 1e9:.1f} GB to plan on); the limit is "
+                               f"{MAX_GRID_CELLS:,} cells (about {MAX_GRID_CELLS * GRID_BYTES_PER_CELL / 1e9:.1f} GB), "
+                               f"e.g. 49 x 49 m")
     wall_t = r.get("wall_thickness_m", float, 0.15)
     wall_h = r.get("wall_height_m", float, 1.0)
-    for key, value in (("wall_thickness_m", wall_t), ("wall_height_m", wall_h)):
-        if value <= 0:
-            raise r.fail(key, f"must be > 0, got {value}")
+    for key, value, top in (("wall_thickness_m", wall_t, MAX_WALL_THICKNESS_M), ("wall_height_m", wall_h, MAX_HEIGHT_M)):
+        if not 0 < value <= top:
+            raise r.fail(key, f"must be > 0 and <= {top:g}, got {value}")
     start = r.floats("robot_start", 3, default=(0.0, 0.0, 0.0))
     if not (abs(start[0]) < width / 2 and abs(start[1]) < depth / 2):
         raise r.fail("robot_start", f"{start[:2]} is outside the {width} x {depth} m room")
     raw_objects = data.get("objects")
     if not isinstance(raw_objects, list) or not raw_objects:
         raise r.fail("objects", "need at least one [[objects]] table")
+    if len(raw_objects) > MAX_OBJECTS:
+        raise r.fail("objects", f"{len(raw_objects):,} objects; the limit is {MAX_OBJECTS} per scene")
     objects: list[SceneObject] = []
     lookup: dict[str, SceneObject] = {}
     for k, raw in enumerate(raw_objects):
@@ -228,6 +265,8 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
         if shape not in SHAPES:
             raise o.fail("shape", f"must be one of {SHAPES}, got {shape!r}")
         size = o.floats("size_m", 3, positive=True)
+        if size[2] > MAX_HEIGHT_M:
+            raise o.fail("size_m", f"the height must be at most {MAX_HEIGHT_M:g} m, got {size[2]:g}")
         if shape == "cylinder" and size[0] != size[1]:
             raise o.fail("size_m", f"a cylinder needs equal diameters, got {size[0]} and {size[1]}")
         centre = o.floats("centre_m", 2)
@@ -265,9 +304,20 @@ def load_scene_file(path: str | Path) -> Scene:
     """Load and validate one scene file."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        if path.is_dir():
+            raise SceneError(f"{path}: is a folder, not a scene file")
+        with path.open("rb") as f:
+            raw = f.read(MAX_SCENE_BYTES + 1)
     except OSError as exc:
-        raise SceneError(f"{path}: cannot read scene file ({exc.strerror})") from None
+        raise SceneError(f"{path}: cannot read scene file ({exc.strerror or exc})") from None
+    except ValueError as exc:  # a NUL byte in the name
+        raise SceneError(f"{path!r}: not a usable path ({exc})") from None
+    if len(raw) > MAX_SCENE_BYTES:
+        raise SceneError(f"{path}: larger than {MAX_SCENE_BYTES:,} bytes; not a scene file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -296,9 +346,20 @@ def scene_files() -> dict[str, Path]:
 def load_scene(name_or_path: str) -> Scene:
     """A scene by name (`kitchen`) or by path to a `.toml` file."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    try:
+        is_file = p.suffix == ".toml" or p.exists()
+    except (OSError, ValueError):  # a name too long for a path, a NUL byte: not a file, so a name
+        is_file = False
+    if is_file:
         return load_scene_file(p)
+    return load_scene_name(name_or_path)
+
+
+def load_scene_name(name: str) -> Scene:
+    """A scene by its name only (`kitchen`), never a path: for names read from files
+    (transcripts, benchmark records), so a file cannot make us read another file."""
     files = scene_files()
-    if name_or_path not in files:
-        raise SceneError(f"unknown scene '{name_or_path}'; available: {', '.join(sorted(files))}")
-    return load_scene_file(files[name_or_path])
+    if not isinstance(name, str) or name not in files:  # the keys are file stems: never a path
+        shown = str(name) if len(str(name)) <= 80 else str(name)[:80] + " ..."
+        raise SceneError(f"unknown scene '{shown}'; available: {', '.join(sorted(files))}")
+    return load_scene_file(files[name])

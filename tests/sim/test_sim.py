@@ -88,7 +88,8 @@ def test_cli_navigate_prints_metrics_and_png(tmp_path):
     assert "Kitchen: to fridge  SUCCESS" in r.stdout
     for field in ("trajectory length", "final distance", "collisions", "time"):
         assert field in r.stdout
-    png = tmp_path / "navigate_kitchen_fridge.png"
+    (png,) = tmp_path.glob("navigate_kitchen_fridge_*.png")  # a unique name per run (never overwritten)
+    assert f"picture             {png}" in r.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
