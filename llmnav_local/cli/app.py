@@ -7,10 +7,9 @@ import sys
 from pathlib import Path
 from typing import Annotated, Optional
 
-import click
 import typer
 
-from llmnav_local.cli.errors import friendly, unexpected
+from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
 from llmnav_local.llm.config import EMBEDDED_MODEL
@@ -205,7 +204,8 @@ def run(
         check_new_file(transcript, "--transcript")  # before the run, so a bad path loses no run
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose)
     try:
-        typer.secho(f"[{agent.session.scene.title}] {instruction}", bold=True)
+        shown = instruction if len(instruction) <= 300 else f"{instruction[:300]} ... ({len(instruction):,} characters)"
+        typer.secho(f"[{agent.session.scene.title}] {shown}", bold=True)
         res = agent.run(instruction, on_event=_printer())
     finally:
         world.close()
@@ -319,8 +319,8 @@ def main() -> None:
     except Exception as exc:  # noqa: BLE001 - the last resort outside a command: one line, exit 1
         try:
             unexpected(exc)
-        except click.exceptions.Exit as done:
-            sys.exit(done.exit_code)
+        except PASS_THROUGH as done:
+            sys.exit(getattr(done, "exit_code", 1))
 
 
 if __name__ == "__main__":

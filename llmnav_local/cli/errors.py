@@ -11,6 +11,8 @@ import typer
 from llmnav_local.errors import LlmnavError
 
 DEBUG_ENV = "LLMNAV_DEBUG"  # set to 1 to see the traceback of an unexpected error
+# how a command ends on purpose (an exit code, a usage error): never caught as unexpected
+PASS_THROUGH = (typer.Exit, typer.Abort, click.exceptions.Exit, click.exceptions.Abort, click.ClickException)
 
 
 def friendly(fn=None, *, interrupted: str = "interrupted"):
@@ -31,7 +33,7 @@ def friendly(fn=None, *, interrupted: str = "interrupted"):
             except KeyboardInterrupt:
                 typer.secho(interrupted, err=True)
                 raise typer.Exit(130) from None
-            except (click.exceptions.Exit, click.exceptions.Abort, click.ClickException):
+            except PASS_THROUGH:
                 raise
             except Exception as exc:  # noqa: BLE001 - the last resort: no traceback for the user
                 unexpected(exc)
