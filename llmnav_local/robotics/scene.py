@@ -56,7 +56,7 @@ MAX_OBJECTS = 200
 MAX_WORDS = 32  # aliases or uses of one object
 MAX_TEXT_CHARS = 80  # a name, title, category, alias or use
 MAX_WALL_THICKNESS_M, MAX_HEIGHT_M = 2.0, 20.0
-MAX_SCENE_BYTES = 1_000_000
+MAX_SCENE_BYTES = 5_000_000  # a scene at the object limit is about 30 kB
 
 
 def grid_cells(width: float, depth: float, cell_m: float = GRID_CELL_M) -> int:
