@@ -99,7 +99,7 @@ class GoalChooser:
         else:
             stated, extra = self._point(head + POINT_WORD, copied, relations, words, kw)
         emit(stated + GOAL_SUFFIX)
-        return Decision(stated, _plus(Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds), extra))
+        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra))
 
     def _candidates(self, reached: list[str]) -> list[str]:
         """Object words not reached yet for this instruction; with the guard, not the object the
@@ -127,7 +127,7 @@ class GoalChooser:
         if done:
             return Decision(None, spent)
         decision = self.first(prompt, instruction, reached, kw)
-        return Decision(decision.stated, _plus(spent, decision.completion))
+        return Decision(decision.stated, spent.then(decision.completion))
 
     def _point(self, head: str, copied: str | None, relations: list[str], words: list[str],
                kw: dict) -> tuple[str, Completion]:
@@ -156,9 +156,3 @@ class GoalChooser:
         second, _ = self.model.best_option(head + stated + " and the ", [w + GOAL_SUFFIX[0] for w in others])
         return f"{stated} and the {others[second]}"
 
-
-def _plus(a: Completion, b: Completion) -> Completion:
-    return Completion(text=b.text or a.text, prompt_tokens=a.prompt_tokens + b.prompt_tokens,
-                      completion_tokens=a.completion_tokens + b.completion_tokens,
-                      cached_tokens=a.cached_tokens + b.cached_tokens, seconds=a.seconds + b.seconds,
-                      stop_reason=b.stop_reason)

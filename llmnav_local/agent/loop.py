@@ -40,6 +40,7 @@ class Step:
     cached_tokens: int = 0
     model_s: float = 0.0
     tool_s: float = 0.0
+    forced_tokens: int = 0  # of completion_tokens, those the grammar forced (no model call)
 
 
 @dataclass
@@ -126,7 +127,7 @@ class Agent:
                 if tool.reaches_goal and result.get("arrived") and self.goal not in (None, FINISHED):
                     self.reached.append(self._goal_name(self.goal))
                     self.goal = None  # the next turn decides: another goal, or all goals reached
-                observation = f"Result of {parsed.tool}: " + _compact(result, cfg.observation_chars)
+                observation = f"Result of {parsed.tool}: " + _compact(tool.observed(result), cfg.observation_chars)
             except CallError as exc:
                 error = str(exc)
                 observation = f"Error: {error}. Write one valid tool call."
@@ -137,7 +138,7 @@ class Agent:
             tool_s = time.perf_counter() - t1
             emit("error" if error else "observation", observation)
             steps.append(Step(index, raw, call, observation, error, out.prompt_tokens, out.completion_tokens,
-                              out.cached_tokens, model_s, tool_s))
+                              out.cached_tokens, model_s, tool_s, out.forced_tokens))
             errors_in_a_row = errors_in_a_row + 1 if error else 0
             self.messages.append({"role": "user", "content": observation})
             if ended or session.done:
@@ -187,8 +188,7 @@ class Agent:
             self.goal = decision.stated or FINISHED
             self.state.new_goal(finished=decision.stated is None)
             if decision.stated is None:
-                first = Completion(text="", seconds=first.seconds, prompt_tokens=first.prompt_tokens,
-                                   completion_tokens=first.completion_tokens, cached_tokens=first.cached_tokens)
+                first = Completion.empty().then(first, text="")
         finished = self.goal == FINISHED
         thinking = f"<thinking>{FINISHED}</thinking>\n" if finished else GOAL_PREFIX + self.goal + GOAL_SUFFIX
         if not first.text:
@@ -198,10 +198,7 @@ class Agent:
         grammar = build_grammar(session, self.state, reasoning="off", guard=cfg.guard, reg=self.reg,
                                 stated_goal=stated)
         second = self.model.complete(prompt + thinking, grammar, **kw)
-        return Completion(text=thinking + second.text, prompt_tokens=first.prompt_tokens + second.prompt_tokens,
-                          completion_tokens=first.completion_tokens + second.completion_tokens,
-                          cached_tokens=first.cached_tokens + second.cached_tokens,
-                          seconds=first.seconds + second.seconds, stop_reason=second.stop_reason)
+        return first.then(second, text=thinking + second.text)
 
     def _goal_name(self, stated: str) -> str:
         """What `reached` records: the object's name for an object goal, else the stated text."""

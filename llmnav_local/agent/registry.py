@@ -14,6 +14,8 @@ A tool declares its own rules, so adding one touches one file:
 - `progress(offer)`: with the guard on, the tool is offered only while this returns True.
 - `ends_task`: calling it ends the instruction; `reaches_goal`: its result's `arrived` says the
   robot reached the goal it was sent to.
+- `hidden`: result keys the model is not shown (file paths, quaternions): every token of an
+  observation is evaluated on the CPU and stays in the context for the rest of the task.
 
 Parameter kinds (`Spec.kind`):
   number / integer     a decimal literal, range-checked against `minimum`/`maximum`
@@ -79,6 +81,11 @@ class Tool:
     ends_task: bool = False
     reaches_goal: bool = False
     progress: Callable[[Offer], bool] | None = None
+    hidden: tuple[str, ...] = ()
+
+    def observed(self, result: dict) -> dict:
+        """What the model reads of a result."""
+        return {k: v for k, v in result.items() if k not in self.hidden}
 
     def makes_progress(self, offer: Offer) -> bool:
         return self.progress is None or self.progress(offer)
@@ -91,13 +98,13 @@ class Registry:
         self.tools: dict[str, Tool] = {}
 
     def tool(self, func=None, *, ends_task: bool = False, reaches_goal: bool = False,
-             progress: Callable[[Offer], bool] | None = None):
+             progress: Callable[[Offer], bool] | None = None, hidden: tuple[str, ...] = ()):
         def register(f):
             params = _params(f)
             needs = next((p.spec.kind for p in params if p.spec.kind in ID_KINDS and p.required), None)
             doc = inspect.getdoc(f) or ""
             self.tools[f.__name__] = Tool(f.__name__, doc.split("\n\n")[0].replace("\n", " "), tuple(params),
-                                          f, needs, ends_task, reaches_goal, progress)
+                                          f, needs, ends_task, reaches_goal, progress, tuple(hidden))
             return f
 
         return register(func) if func is not None else register

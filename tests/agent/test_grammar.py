@@ -174,7 +174,8 @@ def test_guard_drops_optional_parameters():
     for optional in ("robot_id", "resolution", "inflation_radius", "max_speed"):
         assert f"<{optional}>" not in g
     assert rules(g)["call-motion-control"] == '"<motion_control>\\n" "<path_id>" path-id "</path_id>\\n" "</motion_control>"'
-    assert rules(g)["call-get-husky-position"] == '"<get_husky_position>\\n" "</get_husky_position>"'
+    assert rules(build_grammar(with_map(), guard=True))["call-get-husky-position"] == \
+        '"<get_husky_position>\\n" "</get_husky_position>"'
 
 
 def test_guard_drops_a_second_scene_info_and_a_second_map():
@@ -188,8 +189,8 @@ def test_guard_drops_a_second_scene_info_and_a_second_map():
 def test_guard_drops_replanning_while_a_path_is_undriven():
     s = with_path()
     state = TurnState(["create_grid_map", "plan_global_path"])
-    # a path exists: scene facts no longer help; the pose was never asked for
-    assert offered(build_grammar(s, state, guard=True)) == ["get_husky_position", "motion_control"]
+    # a path exists: scene facts no longer help, nor the pose (the planner started from the true pose)
+    assert offered(build_grammar(s, state, guard=True)) == ["motion_control"]
     registry.call(s, "motion_control", {"path_id": "path1"})
     state.called.append("motion_control")
     # driven: planning is back (to somewhere else), driving is gone, completion is allowed,

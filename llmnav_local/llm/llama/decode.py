@@ -57,6 +57,7 @@ class ForcedTextDecoder:
         self._probe: np.ndarray | None = None  # see _byte_tokens
         self._byte_of: dict[int, int] = {}  # single-byte token -> its byte
         self._by_piece: dict[bytes, int] | None = None  # see spell
+        self.last_forced = 0  # tokens of forced text in the last `decode`
 
     def _byte_tokens(self) -> np.ndarray:
         """One single-byte token per byte value the vocab can spell, then every EOG token:
@@ -147,6 +148,7 @@ class ForcedTextDecoder:
         """
         seq = list(prompt_tokens)
         n_ctx = self._llama.n_ctx()
+        self.last_forced = 0
 
         def produced() -> int:
             return len(seq) - len(prompt_tokens)
@@ -163,6 +165,7 @@ class ForcedTextDecoder:
                         break
                     stream.write(forced)
                     seq += spelled
+                    self.last_forced += len(spelled)
                 if finished:
                     return produced(), "stop"
                 if produced() >= max_tokens or len(seq) >= n_ctx:

@@ -206,9 +206,10 @@ class LlamaModel(OptionScoring):
         cached = self._reused_prefix(tokens)
         self._llama.set_seed(self.seed if seed is None else seed)
         stream = TextStream(on_text)
-        n_out, stop_reason = 0, "length"
+        n_out, stop_reason, forced = 0, "length", 0
         if max_tokens > 0 and compiled is not None and temperature == 0 and self.skip_forced:
             n_out, stop_reason = self.decoder.decode(tokens, grammar, max_tokens, stream)
+            forced = self.decoder.last_forced
         elif max_tokens > 0:
             n_out, stop_reason = self._sample(tokens, compiled, max_tokens, temperature, stream)
         return Completion(
@@ -217,8 +218,29 @@ class LlamaModel(OptionScoring):
             completion_tokens=n_out,
             cached_tokens=cached,
             seconds=time.perf_counter() - start,
+            forced_tokens=forced,
             stop_reason=stop_reason,
         )
+
+    def measure_rates(self, n_prompt: int = 256, n_gen: int = 32) -> dict:
+        """The raw speed of this model in this process: prompt evaluation in batches and
+        generation one token at a time (tokens/s). Empties the context."""
+        llama = self._llama
+        text = "The robot drives from the sofa to the fridge and back, past the table and the chairs. "
+        tokens = self.vocab.tokenize(text * (1 + n_prompt // 8))[:n_prompt]
+        llama._ctx.kv_cache_clear()
+        llama.n_tokens = 0
+        t0 = time.perf_counter()
+        llama.eval(tokens)
+        prompt_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for token in tokens[:n_gen]:
+            llama.eval([token])
+        gen_s = time.perf_counter() - t0
+        llama._ctx.kv_cache_clear()
+        llama.n_tokens = 0
+        return {"prompt_tok_s": len(tokens) / prompt_s, "gen_tok_s": min(n_gen, len(tokens)) / gen_s,
+                "n_threads": llama.context_params.n_threads, "n_threads_batch": llama.context_params.n_threads_batch}
 
     def _sample(self, tokens: list[int], grammar: LlamaGrammar | None, max_tokens: int, temperature: float,
                 stream: TextStream) -> tuple[int, str]:
