@@ -198,8 +198,7 @@ def run(
     """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived."""
     from llmnav_local.agent.transcript import save_transcript
 
-    if not instruction.strip():
-        raise UserError("the instruction is empty; say what the robot should do, e.g. \"take me to the sofa\"")
+    _check_instruction(instruction)
     if transcript is not None:
         check_new_file(transcript, "--transcript")  # before the run, so a bad path loses no run
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose)
@@ -244,6 +243,11 @@ def chat(
                 continue
             if line.lower().strip("/!. ") in QUIT_WORDS:
                 break
+            try:
+                _check_instruction(line)
+            except UserError as exc:
+                typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
+                continue
             if line == "/pose":
                 typer.echo(json.dumps(world.get_husky_position().as_dict()))
                 continue
@@ -295,6 +299,16 @@ def replay(
         typer.secho(f"[replay {h.get('model')}] {h['instruction']}", bold=True)
         res = Agent(model, session, cfg).run(h["instruction"], on_event=_printer())
     _report(res)
+
+
+def _check_instruction(text: str) -> None:
+    """An instruction is some words of text: not empty, and no bytes that are not UTF-8."""
+    if not text.strip():
+        raise UserError("the instruction is empty; say what the robot should do, e.g. \"take me to the sofa\"")
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        raise UserError("the instruction holds bytes that are not UTF-8 text; type it again") from None
 
 
 def _slug(text: str) -> str:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 from pathlib import Path
 from typing import Annotated, Optional
@@ -39,12 +40,20 @@ def bench(
         trials, agent_trials = min(trials, QUICK_TRIALS), min(agent_trials, QUICK_AGENT_TRIALS)
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise LlmnavError(f"--time-limit must be a number of minutes > 0, got {time_limit:g}")
+    if not 0 <= seed <= 2**32 - 1:
+        raise LlmnavError(f"--seed must be a whole number in [0, {2**32 - 1}], got {seed}")
+    max_workers = max(1, os.cpu_count() or 1)
+    if not 1 <= workers <= max_workers:
+        raise LlmnavError(f"--workers must be in [1, {max_workers}] (the CPUs of this machine), got {workers}")
     check_out_dir(out)  # a file in the way fails now, not after the trials
     _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
     run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                     families=families, seed=seed, workers=workers, progress=progress,
                     time_limit_s=None if time_limit is None else time_limit * 60)
     if not run.records:
+        if run.planned:
+            raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
+                              "give a longer --time-limit (the same command resumes)")
         raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
     rep = write_report(run.records, out / "report", unreachable=run.unreachable_share)
     typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s")
