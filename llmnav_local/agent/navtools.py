@@ -11,13 +11,13 @@ from typing import Annotated
 from llmnav_local.agent.registry import Offer, Registry, Spec
 from llmnav_local.agent.session import PathRecord, Session
 from llmnav_local.errors import ToolError, UserError
-from llmnav_local.robotics.astar import plan
+from llmnav_local.robotics.planners import plan_and_shorten
 from llmnav_local.robotics.control import HUSKY_MAX_SPEED_MPS, ControllerParams
 from llmnav_local.robotics.goals import SUCCESS_MARGIN_M, check_in_room, split_goal
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, DEFAULT_RESOLUTION_M, build_occupancy
 from llmnav_local.robotics.relations import TWO_OBJECTS, relation_point, split_relation
 from llmnav_local.robotics.scene import SceneObject
-from llmnav_local.robotics.shortcut import reduction, shorten_path
+from llmnav_local.robotics.shortcut import reduction
 
 ROBOT_ID = 1
 
@@ -144,15 +144,13 @@ def plan_global_path(session: Session,
     except ToolError as exc:
         session.goals.append({"object": None, "xy": None, "label": goal.strip(), "failed": str(exc)})
         raise
-    if obj is not None:
-        p = plan(grid, (pose.x, pose.y), goal_distance=obj.distance_array)
-    else:
-        p = plan(grid, (pose.x, pose.y), xy)
+    # the world's planner (sim.World.planner: "robust" by default, "paper"); a fake world: paper
+    planner = getattr(session.world, "planner", "paper")
+    p, cells = plan_and_shorten(grid, (pose.x, pose.y), xy, obj.distance_array if obj is not None else None, planner)
     session.goals.append({"object": obj.name if obj else None, "xy": list(xy) if xy else None, "label": label})
     if not p.ok:
         session.goals[-1]["failed"] = p.reason
         raise ToolError(f"no path to {label}: {p.reason}")
-    cells = shorten_path(p.cells, grid.cells)
     waypoints = [(pose.x, pose.y)] + [grid.to_world(c) for c in cells[1:]]
     path_id = f"path{len(session.paths) + 1}"
     session.paths[path_id] = PathRecord(p, waypoints, map_id, label, obj.name if obj else None,

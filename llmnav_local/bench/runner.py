@@ -29,6 +29,7 @@ from pathlib import Path
 
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
+from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
 from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records
@@ -153,15 +154,18 @@ def agent_configs_for(models: list[str], override=None) -> dict:
 def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(), trials: int = 600,
               agent_trials: int = 60, families=None, seed: int = 0, workers: int = 1,
               model_factory: ModelFactory | None = None, agent_config=None, progress: bool = True,
-              time_limit_s: float | None = None) -> BenchRun:
+              time_limit_s: float | None = None, planner: str = DEFAULT_PLANNER) -> BenchRun:
     """Run (or resume) a benchmark into `out`; see the module docstring.
 
     `model_factory(name)` replaces loading from models.toml (tests inject a queued fake); it must
     be picklable (a module-level function or class) when `workers > 1`. `agent_config` replaces
     every model's AgentConfig from its models.toml entry. `time_limit_s`: start no trial after
     that many seconds (trials under way finish); the run is then partial (`BenchRun.complete`
-    is False) and the same call later resumes it.
+    is False) and the same call later resumes it. `planner`: "robust" (default) or "paper" (the
+    paper's pipeline, to reproduce its Table 1); every record says which ran, and one `out` holds
+    one planner's records (a record without the field was written before planners existed: paper).
     """
+    planner = check_planner(planner)
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -196,6 +200,10 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
         if rec is not None and rec.get("instruction") != job.task.instruction:
             raise UserError(f"{path} holds a different trial under {job.key} (instructions changed?); "
                             "use a new --out folder")
+    other = {r.get("planner", "paper") for r in done.values()} - {planner}
+    if other:
+        raise UserError(f"{path} holds records of the {', '.join(sorted(other))} planner; "
+                        f"use a new --out folder for --planner {planner}")
     todo = [j for j in jobs if j.key not in done]
     bar = Progress(len(jobs), len(jobs) - len(todo), progress)
     with path.open("a", encoding="utf-8") as f:
@@ -207,7 +215,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
 
         try:
             if workers == 1 or len(todo) <= 1:
-                runner = TrialRunner(model_factory, configs)
+                runner = TrialRunner(model_factory, configs, planner)
                 try:
                     for job in todo:
                         if deadline is not None and time.time() >= deadline:
@@ -216,7 +224,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
                 finally:
                     runner.close()
             else:
-                _run_parallel(todo, workers, model_factory, configs, write, deadline)
+                _run_parallel(todo, workers, model_factory, configs, write, deadline, planner)
         finally:
             bar.close()
     records = [done[j.key] for j in jobs if j.key in done]
@@ -225,12 +233,14 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
                     planned=len(jobs))
 
 
-def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None) -> None:
+def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
+                  planner: str = DEFAULT_PLANNER) -> None:
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
     n = min(workers, len(todo))
     factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=worker_main, args=(todo[w::n], results, factory, configs, deadline), daemon=True)
+    procs = [ctx.Process(target=worker_main, args=(todo[w::n], results, factory, configs, deadline, planner),
+                         daemon=True)
              for w in range(n)]
     for p in procs:
         p.start()

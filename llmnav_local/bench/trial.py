@@ -67,7 +67,7 @@ def run_conventional(nav, job: Job) -> dict:
 
     t0 = time.perf_counter()
     task = job.task
-    traj, collisions, min_dist, stops = [], 0, math.inf, []
+    traj, collisions, min_dist, stops, recoveries = [], 0, math.inf, [], []
     for k, goal in enumerate(task.goals):
         target = Target(obj=nav.scene.object(goal["object"])) if goal["object"] else Target(xy=tuple(goal["xy"]))
         res = nav.go(target, start=task.start if k == 0 else None)
@@ -79,13 +79,17 @@ def run_conventional(nav, job: Job) -> dict:
         d = res.drive
         traj += d.trajectory if not traj else d.trajectory[1:]
         collisions += d.collisions
+        recoveries += d.recoveries
         stops.append(d.reason)
         if len(task.goals) == 1:
             min_dist = d.min_goal_dist_m  # the drive tracked the distance to goal_xy itself
     final = nav.world.get_husky_position()
     if len(task.goals) > 1:
         min_dist = min(math.dist(p, task.goal_xy) for p in traj)
-    return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0, stop=",".join(stops))
+    extra = {"planner": nav.planner}
+    if nav.planner != "paper":  # a paper record holds what it held before planners existed, and its planner
+        extra |= {"recoveries": recoveries, "replans": sum(e["kind"] == "replan" for e in recoveries)}
+    return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0, stop=",".join(stops), **extra)
 
 
 def run_agent(nav, model, config, job: Job) -> dict:
@@ -114,7 +118,7 @@ def run_agent(nav, model, config, job: Job) -> dict:
     claim_dist = math.dist((final.x, final.y), last.plan.goal_used) if last else None
     return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0,
                    su=understood(task.goals, goals), steps=len(res.steps), tokens=res.tokens,
-                   model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result,
+                   model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result, planner=nav.planner,
                    claims_arrival=res.arrived, claim_dist_m=None if claim_dist is None else round(claim_dist, 4))
 
 
@@ -139,7 +143,9 @@ class DefaultModels:
 class TrialRunner:
     """One process's Navigators (one per scene) and models (one per name), reused across trials."""
 
-    def __init__(self, model_factory: ModelFactory | None = None, agent_configs: dict | None = None):
+    def __init__(self, model_factory: ModelFactory | None = None, agent_configs: dict | None = None,
+                 planner: str = "robust"):
+        self.planner = planner
         self.model_factory = model_factory or DefaultModels()
         self.agent_configs = agent_configs or {}
         self.navs: dict = {}
@@ -149,7 +155,7 @@ class TrialRunner:
         if scene not in self.navs:
             from llmnav_local.sim.navigate import Navigator
 
-            self.navs[scene] = Navigator(load_scene(scene))
+            self.navs[scene] = Navigator(load_scene(scene), planner=self.planner)
         return self.navs[scene]
 
     def run(self, job: Job) -> dict:
@@ -171,8 +177,9 @@ class TrialRunner:
         self.models.clear()
 
 
-def worker_main(jobs: list[Job], results, model_factory, agent_configs, deadline: float | None = None) -> None:
-    runner = TrialRunner(model_factory, agent_configs)
+def worker_main(jobs: list[Job], results, model_factory, agent_configs, deadline: float | None = None,
+                planner: str = "robust") -> None:
+    runner = TrialRunner(model_factory, agent_configs, planner)
     try:
         for job in jobs:
             if deadline is not None and time.time() >= deadline:

@@ -51,6 +51,8 @@ def navigate(
     gui: GuiOpt = False,
     out: OutOpt = Path("runs"),
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+    planner: Annotated[str, typer.Option(help="robust: cost-aware A*, progress checks, replanning, recoveries; "
+                                              "paper: the paper's pipeline unchanged.")] = "robust",
 ) -> None:
     """Conventional navigation, no model: grid map -> A* -> shorten -> PID drive. Writes a PNG."""
     from llmnav_local.errors import UserError
@@ -74,7 +76,7 @@ def navigate(
         check_in_room(sc, vals[0], vals[1], what="start")
         start_pose = (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
     check_out_dir(out)
-    with Navigator(sc, gui=gui) as nav:
+    with Navigator(sc, gui=gui, planner=planner) as nav:
         res = nav.go(target, start=start_pose)
         png = plot_nav_result(unique_path(out, f"navigate_{sc.name}_{_slug(target.label)}", ".png"), sc, nav.grid, res)
     summary = res.summary() | {"png": str(png)}
@@ -82,7 +84,8 @@ def navigate(
         typer.echo(json.dumps(summary, indent=2))
     else:
         ok = typer.style("SUCCESS" if res.success else "FAILED", fg=typer.colors.GREEN if res.success else typer.colors.RED)
-        typer.echo(f"{sc.title}: to {res.target}  {ok}")
+        moved = f"  (goal moved {res.goal_moved['by_m']:.2f} m, see note)" if res.goal_moved else ""
+        typer.echo(f"{sc.title}: to {res.target}  {ok}{moved}  [planner {res.planner}]")
         typer.echo(f"  trajectory length   {summary['trajectory_m']:.2f} m (planned {summary['planned_m']:.2f} m)")
         typer.echo(f"  final distance      {summary['final_dist_m']:.2f} m (success within 0.5 m)")
         typer.echo(f"  waypoints           {summary['waypoints']} -> {summary['waypoints_shortened']} "

@@ -30,6 +30,8 @@ def bench(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output folder; rerunning the same command there resumes.")] = Path("runs/bench"),
     quick: Annotated[bool, typer.Option(help=f"A smoke look: {QUICK_TRIALS} point trials per scene, {QUICK_AGENT_TRIALS} per family for the agent.")] = False,
     progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
+    planner: Annotated[str, typer.Option(help="robust (default): cost-aware A*, progress checks, replanning, recoveries; "
+                                              "paper: the paper's pipeline unchanged, to reproduce its Table 1. Records say which ran.")] = "robust",
     time_limit: Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")] = None,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2)."""
@@ -49,14 +51,15 @@ def bench(
     _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
     run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                     families=families, seed=seed, workers=workers, progress=progress,
-                    time_limit_s=None if time_limit is None else time_limit * 60)
+                    time_limit_s=None if time_limit is None else time_limit * 60, planner=planner)
     if not run.records:
         if run.planned:
             raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
                               "give a longer --time-limit (the same command resumes)")
         raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
     rep = write_report(run.records, out / "report", unreachable=run.unreachable_share)
-    typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s")
+    typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s, "
+               f"planner {planner}")
     if not run.complete:
         typer.secho(f"time limit reached: {len(run.records)} of {run.planned} trials done; the report covers those. "
                     "Rerun the same command to continue.", fg=typer.colors.YELLOW)

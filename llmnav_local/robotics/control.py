@@ -30,6 +30,23 @@ HUSKY_WHEEL_RADIUS_M = 0.1651
 HUSKY_TRACK_M = 0.5708  # wheel separation, from husky.urdf
 
 
+# Measured in PyBullet by `python -m llmnav_local.sim.kinematics` (husky.urdf of pybullet_data,
+# lateral friction 1.0, 60 N m per wheel, 240 Hz); tests/sim/test_kinematics.py re-measures.
+MEASURED = {
+    # in-place turn at wheel speeds (-s, +s): achieved yaw rate / ideal 2 s / track
+    "turn_ratio": 0.34,  # at s = 0.7 m/s: 0.84 rad/s of an ideal 2.45 rad/s (0.34 at 0.4, 0.39 at 1.0)
+    "turn_rate_rad_s": 0.84,  # at s = 0.7 m/s
+    # collision footprint (chassis box offset 0.087 m forward, wheels): farthest corner 0.657 m
+    # from the base origin at rest; while it spins the turning centre drifts (0.55-0.8 m over a
+    # full turn), so the footprint sweeps ~1.0 m (quarter turn) to ~1.3 m (half turn) from where
+    # the turn began
+    "footprint_radius_m": 0.657,
+    "swing_quarter_turn_m": 1.09,
+    "swing_half_turn_m": 1.29,
+    "straight_speed_ratio": 0.82,  # at 1.0 m/s commanded (1.08 at 0.5 m/s)
+}
+
+
 def wrap_angle(a: float) -> float:
     """Wrap to (-pi, pi]."""
     a = math.fmod(a + math.pi, 2 * math.pi)
@@ -54,6 +71,20 @@ class ControllerParams:
     goal_tol: float = 0.25  # [m] e_d for the last waypoint (success is judged at 0.5 m)
     reverse: bool = True  # the paper's reverse mode
     reverse_hysteresis: float = 0.15  # [rad] leave reverse below pi/2 - this, enter above pi/2 + this
+
+
+def robust_params(**overrides) -> ControllerParams:
+    """The `robust` drive's controller: the paper's PID with limits set from MEASURED.
+
+    The heading loop's derivative gain assumes the ideal turn rate; at the measured 34 % the
+    same error decays three times slower, so Kp and Kd stay, and the in-place turn speed stays
+    at 0.7 m/s (0.84 rad/s achieved: a half turn takes ~3.7 s, which sets the progress window).
+    An intermediate waypoint counts as reached closer (0.3 m) so the robot cuts fewer corners.
+    """
+    p = ControllerParams(waypoint_tol=0.3)
+    for k, v in overrides.items():
+        setattr(p, k, v)
+    return p
 
 
 class HeadingPID:

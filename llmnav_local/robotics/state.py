@@ -21,7 +21,7 @@ class Pose:
 @dataclass
 class DriveResult:
     arrived: bool
-    reason: str  # "arrived", "timeout", "stuck"
+    reason: str  # "arrived", "timeout", "stuck" (robust: only after its recoveries ran out)
     final: Pose
     distance_m: float  # driven trajectory length
     sim_time_s: float
@@ -30,3 +30,6 @@ class DriveResult:
     trajectory: list[tuple[float, float]] = field(default_factory=list)
     max_wheel_speed: float = 0.0  # [m/s] largest commanded wheel surface speed
     min_goal_dist_m: float = math.inf
+    planner: str = "paper"  # which drive ran: "paper" (follow the waypoints) or "robust"
+    recoveries: list[dict] = field(default_factory=list)  # robust: every recovery and replan, in order
+    replans: int = 0  # robust: how many times it planned again from the current pose

@@ -15,6 +15,7 @@ with quiet_fds():  # pybullet prints its build time on import, straight to fd 1
     import pybullet_data
 
 from llmnav_local.robotics.control import HUSKY_WHEEL_RADIUS_M, ControllerParams, PathFollower, wrap_angle
+from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import Scene
 from llmnav_local.robotics.state import DriveResult, Pose
 
@@ -23,13 +24,21 @@ CONTROL_HZ = 30  # controller rate
 WHEEL_FORCE_N = 60.0  # max motor torque per wheel [N m]
 WHEEL_JOINTS = (2, 3, 4, 5)  # front_left, front_right, rear_left, rear_right in husky.urdf
 LEFT_WHEELS, RIGHT_WHEELS = (2, 4), (3, 5)
+SCAN_RAYS = 48  # simulated 2-D range finder of the robust drive
+SCAN_RANGE_M = 3.0
+SCAN_HEIGHT_M = 0.15
+SCAN_FROM_M = 0.7  # rays start outside the robot's footprint (0.657 m, control.MEASURED)
 
 
 class World:
     """A PyBullet world holding one scene and one Husky."""
 
-    def __init__(self, scene: Scene, gui: bool = False, start=None):
+    def __init__(self, scene: Scene, gui: bool = False, start=None, planner: str = DEFAULT_PLANNER):
         self.scene = scene
+        # which drive `drive` runs: "paper" (follow the waypoints) or "robust" (sim.robust)
+        self.planner = check_planner(planner)
+        self._cost_pristine = None  # robust: the map's cost grid; _cost holds this trial's copy
+        self._cost = None
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
         self.gui = gui
         c = self.client
@@ -117,6 +126,17 @@ class World:
         self.collisions += len(touching - self._touching)  # count each new touch once
         self._touching = touching
 
+    def prime_contacts(self) -> set[int]:
+        """Take the obstacles touched now as already touched (not counted again); returns them.
+
+        The robust drive calls this at its start: a start pose against furniture is not a new
+        contact of that drive. The paper drive never does (reset_pose forgets every touch, so such
+        a start counts one collision, as it always did).
+        """
+        self._touching = {pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
+                          if pt[2] in self.obstacles}
+        return set(self._touching)
+
     def reset_pose(self, x: float, y: float, yaw: float) -> None:
         """Put the robot at rest at (x, y, yaw), deterministically.
 
@@ -135,12 +155,63 @@ class World:
         for _ in range(PHYSICS_HZ // 4):
             pb.stepSimulation(physicsClientId=c)
         self._touching = set()
+        self._cost = None  # obstacles sensed in an earlier trial are forgotten
+
+    # --- the robust drive's map and sensor ---------------------------------------------
+    def cost_grid(self):
+        """This trial's cost grid (the map's, plus what the range scan marked since reset_pose)."""
+        if self._cost is None:
+            import copy
+
+            from llmnav_local.robotics.grid import build_occupancy
+            from llmnav_local.robotics.planners import cost_grid_of
+
+            if self._cost_pristine is None:
+                self._cost_pristine = cost_grid_of(build_occupancy(self.scene))
+            self._cost = copy.deepcopy(self._cost_pristine)
+        return self._cost
+
+    def use_cost_grid(self, cg) -> None:
+        """Plan the robust drive on `cg` (a Navigator's, built once per scene) from now on."""
+        import copy
+
+        self._cost_pristine = cg
+        self._cost = copy.deepcopy(cg)
+
+    def scan(self) -> list[tuple[float, float]]:
+        """A 2-D range scan: world (x, y) [m] of every ray hit on a wall or furniture."""
+        p = self.get_husky_position()
+        starts, ends = [], []
+        for k in range(SCAN_RAYS):
+            a = p.yaw + 2 * math.pi * k / SCAN_RAYS
+            c, s = math.cos(a), math.sin(a)
+            starts.append([p.x + SCAN_FROM_M * c, p.y + SCAN_FROM_M * s, SCAN_HEIGHT_M])
+            ends.append([p.x + SCAN_RANGE_M * c, p.y + SCAN_RANGE_M * s, SCAN_HEIGHT_M])
+        hits = pb.rayTestBatch(starts, ends, physicsClientId=self.client)
+        return [(h[3][0], h[3][1]) for h in hits if h[0] in self.obstacles]
+
+    def add_box(self, centre, size, name: str = "box") -> int:
+        """An obstacle the map does not know (tests: a path blocked after planning)."""
+        before = set(self.obstacles)
+        self._box(centre, (size[0] / 2, size[1] / 2, size[2] / 2), 0.0, (0.6, 0.2, 0.2), name)
+        self._initial_state = pb.saveState(physicsClientId=self.client)
+        return (set(self.obstacles) - before).pop()
 
     # --- driving ----------------------------------------------------------------------
     def drive(self, waypoints, params: ControllerParams | None = None, timeout_s: float | None = None,
               stuck_window_s: float = 4.0, stuck_min_m: float = 0.05, stuck_min_turn_rad: float = 0.2,
               goal=None) -> DriveResult:
-        """Follow waypoints [m] with the paper's controller until arrival, time-out or stuck."""
+        """Follow waypoints [m] until arrival, time-out or stuck.
+
+        `self.planner == "paper"`: the paper's controller on the waypoints, nothing else (this
+        method's body below, unchanged). `"robust"`: sim.robust.RobustDrive (progress checks,
+        replanning, bounded recoveries) toward `goal`; `params` None means robust_params().
+        """
+        if self.planner == "robust":
+            from llmnav_local.sim.robust import RobustDrive
+
+            return RobustDrive(self, self.cost_grid(), list(waypoints), goal or waypoints[-1], params,
+                               timeout_s).run()
         params = params or ControllerParams()
         follower = PathFollower(list(waypoints), params)
         length = sum(math.dist(a, b) for a, b in zip(waypoints, waypoints[1:]))

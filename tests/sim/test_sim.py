@@ -34,7 +34,7 @@ def test_husky_is_body_1():
 def test_driving_into_a_wall_counts_a_collision_and_gets_stuck():
     scene = parse_scene({"name": "t", "size_m": [4, 4], "objects": [
         {"name": "box", "category": "x", "centre_m": [1.5, 1.5], "size_m": [0.4, 0.4, 0.5]}]})
-    with World(scene, start=(0.0, 0.0, 0.0)) as w:
+    with World(scene, start=(0.0, 0.0, 0.0), planner="paper") as w:  # the paper's drive: no recoveries
         r = w.drive([(0.0, 0.0), (3.0, 0.0)], timeout_s=20)  # the goal is past the wall at x = 2
         assert not r.arrived and r.reason == "stuck"
         assert r.collisions >= 1

@@ -1,0 +1,268 @@
+"""The `robust` planner's map, search and shortening: Nav2's inflation cost on a grid.
+
+Cost of a cell from its distance d [m] (cell centre to the nearest lethal cell centre), as
+Nav2's inflation layer computes it (nav2_costmap_2d InflationLayer::computeCost):
+
+    d == 0                      -> LETHAL (254)
+    d <= inscribed_radius       -> INSCRIBED (253)
+    d <= inflation_radius       -> int((253 - 1) * exp(-cost_scaling_factor * (d - inscribed_radius)))
+    farther                     -> 0
+
+Cells of cost >= INSCRIBED are not traversable (the robot's disc would overlap an obstacle);
+the rest cost more the closer they are, so A* keeps clearance where the room allows it and
+squeezes through where it must. Step cost (as Nav2's Smac 2-D planner): step length times
+(1 + cost_penalty * cost / 252), so the octile distance stays an admissible heuristic.
+
+The inscribed radius defaults to the paper's 0.45 m (the same free space the benchmark's
+reference planner and "reachable" use); the decay reaches out to 1.0 m with a scaling factor
+of 3.0, chosen from the measured turning swing of the Husky (control.MEASURED): at the 0.65 m
+half-width-plus-bumper radius the cost is still ~138, at the ~1.0 m swept by a quarter turn
+in place ~48, so paths hold about a turning radius off furniture when there is room.
+"""
+from __future__ import annotations
+
+import heapq
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from llmnav_local.robotics.astar import SQRT2, Plan, cell_centres, escape_start, reachable_mask, snap_goal
+from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid
+from llmnav_local.robotics.shortcut import segment_cells
+
+LETHAL = 254
+INSCRIBED = 253
+FREE = 0
+COST_SCALING_FACTOR = 3.0  # [1/m]
+INFLATION_RADIUS_M = 1.0  # [m] cost is 0 beyond this distance
+COST_PENALTY = 2.0  # Smac 2-D's cost_penalty
+SHORTCUT_MAX_COST = 128  # a shortcut may not enter cells above this (or above the path's own worst)
+ROBUST_LOOKAHEAD = 10  # waypoints looked ahead when shortening
+
+
+def inflation_cost(distance_m, inscribed_radius_m: float = DEFAULT_INFLATION_M,
+                   cost_scaling_factor: float = COST_SCALING_FACTOR,
+                   inflation_radius_m: float = INFLATION_RADIUS_M):
+    """Nav2's inflation cost of a distance [m] (scalar or array) -> uint8 cost(s)."""
+    d = np.asarray(distance_m, dtype=float)
+    decay = (INSCRIBED - 1) * np.exp(-cost_scaling_factor * (d - inscribed_radius_m))
+    cost = np.where(d <= 0, LETHAL, np.where(d <= inscribed_radius_m + 1e-9, INSCRIBED,
+                                            np.where(d <= inflation_radius_m + 1e-9, np.floor(decay), FREE)))
+    cost = cost.astype(np.uint8)
+    return cost if cost.ndim else int(cost)
+
+
+def distance_field(lethal: np.ndarray, resolution: float, max_m: float) -> np.ndarray:
+    """Euclidean distance [m] from each cell centre to the nearest lethal cell centre, capped at max_m + 1 cell."""
+    rows, cols = lethal.shape
+    r = int(math.ceil(max_m / resolution)) + 1
+    cap = (r + 1) * resolution
+    dist = np.where(lethal.astype(bool), 0.0, cap)
+    occ = lethal.astype(bool)
+    for di in range(-r, r + 1):
+        for dj in range(-r, r + 1):
+            dd = math.hypot(di, dj) * resolution
+            if dd == 0 or dd > cap:
+                continue
+            src = occ[max(0, -di):rows - max(0, di), max(0, -dj):cols - max(0, dj)]
+            view = dist[max(0, di):rows - max(0, -di), max(0, dj):cols - max(0, -dj)]
+            np.minimum(view, np.where(src, dd, cap), out=view)
+    return dist
+
+
+@dataclass
+class CostGrid:
+    """Nav2-style cost map over an occupancy grid's lethal cells."""
+
+    cost: np.ndarray  # uint8 (rows, cols)
+    dist: np.ndarray  # float [m] to the nearest lethal cell (capped)
+    base: OccupancyGrid  # the grid it was built from (resolution, origin, lethal)
+    inscribed_m: float
+    inflation_m: float
+    scaling: float
+
+    @classmethod
+    def from_grid(cls, grid: OccupancyGrid, inscribed_m: float | None = None,
+                  inflation_m: float = INFLATION_RADIUS_M, scaling: float = COST_SCALING_FACTOR) -> "CostGrid":
+        inscribed = grid.inflation_m if inscribed_m is None else inscribed_m
+        inflation_m = max(inflation_m, inscribed)
+        dist = distance_field(grid.lethal, grid.resolution, inflation_m)
+        return cls(inflation_cost(dist, inscribed, scaling, inflation_m), dist, grid, inscribed, inflation_m, scaling)
+
+    @property
+    def resolution(self) -> float:
+        return self.base.resolution
+
+    @property
+    def shape(self):
+        return self.cost.shape
+
+    @property
+    def blocked(self) -> np.ndarray:
+        """Cells the robot's centre may not enter (cost >= INSCRIBED), as uint8 0/1."""
+        return (self.cost >= INSCRIBED).astype(np.uint8)
+
+    def to_cell(self, pos):
+        return self.base.to_cell(pos)
+
+    def to_world(self, cell):
+        return self.base.to_world(cell)
+
+    def in_bounds(self, cell) -> bool:
+        return self.base.in_bounds(cell)
+
+    def cost_at(self, xy) -> int:
+        c = self.to_cell(xy)
+        return int(self.cost[c]) if self.in_bounds(c) else LETHAL
+
+    def mark_lethal(self, points) -> int:
+        """Add obstacle points [m] seen by a sensor: their cells become lethal, costs re-inflated
+        around them (never lowered). Returns how many cells were new."""
+        res = self.resolution
+        r = int(math.ceil(self.inflation_m / res))
+        new = 0
+        rows, cols = self.cost.shape
+        for p in points:
+            ci, cj = self.to_cell(p)
+            if not (0 <= ci < rows and 0 <= cj < cols) or self.cost[ci, cj] == LETHAL:
+                continue
+            new += 1
+            i0, i1, j0, j1 = max(0, ci - r), min(rows, ci + r + 1), max(0, cj - r), min(cols, cj + r + 1)
+            I, J = np.mgrid[i0:i1, j0:j1]
+            d = np.hypot(I - ci, J - cj) * res
+            sub = self.dist[i0:i1, j0:j1]
+            np.minimum(sub, d, out=sub)
+            self.cost[i0:i1, j0:j1] = inflation_cost(sub, self.inscribed_m, self.scaling, self.inflation_m)
+        return new
+
+
+def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float = COST_PENALTY) -> list[tuple[int, int]]:
+    """A* minimising length x (1 + penalty * cost / 252) over cells of cost < INSCRIBED.
+
+    `start` may be blocked (the robot brushed furniture); the goal must not be. No corner cutting:
+    a diagonal move needs both orthogonal neighbours traversable.
+    """
+    rows, cols = cg.shape
+    start, goal = (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1]))
+    if not cg.in_bounds(goal) or cg.cost[goal] >= INSCRIBED:
+        return []
+    if start == goal:
+        return [start]
+    flat = cg.cost.ravel()
+    mult = (1.0 + cost_penalty * flat.astype(float) / (INSCRIBED - 1)).tolist()
+    occ = (flat >= INSCRIBED).tobytes()
+    s, g = start[0] * cols + start[1], goal[0] * cols + goal[1]
+    gi, gj = goal
+    k = SQRT2 - 1.0
+    g_cost = {s: 0.0}
+    parent: dict[int, int] = {}
+    heap = [(0.0, 0.0, s)]
+    closed = set()
+    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
+             (-1, -1, SQRT2), (-1, 1, SQRT2), (1, -1, SQRT2), (1, 1, SQRT2)]
+    while heap:
+        _, gu, u = heapq.heappop(heap)
+        if u == g:
+            path = [u]
+            while u in parent:
+                u = parent[u]
+                path.append(u)
+            return [(p // cols, p % cols) for p in reversed(path)]
+        if u in closed:
+            continue
+        closed.add(u)
+        ui, uj = divmod(u, cols)
+        for di, dj, step in moves:
+            vi, vj = ui + di, uj + dj
+            if vi < 0 or vi >= rows or vj < 0 or vj >= cols:
+                continue
+            v = vi * cols + vj
+            if occ[v] or v in closed:
+                continue
+            if di and dj and (occ[u + di * cols] or occ[u + dj]):
+                continue
+            t = gu + step * 0.5 * (mult[u] + mult[v])
+            if t < g_cost.get(v, math.inf):
+                g_cost[v] = t
+                parent[v] = u
+                a, b = abs(vi - gi), abs(vj - gj)
+                heapq.heappush(heap, (t + (k * a + b if a < b else k * b + a), t, v))
+    return []
+
+
+def shorten_on_cost(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
+                    max_cost: int = SHORTCUT_MAX_COST) -> list[tuple[int, int]]:
+    """Look-ahead shortening that keeps a shortcut only when it stays out of high-cost cells:
+    every cell it crosses must cost at most max(max_cost, the worst cell of the path it replaces)."""
+    if len(path) <= 2:
+        return list(path)
+    out = [path[0]]
+    k, last = 0, len(path) - 1
+    cost = cg.cost
+    rows, cols = cost.shape
+    while k < last:
+        nxt = k + 1
+        for m in range(min(k + lookahead, last), k + 1, -1):
+            limit = max(max_cost, max(int(cost[c]) for c in path[k + 1:m + 1]))
+            ok = True
+            for c in segment_cells(path[k], path[m]):
+                if c == tuple(path[k]):
+                    continue
+                if not (0 <= c[0] < rows and 0 <= c[1] < cols) or cost[c] >= INSCRIBED or cost[c] > limit:
+                    ok = False
+                    break
+            if ok:
+                nxt = m
+                break
+        out.append(path[nxt])
+        k = nxt
+    return out
+
+
+def plan_on_cost(cg: CostGrid, start_xy, goal_xy=None, goal_distance=None) -> Plan:
+    """`astar.plan` on the cost grid: same goal snapping and start escape, cost-aware search."""
+    grid = cg.base
+    blocked = cg.blocked
+    nan2 = (math.nan, math.nan)
+    start = cg.to_cell(start_xy)
+    if not cg.in_bounds(start):
+        return Plan([], [], 0.0, tuple(goal_xy or nan2), nan2,
+                    reason=f"start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) is outside the map")
+    prefix: list[tuple[int, int]] = []
+    notes = []
+    if blocked[start]:
+        prefix = escape_start(blocked, start)
+        if not prefix:
+            return Plan([], [], 0.0, tuple(goal_xy or nan2), nan2,
+                        reason="the robot is stuck inside an obstacle: no free cell within 2 m")
+        notes.append("start was inside the obstacle inflation; the path first leaves it")
+        start, prefix = prefix[-1], prefix[:-1]
+    reach = reachable_mask(blocked, start)
+    X, Y = cell_centres(grid)
+    sx, sy = cg.to_world(start)
+    tiebreak = np.hypot(X - sx, Y - sy)
+    if goal_distance is None:
+        gx, gy = float(goal_xy[0]), float(goal_xy[1])
+        goal_cell = cg.to_cell((gx, gy))
+        if cg.in_bounds(goal_cell) and reach[goal_cell]:
+            goal, snapped = goal_cell, False
+        else:
+            goal, snapped = snap_goal(grid, reach, np.hypot(X - gx, Y - gy), tiebreak), True
+        requested = (gx, gy)
+    else:
+        goal, snapped = snap_goal(grid, reach, goal_distance(X, Y), tiebreak), False
+        requested = nan2
+    if goal is None:
+        return Plan([], [], 0.0, requested, nan2, reason="no reachable free cell")
+    cells = cost_a_star(cg, start, goal)
+    if not cells:
+        return Plan([], [], 0.0, requested, cg.to_world(goal), reason="A* found no path")
+    cells = prefix + cells
+    used = cg.to_world(goal)
+    if snapped:
+        d = math.hypot(used[0] - requested[0], used[1] - requested[1])
+        notes.append(f"goal is inside an obstacle or unreachable; moved {d:.2f} m to the nearest "
+                     f"reachable free point ({used[0]:.2f}, {used[1]:.2f})")
+    length = sum(math.dist(a, b) for a, b in zip(cells, cells[1:])) * grid.resolution
+    return Plan(cells, [cg.to_world(c) for c in cells], length, requested, used, snapped, bool(prefix), "", notes)

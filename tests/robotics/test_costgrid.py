@@ -1,0 +1,159 @@
+"""The robust planner's cost grid against Nav2's inflation formula, its A* and its shortening."""
+import math
+
+import networkx as nx
+import numpy as np
+import pytest
+
+from llmnav_local.errors import UserError
+from llmnav_local.robotics.astar import plan
+from llmnav_local.robotics.costgrid import (INSCRIBED, LETHAL, CostGrid, cost_a_star, inflation_cost, plan_on_cost,
+                                            shorten_on_cost)
+from llmnav_local.robotics.grid import OccupancyGrid, build_occupancy
+from llmnav_local.robotics.planners import check_planner, plan_and_shorten
+from llmnav_local.robotics.scene import parse_scene
+from llmnav_local.robotics.shortcut import segment_cells
+
+
+def nav2_cost(d: float, inscribed: float, factor: float, inflation: float) -> int:
+    """nav2_costmap_2d InflationLayer::computeCost, written out independently (d in metres)."""
+    if d == 0:
+        return 254
+    if d <= inscribed:
+        return 253
+    if d > inflation:
+        return 0
+    return int((253 - 1) * math.exp(-factor * (d - inscribed)))
+
+
+@pytest.mark.parametrize("d", [0.0, 0.05, 0.3, 0.45, 0.5, 0.55, 0.6, 0.7, 0.8, 1.0, 1.05, 2.0])
+def test_inflation_cost_is_nav2s_formula(d):
+    assert inflation_cost(d, 0.45, 3.0, 1.0) == nav2_cost(d, 0.45, 3.0, 1.0)
+
+
+def test_inflation_cost_known_values():
+    # (253 - 1) * exp(-3 * 0.15) = 160.68..., exp(-3 * 0.35) = 88.18..., exp(-3 * 0.55) = 48.41...
+    assert inflation_cost([0.6, 0.8, 1.0], 0.45, 3.0, 1.0).tolist() == [160, 88, 48]
+    assert inflation_cost(0.0) == LETHAL and inflation_cost(0.45) == INSCRIBED
+
+
+def wall_grid(res=0.05):
+    """A 4 m x 3 m room: lethal border (and a small box in a corner)."""
+    return build_occupancy(parse_scene({"name": "t", "size_m": [4.0, 3.0], "objects": [
+        {"name": "box", "category": "x", "centre_m": [1.9, 1.4], "size_m": [0.05, 0.05, 0.1]}]}), res, 0.45)
+
+
+def test_cost_grid_values_at_chosen_distances_from_a_wall():
+    g = wall_grid()
+    cg = CostGrid.from_grid(g, inscribed_m=0.45, inflation_m=1.0, scaling=3.0)
+    # column of cells going up from the bottom wall at x = -1.0; the first interior row is 1
+    j = g.to_cell((-1.0, 0.0))[1]
+    lethal_rows = np.flatnonzero(g.lethal[:, j])
+    wall_row = lethal_rows[lethal_rows < g.shape[0] // 2].max()
+    for k in (1, 5, 9, 10, 12, 14, 16, 20, 21):
+        d = k * g.resolution  # cell centre to the wall cell's centre
+        assert cg.cost[wall_row + k, j] == nav2_cost(d, 0.45, 3.0, 1.0), k
+    assert cg.cost[wall_row, j] == LETHAL
+
+
+def test_cost_grid_blocked_equals_the_paper_grid_on_scenes(any_scene):
+    g = build_occupancy(any_scene)
+    assert np.array_equal(CostGrid.from_grid(g).blocked, g.cells)
+
+
+def test_cost_grid_distance_field_is_exact_on_random_lethal():
+    rng = np.random.default_rng(3)
+    lethal = (rng.random((30, 40)) < 0.03).astype(np.uint8)
+    g = OccupancyGrid(lethal.copy(), lethal, 0.05, (0.0, 0.0), 0.2)
+    cg = CostGrid.from_grid(g, inflation_m=0.6)
+    pts = np.argwhere(lethal)
+    for i, j in [(0, 0), (15, 20), (29, 39), (7, 33)]:
+        d = np.hypot(pts[:, 0] - i, pts[:, 1] - j).min() * 0.05
+        if d <= 0.6:
+            assert cg.dist[i, j] == pytest.approx(d)
+
+
+def test_cost_a_star_is_optimal_on_its_cost():
+    rng = np.random.default_rng(1)
+    lethal = (rng.random((25, 25)) < 0.08).astype(np.uint8)
+    lethal[0, 0] = lethal[24, 24] = 0
+    g = OccupancyGrid(lethal.copy(), lethal, 0.05, (0.0, 0.0), 0.05)
+    cg = CostGrid.from_grid(g, inscribed_m=0.05, inflation_m=0.3)
+    cg.cost[0, 0] = cg.cost[24, 24] = 0
+    path = cost_a_star(cg, (0, 0), (24, 24))
+    G = nx.Graph()
+    blocked = cg.cost >= INSCRIBED
+    mult = 1 + 2.0 * cg.cost / 252
+    for i in range(25):
+        for j in range(25):
+            if blocked[i, j]:
+                continue
+            for di, dj in ((0, 1), (1, 0), (1, 1), (1, -1)):
+                a, b = i + di, j + dj
+                if not (0 <= a < 25 and 0 <= b < 25) or blocked[a, b]:
+                    continue
+                if di and dj and (blocked[i + di, j] or blocked[i, j + dj]):
+                    continue
+                G.add_edge((i, j), (a, b), w=math.hypot(di, dj) * 0.5 * (mult[i, j] + mult[a, b]))
+    if not nx.has_path(G, (0, 0), (24, 24)):
+        assert path == []
+        return
+    best = nx.shortest_path_length(G, (0, 0), (24, 24), weight="w")
+    got = sum(G[a][b]["w"] for a, b in zip(path, path[1:]))
+    assert got == pytest.approx(best)
+
+
+def test_robust_path_keeps_more_clearance_than_the_paper_path(any_scene):
+    g = build_occupancy(any_scene)
+    cg = CostGrid.from_grid(g)
+    start = any_scene.robot_start[:2]
+    rng = np.random.default_rng(0)
+    free = np.argwhere(g.cells == 0)
+    better = 0
+    for c in free[rng.choice(len(free), 10, replace=False)]:
+        goal = g.to_world(tuple(int(v) for v in c))
+        a, b = plan(g, start, goal), plan_on_cost(cg, start, goal)
+        if not a.ok:
+            assert not b.ok
+            continue
+        assert b.ok and b.cells[-1] == a.cells[-1]
+        ca = np.mean([cg.dist[c] for c in a.cells])
+        cb = np.mean([cg.dist[c] for c in b.cells])
+        better += cb >= ca - 1e-9
+        assert b.length_m <= 1.6 * a.length_m + 0.5  # a detour for clearance, not a tour of the room
+    assert better >= 8
+
+
+def test_shortcuts_stay_out_of_high_cost_cells(any_scene):
+    g = build_occupancy(any_scene)
+    cg = CostGrid.from_grid(g)
+    rng = np.random.default_rng(2)
+    free = np.argwhere(g.cells == 0)
+    for c in free[rng.choice(len(free), 8, replace=False)]:
+        p = plan_on_cost(cg, any_scene.robot_start[:2], g.to_world(tuple(int(v) for v in c)))
+        if not p.ok:
+            continue
+        short = shorten_on_cost(p.cells, cg)
+        assert short[0] == p.cells[0] and short[-1] == p.cells[-1]
+        idx = [p.cells.index(s) for s in short]
+        for (ka, a), (kb, b) in zip(zip(idx, short), zip(idx[1:], short[1:])):
+            worst_path = max(int(cg.cost[q]) for q in p.cells[ka + 1:kb + 1])
+            for q in segment_cells(a, b):
+                if q != a:
+                    assert cg.cost[q] < INSCRIBED and cg.cost[q] <= max(128, worst_path)
+
+
+def test_planner_names():
+    assert check_planner(None) == "robust" and check_planner(" Paper ") == "paper"
+    with pytest.raises(UserError, match="unknown planner"):
+        check_planner("nav2")
+
+
+def test_plan_and_shorten_paper_is_the_paper_pipeline(any_scene):
+    from llmnav_local.robotics.shortcut import shorten_path
+
+    g = build_occupancy(any_scene)
+    goal = g.to_world(tuple(int(v) for v in np.argwhere(g.cells == 0)[-1]))
+    p, cells = plan_and_shorten(g, any_scene.robot_start[:2], goal, planner="paper")
+    ref = plan(g, any_scene.robot_start[:2], goal)
+    assert p.cells == ref.cells and cells == shorten_path(ref.cells, g.cells)

@@ -1,0 +1,128 @@
+"""The robust drive in PyBullet: recovering from a wall, replanning around a new obstacle, and
+recovery sequences that always end (bounded attempts and time)."""
+import math
+import time
+
+import pytest
+
+from llmnav_local.robotics.costgrid import CostGrid
+from llmnav_local.robotics.goals import Target
+from llmnav_local.robotics.grid import build_occupancy
+from llmnav_local.robotics.scene import parse_scene
+from llmnav_local.robotics.state import Pose
+from llmnav_local.sim import robust
+from llmnav_local.sim.navigate import Navigator
+from llmnav_local.sim.robust import MAX_REPLANS, MAX_ROUNDS, RobustDrive
+from llmnav_local.sim.world import World
+
+
+def room(w=6.0, d=4.0, objects=None):
+    return parse_scene({"name": "t", "size_m": [w, d], "objects": objects or [
+        {"name": "box", "category": "x", "centre_m": [w / 2 - 0.2, d / 2 - 0.2], "size_m": [0.2, 0.2, 0.3]}]})
+
+
+def test_robot_against_a_wall_facing_it_recovers_and_arrives():
+    # front bumper at the wall (x = 3), and a stale path that runs into the wall first: the drive
+    # touches it, backs up, turns toward free space, replans from where it is, and arrives
+    with World(room(), start=(2.41, -0.6, 0.0), planner="robust") as w:
+        r = w.drive([(2.41, -0.6), (2.9, -0.6), (2.2, 1.3)], goal=(2.2, 1.3))
+        kinds = [e["kind"] for e in r.recoveries]
+        assert r.arrived and math.dist((r.final.x, r.final.y), (2.2, 1.3)) < 0.5, r.recoveries
+        assert kinds[:3] == ["back_up", "turn", "replan"], kinds
+        assert "contact with wall" in r.recoveries[0]["why"]
+        assert r.planner == "robust"
+
+
+def test_robot_facing_a_wall_makes_room_before_turning():
+    # planned from scratch: it backs off the wall before the in-place turn that would swing into it
+    with Navigator(room(), planner="robust") as nav:
+        res = nav.go(Target(xy=(2.2, 1.3)), start=(2.41, -0.6, 0.0))
+        assert res.success and res.drive.arrived and res.drive.collisions == 0, res.drive.recoveries
+        assert res.drive.recoveries[0]["kind"] == "make_room"
+
+
+def test_robot_against_a_wall_paper_planner_is_unchanged():
+    # the same start with the paper's pipeline: no supervisor, nothing logged
+    with Navigator(room(), planner="paper") as nav:
+        res = nav.go(Target(xy=(2.2, 1.3)), start=(2.41, -0.6, 0.0))
+        assert res.drive.planner == "paper" and res.drive.recoveries == [] and res.drive.replans == 0
+
+
+def test_a_blocked_path_triggers_a_replan_and_the_robot_goes_around():
+    scene = room(8.0, 4.0)
+    with Navigator(scene, planner="robust") as nav:
+        start, goal = (-3.0, 0.0, 0.0), (3.0, 0.0)
+        nav.world.reset_pose(*start)
+        p, _ = nav.plan_to(Target(xy=goal), start[:2])
+        assert p.ok and max(abs(y) for _, y in p.waypoints) < 0.2  # straight along y = 0
+        # an obstacle the map does not know, across that path
+        nav.world.add_box((0.0, 0.0), (0.5, 1.2, 0.5), "crate")
+        res = nav.go(Target(xy=goal), start=start)
+        why = [e["why"] for e in res.drive.recoveries if e["kind"] == "replan"]
+        assert any("blocked" in w for w in why), res.drive.recoveries
+        assert res.success, (res.final_dist_m, res.drive.recoveries)
+        assert max(abs(y) for _, y in res.drive.trajectory) > 0.5  # it went around the crate
+
+
+def test_walled_in_robot_gives_up_within_bounded_attempts_and_time():
+    # four boxes around the robot: every way out is blocked; the drive must end, stuck, and say what it tried
+    boxes = [{"name": "pen side " + "abcd"[k], "category": "x", "centre_m": list(c), "size_m": list(s)} for k, (c, s) in enumerate([
+        ((0.0, 0.85), (2.0, 0.3, 0.5)), ((0.0, -0.85), (2.0, 0.3, 0.5)),
+        ((0.85, 0.0), (0.3, 1.4, 0.5)), ((-0.85, 0.0), (0.3, 1.4, 0.5))])]
+    scene = parse_scene({"name": "t", "size_m": [6.0, 6.0], "objects": boxes})
+    with World(scene, start=(0.0, 0.0, 0.0), planner="robust") as w:
+        t0 = time.perf_counter()
+        r = w.drive([(0.0, 0.0), (2.5, 2.5)], goal=(2.5, 2.5), timeout_s=60)
+        assert not r.arrived and r.reason in ("stuck", "timeout")
+        assert r.sim_time_s <= 60 + 1
+        assert time.perf_counter() - t0 < 120
+        rounds = sum(e["kind"] == "back_up" for e in r.recoveries)
+        assert rounds <= MAX_ROUNDS and r.replans <= MAX_REPLANS
+
+
+class StuckWorld:
+    """A robot that never moves and touches something new on every other tick: the worst case."""
+
+    def __init__(self):
+        self.sim_time, self.collisions, self.ticks = 0.0, 0, 0
+        self.obstacles = {7: "wall", 8: "box"}
+        self._touching = set()
+
+    def get_husky_position(self):
+        return Pose(0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 1.0))
+
+    def speed(self):
+        return 0.0
+
+    def set_wheels(self, left, right):
+        pass
+
+    def step(self, n=1):
+        self.sim_time += n / 240
+        self.ticks += 1
+        self._touching = {7 + self.ticks % 2}
+        self.collisions += 1
+
+
+@pytest.mark.parametrize("timeout_s", [5.0, 30.0, 300.0])
+def test_no_recovery_sequence_loops_forever(timeout_s):
+    cg = CostGrid.from_grid(build_occupancy(room()))
+    w = StuckWorld()
+    t0 = time.perf_counter()
+    r = RobustDrive(w, cg, [(0.0, 0.0), (2.0, 1.0)], (2.0, 1.0), timeout_s=timeout_s, scan=False).run()
+    assert not r.arrived and r.reason in ("stuck", "timeout")
+    assert r.sim_time_s <= timeout_s + 0.5  # bounded time ...
+    assert sum(e["kind"] == "back_up" for e in r.recoveries) <= MAX_ROUNDS  # ... and bounded attempts
+    assert r.replans <= MAX_REPLANS
+    assert time.perf_counter() - t0 < 30
+    if r.reason == "stuck":
+        assert r.recoveries[-1]["kind"] == "gave_up"
+
+
+def test_each_recovery_step_is_bounded_in_time():
+    cg = CostGrid.from_grid(build_occupancy(room()))
+    d = RobustDrive(StuckWorld(), cg, [(0.0, 0.0), (2.0, 1.0)], (2.0, 1.0), timeout_s=1000, scan=False)
+    d.run()
+    t = [e["t"] for e in d.log]
+    # every step of a round ends within its own limit: back up + turn + replan <= BACKUP_S + TURN_S (+ ticks)
+    assert t[-1] <= MAX_ROUNDS * (robust.BACKUP_S + robust.TURN_S + 1.0) + robust.PROGRESS_WINDOW_S + 1.0
