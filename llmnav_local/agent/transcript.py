@@ -26,11 +26,18 @@ def save_transcript(path: str | Path, result: RunResult, *, scene: str, model: s
     return path
 
 
+MAX_TRANSCRIPT_BYTES = 64_000_000  # a real transcript is a few kB a step
+
+
 def load_transcript(path: str | Path) -> tuple[dict, list[dict], dict]:
     """(header, steps, result) of a saved transcript; a bad file is a clear error."""
     header, steps, result = None, [], None
     try:
-        for n, line in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
+        with Path(path).open("rb") as f:
+            data = f.read(MAX_TRANSCRIPT_BYTES + 1)
+        if len(data) > MAX_TRANSCRIPT_BYTES:
+            raise ValueError(f"larger than {MAX_TRANSCRIPT_BYTES:,} bytes")
+        for n, line in enumerate(data.decode("utf-8").splitlines(), 1):
             if not line.strip():
                 continue
             try:

@@ -21,6 +21,7 @@ from llmnav_local.llm.gguf import find_package_gguf
 from llmnav_local.paths import data_path
 
 
+MAX_MODELS_FILE_BYTES = 1_000_000
 REASONING_MODES = ("off", "free", "goal")  # how a turn is framed: see agent/grammar.py
 EMBEDDED_MODEL = "smollm2-135m"  # the entry whose weights ship in a PyPI package
 
@@ -100,6 +101,12 @@ def config_files() -> list[Path]:
              Path.home() / ".config" / "llmnav-local" / "models.toml"]
     if os.environ.get("LLMNAV_MODELS"):
         files.append(Path(os.environ["LLMNAV_MODELS"]))
+        try:
+            named = files[-1].exists()
+        except (OSError, ValueError):
+            named = False
+        if not named:  # named on purpose: not silently skipped
+            raise UserError(f"LLMNAV_MODELS={os.environ['LLMNAV_MODELS']}: no such models file")
     out = []
     for f in files:
         if f.exists() and f.resolve() not in [o.resolve() for o in out]:
@@ -124,8 +131,12 @@ def load_models() -> tuple[ModelSpec, dict[str, ModelSpec]]:
     entries: dict[str, dict] = {}
     for f in config_files():
         try:
-            data = tomllib.loads(f.read_text(encoding="utf-8"))
-        except (OSError, tomllib.TOMLDecodeError) as exc:
+            with f.open("rb") as fh:
+                raw = fh.read(MAX_MODELS_FILE_BYTES + 1)
+            if len(raw) > MAX_MODELS_FILE_BYTES:
+                raise UserError(f"{f}: larger than {MAX_MODELS_FILE_BYTES:,} bytes; not a models file")
+            data = tomllib.loads(raw.decode("utf-8"))
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
             raise UserError(f"{f}: cannot read models file: {exc}") from None
         for table in ("defaults", "models"):
             if not isinstance(data.get(table, {}), dict):
