@@ -99,6 +99,8 @@ class Agent:
         self.messages.append({"role": "user", "content": instruction})
         steps: list[Step] = []
         errors_in_a_row = 0
+        if self._prompt() is None:  # before any model work (llama.cpp aborts on a prompt beyond n_ctx)
+            raise self._context_error()
         primed = self._prime()
         stop = "step_limit"
         for index in range(cfg.max_steps):

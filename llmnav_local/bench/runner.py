@@ -258,6 +258,8 @@ def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, 
                 write(payload)
             elif kind == "done":
                 running -= 1
+            elif kind == "user_error":
+                raise UserError(payload)
             else:
                 raise RuntimeError(f"a bench worker failed:\n{payload}")
     finally:

@@ -9,6 +9,7 @@ from typing import Callable
 
 from llmnav_local.bench.instructions import Task
 from llmnav_local.bench.metrics import goal_points, goals_reached, understood
+from llmnav_local.errors import LlmnavError
 from llmnav_local.robotics.scene import load_scene
 
 TRAJECTORY_EVERY = 5  # keep every 5th trajectory point in a record (for pictures)
@@ -186,6 +187,8 @@ def worker_main(jobs: list[Job], results, model_factory, agent_configs, deadline
                 break
             results.put(("record", runner.run(job)))
         results.put(("done", None))
+    except LlmnavError as exc:  # bad input (a model that does not load, a context too small): its message
+        results.put(("user_error", str(exc)))
     except BaseException:  # noqa: BLE001 - the parent re-raises it with the traceback
         results.put(("error", traceback.format_exc()))
     finally:
