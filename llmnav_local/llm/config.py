@@ -77,6 +77,9 @@ class ModelSpec:
 
 _FIELDS = {f.name: f.type for f in fields(ModelSpec)}
 _TYPES = {"str": str, "int": int, "bool": bool, "float": (int, float), "tuple[str, ...]": list}
+# numbers of an entry that have a range (NaN is outside every range)
+RANGES = {"n_ctx": (1, 1_048_576), "n_threads": (0, 1024), "temperature": (0.0, 5.0), "max_tokens": (1, 32768),
+          "max_steps": (1, 1000), "size": (0, 2**50)}
 _TYPE_NAMES = {"tuple[str, ...]": "a list of strings"}
 
 
@@ -120,6 +123,9 @@ def _check(entry: dict, where: str) -> dict:
             raise UserError(f"{where}: unknown key '{key}'")
         if not _has_type(value, _FIELDS[key]):
             raise UserError(f"{where}: '{key}' must be {_TYPE_NAMES.get(_FIELDS[key], _FIELDS[key])}, got {value!r}")
+    for key, (lo, hi) in RANGES.items():
+        if key in entry and not lo <= entry[key] <= hi:
+            raise UserError(f"{where}: '{key}' must be in [{lo}, {hi}], got {entry[key]!r}")
     if "reasoning" in entry and entry["reasoning"] not in REASONING_MODES:
         raise UserError(f"{where}: reasoning must be one of {', '.join(REASONING_MODES)}")
     return {k: tuple(v) if isinstance(v, list) else v for k, v in entry.items()}

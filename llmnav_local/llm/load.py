@@ -17,6 +17,6 @@ def load_model(spec: ModelSpec, *, verbose: bool = False, n_ctx: int | None = No
     from llmnav_local.llm.llama.kvcache import PromptCache
 
     path = spec.require_path()
-    return LlamaModel.load(path, n_ctx=n_ctx or spec.n_ctx, n_threads=spec.n_threads or None,
+    return LlamaModel.load(path, n_ctx=spec.n_ctx if n_ctx is None else n_ctx, n_threads=spec.n_threads or None,
                            use_mmap=spec.use_mmap, chat_format=spec.chat_format or None, verbose=verbose,
                            cache=PromptCache(cache_dir, verbose=verbose) if cache else None)
