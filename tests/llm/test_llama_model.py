@@ -18,6 +18,7 @@ from llmnav_local.llm.gbnf import GrammarError
 from llmnav_local.llm.gguf import check_gguf, find_embedded_model, find_package_gguf
 from llmnav_local.llm.llama import GrammarCursor, LlamaModel, Vocab, grammar_allows
 from llmnav_local.llm.llama.decode import ForcedTextDecoder
+from llmnav_local.llm.llama.model import PARALLEL_SEQUENCES
 
 ROOT = Path(__file__).resolve().parents[2]
 VOCAB_DIR = ROOT / "tests" / "data" / "vocab"
@@ -476,6 +477,22 @@ def test_best_option_is_the_argmax_of_the_scores(model, prompt, options):
     assert partial[best] == pytest.approx(scores[best], abs=1e-3)
     for full, lazy in zip(scores, partial):
         assert lazy is None or lazy == pytest.approx(full, abs=1e-3)
+
+
+def test_options_scored_side_by_side_match_one_at_a_time(model):
+    # each option in its own sequence sharing the prompt's KV cells, one decode for all of them,
+    # against one option per decode; batching changes float sums a little, never the ranking here
+    prompt, options = "The capital of France is", [" Paris", " the city of Paris", " banana split", " London"]
+    assert model.parallel > 1
+    together = model.score_options(prompt, options)
+    model.parallel = 1
+    try:
+        apart = model.score_options(prompt, options)
+    finally:
+        model.parallel = PARALLEL_SEQUENCES
+    assert together == pytest.approx(apart, abs=0.5)
+    assert max(range(4), key=together.__getitem__) == max(range(4), key=apart.__getitem__) == 0
+    assert model._llama.n_tokens == len(model.tokenize_prompt(prompt)) - 1  # only the prompt is left
 
 
 @pytest.mark.parametrize("text", ["<goal>fridge</goal>\n", "\n</plan_global_path>", "Goal: the café".encode()[:-1]])

@@ -5,7 +5,7 @@ with llama.cpp's own `llama_state_save_file` and loaded in later processes with
 One entry = `<key>.kv` (llama.cpp's state file: its magic, the tokens, the state) and
 `<key>.json` (what the key was made of, the file's size and sha256). The key covers everything
 that changes the state: the model file's identity (real path, size, modification time, hashes of
-its first and last MiB), n_ctx, n_batch, the llama-cpp-python version and the exact tokens.
+its first and last MiB), n_ctx, n_batch, the context's sequences, the llama-cpp-python version and the exact tokens.
 
 A corrupt, truncated or mismatched entry is deleted and recomputed (said with --verbose), never
 loaded; a failed load leaves the context empty, never half-filled. Entries are evicted least
@@ -97,6 +97,7 @@ class PromptCache:
             "identity": identity,
             "n_ctx": llama.n_ctx(),
             "n_batch": llama.n_batch,
+            "n_seq_max": int(llama.context_params.n_seq_max),
             "llama_cpp_python": getattr(llama_cpp, "__version__", "?"),
             "tokens_sha256": hashlib.sha256(",".join(map(str, tokens)).encode()).hexdigest(),
             "n_tokens": len(tokens),

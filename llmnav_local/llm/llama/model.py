@@ -10,6 +10,7 @@ Traps in llama-cpp-python 0.3.36 guarded against here (the grammar traps: see `v
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections import OrderedDict
@@ -33,6 +34,7 @@ TOP_P = 0.95
 MIN_P = 0.05
 GRAMMAR_CACHE = 64  # compiled grammars kept per model
 MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
+PARALLEL_SEQUENCES = 16  # the context's sequences: the prompt + 15 options scored in one decode
 
 
 class LlamaModel(OptionScoring):
@@ -94,9 +96,11 @@ class LlamaModel(OptionScoring):
                 seed=seed,
                 verbose=verbose,
             )
+            parallel = _parallel_context(llama, PARALLEL_SEQUENCES)
         except (ValueError, RuntimeError, OSError, AssertionError) as err:
             raise ModelError(f"cannot load model {path}: {err}{log_errors()}") from err
         model = cls(llama, path, chat_format=chat_format, seed=seed, verbose=verbose)
+        model.parallel = parallel
         model.prompt_cache = cache
         return model
 
@@ -266,3 +270,21 @@ class LlamaModel(OptionScoring):
         finally:
             generator.close()
         return n_out, "length"
+
+
+def _parallel_context(llama, n_seq: int) -> int:
+    """Give `llama` a context of `n_seq` sequences over one unified KV cache (the same cells and
+    memory as one sequence; llama-cpp-python creates a one-sequence context for generation).
+    Sequences 1.. share the prompt's cells, so options are scored side by side. Returns n_seq."""
+    from llama_cpp import _internals
+
+    n_seq = max(1, min(n_seq, int(llama_cpp.llama_max_parallel_sequences())))
+    if n_seq == 1:
+        return 1
+    params = llama.context_params
+    params.n_seq_max = n_seq
+    params.kv_unified = True
+    ctx = _internals.LlamaContext(model=llama._model, params=params, verbose=llama.verbose)
+    old, llama._ctx = llama._ctx, llama._stack.enter_context(contextlib.closing(ctx))
+    old.close()
+    return n_seq
