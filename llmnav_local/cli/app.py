@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
@@ -104,7 +105,8 @@ ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name
 
 
 def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Optional[str], temperature: Optional[float],
-                 max_steps: Optional[int], verbose: bool = False):
+                 max_steps: Optional[int], verbose: bool = False, cache_dir: Optional[Path] = None,
+                 no_cache: bool = False):
     """Check every option, the scene and the output folder, then load the model and the world;
     return (agent, spec, world). Nothing slow happens before all the input is known to be good."""
     from llmnav_local.agent.config import agent_config
@@ -122,7 +124,7 @@ def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Option
     check_out_dir(out / "maps", "--out")
     spec.require_path()
     typer.secho(f"loading {spec.name} ...", dim=True, err=True)
-    llm = load_model(spec, verbose=verbose)
+    llm = load_model(spec, verbose=verbose, cache_dir=cache_dir, cache=not no_cache)
     world = World(sc, gui=gui)
     session = Session(sc, world, out_dir=out / "maps")
     session.on_drive = _drive_picture(out)
@@ -196,22 +198,36 @@ def run(
     temperature: Annotated[Optional[float], typer.Option(help="Sampling temperature (default: the model's entry).")] = None,
     max_steps: Annotated[Optional[int], typer.Option(help="Step limit.")] = None,
     transcript: Annotated[Optional[Path], typer.Option(help="Write the run as JSONL here (default: OUT/transcript_*.jsonl).")] = None,
-    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log.")] = False,
+    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log and the KV cache's notes.")] = False,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
+    profile: Annotated[bool, typer.Option(
+        "--profile", help="After the run, print per turn the tokens evaluated, reused, generated and forced, model "
+                          "and tool seconds, and the model's raw rates (also written as profile_*.json).")] = False,
 ) -> None:
     """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived."""
     from llmnav_local.agent.transcript import save_transcript
+    from llmnav_local.cli.cache import print_profile, profile_dict
 
     _check_instruction(instruction)
     if transcript is not None:
         check_new_file(transcript, "--transcript")  # before the run, so a bad path loses no run
-    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose)
+    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose,
+                                      cache_dir, no_cache)
     try:
+        # measured first: it empties the context, which the run then fills (from the cache if warm)
+        rates = agent.model.measure_rates() if profile and hasattr(agent.model, "measure_rates") else None
         shown = instruction if len(instruction) <= 300 else f"{instruction[:300]} ... ({len(instruction):,} characters)"
         typer.secho(f"[{agent.session.scene.title}] {shown}", bold=True)
         res = agent.run(instruction, on_event=_printer())
     finally:
         world.close()
     _report(res)
+    if profile:
+        print_profile(res, rates)
+        prof = unique_path(out, f"profile_{agent.session.scene.name}", ".json")
+        prof.write_text(json.dumps(profile_dict(res, rates), indent=1))
+        typer.secho(f"  profile: {prof}", dim=True)
     if transcript is None:  # a new name every run: a previous run's transcript is never overwritten
         transcript = unique_path(out, f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}", ".jsonl")
     path = save_transcript(transcript, res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
@@ -229,10 +245,13 @@ def chat(
     out: OutOpt = Path("runs"),
     reasoning: Annotated[Optional[str], typer.Option(help="off | free | goal (default: the model's entry).")] = None,
     temperature: Annotated[Optional[float], typer.Option(help="Sampling temperature.")] = None,
-    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log.")] = False,
+    verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log and the KV cache's notes.")] = False,
+    cache_dir: CacheDirOpt = None,
+    no_cache: NoCacheOpt = False,
 ) -> None:
     """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave."""
-    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose)
+    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose,
+                                      cache_dir, no_cache)
     sc = agent.session.scene
     typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
     typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or quit (also exit, bye).", dim=True)
@@ -269,11 +288,16 @@ def chat(
 def demo(
     gui: GuiOpt = False,
     out: OutOpt = Path("runs/demo"),
+    profile: Annotated[bool, typer.Option("--profile", help="Print the per-turn profile (see `run --help`).")] = False,
 ) -> None:
-    """One-command demo: the embedded SmolLM2-135M agent takes you to the fridge, fully offline."""
+    """One-command demo: the embedded SmolLM2-135M agent takes you to the fridge, fully offline.
+
+    The first run evaluates the system prompt and saves its KV state (`llmnav-local cache`);
+    later runs load it and start warm."""
     typer.secho("llmnav-local demo: SmolLM2-135M (embedded) drives the Husky in the kitchen.", bold=True)
     run.__wrapped__("I'm thirsty, take me to the fridge", scene="kitchen", model=EMBEDDED_MODEL, gui=gui, out=out,
-                    reasoning=None, temperature=None, max_steps=None, transcript=None, verbose=False)
+                    reasoning=None, temperature=None, max_steps=None, transcript=None, verbose=False,
+                    cache_dir=None, no_cache=False, profile=profile)
 
 
 @app.command()
@@ -319,10 +343,11 @@ def _slug(text: str) -> str:
 
 
 def _register_commands() -> None:
-    from llmnav_local.cli import bench, models
+    from llmnav_local.cli import bench, cache, models
 
     models.register(app)
     bench.register(app)
+    cache.register(app)
 
 
 _register_commands()
