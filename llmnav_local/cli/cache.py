@@ -21,10 +21,7 @@ def cache(
 ) -> None:
     """The KV prompt cache: the system prompt's state per model, so later processes start warm.
 
-    Each entry is llama.cpp's own state file plus a side file with its key (model file identity,
-    n_ctx, n_batch, llama-cpp-python version, prompt tokens) and checksum. A damaged or
-    mismatched entry is recomputed, never loaded. Bounded by $LLMNAV_LOCAL_KV_MAX_MB (default
-    2048 MB), least recently used first.
+    Each entry is llama.cpp's own state file plus a side file with its key (model file identity, n_ctx, n_batch, sequences, llama-cpp-python version, prompt tokens) and checksum. A damaged or mismatched entry is recomputed, never loaded. Bounded by $LLMNAV_LOCAL_KV_MAX_MB (default 2048 MB), least recently used first.
     """
     from llmnav_local.llm.llama.kvcache import PromptCache
 
