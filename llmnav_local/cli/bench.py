@@ -48,6 +48,7 @@ def bench(
     if not 1 <= workers <= max_workers:
         raise LlmnavError(f"--workers must be in [1, {max_workers}] (the CPUs of this machine), got {workers}")
     check_out_dir(out)  # a file in the way fails now, not after the trials
+    check_out_dir(out / "report", "--out report folder")
     _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
     run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                     families=families, seed=seed, workers=workers, progress=progress,

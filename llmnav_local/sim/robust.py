@@ -42,6 +42,7 @@ NEW_OBSTACLE_M = 0.12  # a scan hit this far from every mapped obstacle is a new
 TURN_CLEARANCE_M = 0.8
 MAKE_ROOM_M = 0.5  # [m] longest such straight move
 MAKE_ROOM_PER_DRIVE = 4
+PRUNE_M = 0.3  # [m] first waypoints closer than this to the robot are skipped
 
 
 def _polyline_distance(p, pts) -> float:
@@ -84,10 +85,21 @@ class RobustDrive:
         return self.w.sim_time - self.t0
 
     def _set_path(self, waypoints) -> None:
+        # waypoints within PRUNE_M of the robot would make it turn on the spot toward a point it
+        # is already at: skip them while the straight line past them stays traversable
+        while len(waypoints) > 2 and math.dist(waypoints[0], waypoints[1]) < PRUNE_M and self._line_ok(waypoints[0], waypoints[2]):
+            waypoints = [waypoints[0]] + waypoints[2:]
         self.waypoints = waypoints
         self.follower = PathFollower(waypoints, self.params)
         self.best_remaining = math.inf
         self.t_best = None
+
+    def _line_ok(self, a, b) -> bool:
+        here = self.cg.to_cell(a)
+        for c in segment_cells(here, self.cg.to_cell(b)):
+            if c != here and (not self.cg.in_bounds(c) or self.cg.cost[c] >= INSCRIBED):
+                return False
+        return True
 
     def _remaining(self, x, y) -> float:
         f = self.follower

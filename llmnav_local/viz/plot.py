@@ -78,3 +78,52 @@ def plot_nav_result(path, scene: Scene, grid: OccupancyGrid, result) -> Path:
     return plot_run(path, scene, grid, astar=result.plan.waypoints, shortened=result.shortened,
                     trajectory=d.trajectory if d else None, start=result.start, goal=result.goal_xy,
                     requested_goal=None if np.isnan(req[0]) else req, title=title)
+
+
+def plot_compare(path, scene: Scene, grid: OccupancyGrid, results: dict, title: str = "",
+                 zoom: tuple[float, float, float, float] | None = None, cost=None) -> Path:
+    """One picture, several drives of the same trial (label -> NavResult), e.g. `paper` and `robust`.
+
+    `cost` (a uint8 cost array over `grid`, e.g. the robust planner's) is shaded under the map;
+    `zoom` (xmin, ymin, xmax, ymax) [m] crops to a tight spot.
+    """
+    fig, ax = plt.subplots(figsize=(10, 7.2 * scene.depth / scene.width + 0.8), dpi=110)
+    draw_scene(ax, scene, grid)
+    if cost is not None:
+        rows, cols = grid.shape
+        extent = [grid.origin[0], grid.origin[0] + cols * grid.resolution,
+                  grid.origin[1], grid.origin[1] + rows * grid.resolution]
+        shade = np.ma.masked_where((cost == 0) | (cost >= 253), cost.astype(float))
+        ax.imshow(shade, origin="lower", extent=extent, cmap="Oranges", vmin=0, vmax=300, alpha=0.45,
+                  interpolation="nearest")
+    colours = ["#d62728", "#2ca02c", "#1f77b4", "#9467bd"]
+    first = next(iter(results.values()))
+    for (label, res), c in zip(results.items(), colours):
+        d = res.drive
+        if d and d.trajectory:
+            xs, ys = zip(*d.trajectory)
+            ax.plot(xs, ys, "-", color=c, lw=2.2,
+                    label=f"{label}: {'success' if res.success else 'failure'}, {d.collisions} collisions, "
+                          f"{d.distance_m:.2f} m driven")
+        if res.shortened:
+            xs, ys = zip(*res.shortened)
+            ax.plot(xs, ys, "o:", color=c, lw=0.9, ms=2.5, alpha=0.8, label=f"{label}: first plan's waypoints")
+        for e in (d.recoveries if d else []):
+            ax.plot(*e["at"], "s", ms=6, mfc="none", mec=c, mew=1.5)
+            ax.annotate(e["kind"], e["at"], fontsize=7, color=c, xytext=(4, 4), textcoords="offset points")
+    ax.plot(*first.start[:2], "o", ms=10, mfc="#2ca02c", mec="k", label="start")
+    ax.plot(*first.goal_xy, "*", ms=16, mfc="#d62728", mec="k", label="goal")
+    ax.add_patch(plt.Circle(first.goal_xy, 0.5, fill=False, ls=":", ec="#d62728"))
+    if zoom is not None:
+        ax.set_xlim(zoom[0], zoom[2])
+        ax.set_ylim(zoom[1], zoom[3])
+        for t in ax.texts:  # labels of furniture outside the crop
+            t.set_clip_on(True)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
+    ax.set_title(title or scene.title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -126,3 +126,27 @@ def test_each_recovery_step_is_bounded_in_time():
     t = [e["t"] for e in d.log]
     # every step of a round ends within its own limit: back up + turn + replan <= BACKUP_S + TURN_S (+ ticks)
     assert t[-1] <= MAX_ROUNDS * (robust.BACKUP_S + robust.TURN_S + 1.0) + robust.PROGRESS_WINDOW_S + 1.0
+
+
+@pytest.mark.parametrize("planner", ["paper", "robust"])
+def test_walled_in_object_says_the_goal_moved(planner):
+    # a chest in the corner behind a cabinet: the nearest reachable point is ~1.2 m from it
+    scene = parse_scene({"name": "t", "size_m": [6.0, 4.0], "objects": [
+        {"name": "chest", "category": "x", "centre_m": [2.85, 1.85], "size_m": [0.3, 0.3, 0.5]},
+        {"name": "cabinet", "category": "x", "centre_m": [2.2, 1.5], "size_m": [1.0, 1.0, 0.9]}]})
+    with Navigator(scene, planner=planner) as nav:
+        res = nav.go(Target(obj=scene.object("chest")), start=(-2.0, -1.0, 0.0))
+        s = res.summary()
+        assert s["target_reachable"] is False and s["goal_moved"]["by_m"] > 1.0
+        assert "walled in" in s["goal_moved"]["why"]
+        assert any(n.startswith("goal moved") for n in res.notes)
+        # an object that can be reached is not reported as moved
+        res2 = nav.go(Target(obj=scene.object("cabinet")), start=(-2.0, -1.0, 0.0))
+        assert res2.goal_moved is None and res2.summary()["target_reachable"] is True
+
+
+def test_point_inside_furniture_says_the_goal_moved():
+    with Navigator(room(), planner="robust") as nav:
+        res = nav.go(Target(xy=(2.8, 1.8)), start=(-2.0, -1.0, 0.0))  # inside the box's inflation
+        assert res.goal_moved is not None and res.goal_moved["by_m"] > 0.3
+        assert not res.summary()["target_reachable"]
