@@ -188,6 +188,23 @@ def test_grammar_constrains_hot_sampling(model, seed):
     assert 1 <= c.completion_tokens <= len(c.text)
 
 
+def test_sampling_under_a_grammar_is_seeded_and_tends_to_greedy_as_it_cools(model):
+    # our decoder samples (sample-then-check) instead of llama.cpp's grammar sampler
+    prompt = model.format_chat([{"role": "user", "content": "Name three colours."}])
+    grammar = 'root ::= "<answer>" [a-z ,]{4,40} "</answer>"'
+
+    def fresh(**kw) -> str:  # from the same cache state each time (see test_same_seed_same_text)
+        model.complete("Unrelated text.", max_tokens=1)
+        return model.complete(prompt, grammar, max_tokens=40, **kw).text
+
+    greedy = fresh()
+    assert fresh(temperature=1e-3, seed=5) == greedy
+    hot = [fresh(temperature=1.5, seed=s) for s in (1, 2, 1)]
+    assert hot[0] == hot[2]  # same seed, same cache state: same text
+    assert len(set(hot + [greedy])) > 1  # and hot sampling does sample
+    assert all(re.fullmatch(r"<answer>[a-z ,]{4,40}</answer>", t) for t in hot + [greedy])
+
+
 def test_same_seed_same_text(model):
     # from the same cache state: llama.cpp's logits depend on how the prompt was split into
     # batches (up to ~0.5 logit apart on this model), so a reused prefix can change samples

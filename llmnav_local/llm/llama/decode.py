@@ -1,7 +1,11 @@
-"""Greedy grammar-constrained decoding that writes the text a grammar forces without the model.
+"""Grammar-constrained decoding that writes the text a grammar forces without the model.
 
 At temperature 0 it makes the choices llama.cpp's grammar sampler makes (the most likely
-allowed token), but where the grammar allows only one next byte it appends that byte unasked.
+allowed token); at temperature > 0 it samples with llama.cpp's default chain (top-k, top-p,
+min-p, temperature) and checks the sampled token against the grammar first, masking
+candidates only when it is rejected (sample-then-check: one grammar check per token, not one
+per vocab entry). Either way, where the grammar allows only one next byte it appends that
+byte unasked.
 Forced text is spelled the way the tokenizer splits it: llama.cpp's sampler spells it with
 whatever allowed token is likeliest, often one character at a time, so later choices can
 differ from the sampler's.
@@ -18,6 +22,7 @@ from llmnav_local.llm.llama.logs import Llama
 from llmnav_local.llm.llama.vocab import GrammarCursor, Vocab
 
 TOP_CANDIDATES = 64  # the model's best tokens checked against the grammar first
+TOP_K, TOP_P, MIN_P = 40, 0.95, 0.05  # llama.cpp's sampling defaults
 RANKING_CHUNK = 1024  # then the rest of its ranking, this many at a time
 
 
@@ -141,11 +146,49 @@ class ForcedTextDecoder:
         # cannot happen with a validated grammar; never accept blindly
         raise GrammarError("no token of the vocab continues the grammar here")
 
-    def decode(self, prompt_tokens: list[int], grammar: str, max_tokens: int, stream: TextStream) -> tuple[int, str]:
-        """Greedy decoding under `grammar`, writing to `stream`; (tokens produced, stop reason).
+    @staticmethod
+    def _chain(tokens: np.ndarray, logits: np.ndarray, temperature: float) -> tuple[np.ndarray, np.ndarray]:
+        """llama.cpp's default chain on candidates sorted by logit: top-k, top-p, min-p, then
+        temperature; (candidates kept, their probabilities)."""
+        tokens, x = tokens[:TOP_K], logits[:TOP_K].astype(np.float64)
+        p = np.exp(x - x[0])
+        p /= p.sum()
+        keep = max(1, int(np.searchsorted(np.cumsum(p), TOP_P) + 1))  # smallest set reaching TOP_P
+        keep = min(keep, max(1, int((p >= MIN_P * p[0]).sum())))
+        tokens, x = tokens[:keep], x[:keep] / temperature
+        q = np.exp(x - x[0])
+        return tokens, q / q.sum()
+
+    def _sample_allowed(self, cursor: GrammarCursor, logits: np.ndarray, temperature: float,
+                        rng: np.random.Generator) -> int:
+        """Sample from the model's chain; keep the token if the grammar allows it, else sample
+        again from the chain over the allowed tokens only."""
+        top = np.argpartition(-logits, TOP_K)[:TOP_K]
+        top = top[np.argsort(-logits[top], kind="stable")].astype(np.int32)
+        tokens, probs = self._chain(top, logits[top], temperature)
+        token = int(tokens[rng.choice(len(tokens), p=probs)])
+        if len(cursor.allowed_among(np.array([token], dtype=np.int32))):
+            return token
+        order = np.argsort(-logits, kind="stable").astype(np.int32)
+        allowed: list[np.ndarray] = []
+        for i in range(0, len(order), RANKING_CHUNK):  # the allowed tokens, best first, until TOP_K of them
+            allowed.append(cursor.allowed_among(order[i : i + RANKING_CHUNK]))
+            if sum(map(len, allowed)) >= TOP_K:
+                break
+        candidates = np.concatenate(allowed)
+        if not len(candidates):
+            raise GrammarError("no token of the vocab continues the grammar here")
+        tokens, probs = self._chain(candidates, logits[candidates], temperature)
+        return int(tokens[rng.choice(len(tokens), p=probs)])
+
+    def decode(self, prompt_tokens: list[int], grammar: str, max_tokens: int, stream: TextStream,
+               temperature: float = 0.0, seed: int = 0) -> tuple[int, str]:
+        """Decoding under `grammar` (greedy at temperature 0, else sampled with `seed`), writing
+        to `stream`; (tokens produced, stop reason).
 
         e.g. 'root ::= "<a>" ("yes" | "no") "</a>"': "<a>" unasked, one model call for yes/no, "</a>" unasked, "stop".
         """
+        rng = np.random.default_rng(seed) if temperature > 0 else None
         seq = list(prompt_tokens)
         n_ctx = self._llama.n_ctx()
         self.last_forced = 0
@@ -170,7 +213,9 @@ class ForcedTextDecoder:
                     return produced(), "stop"
                 if produced() >= max_tokens or len(seq) >= n_ctx:
                     break
-                token = self._best_allowed(cursor, self.sync(seq))
+                logits = self.sync(seq)
+                token = (self._best_allowed(cursor, logits) if rng is None
+                         else self._sample_allowed(cursor, logits, temperature, rng))
                 if self.vocab.is_eog(token):
                     return produced(), "stop"
                 cursor.accept(token)

@@ -21,17 +21,13 @@ from llmnav_local.errors import ModelError
 from llmnav_local.llm.base import Completion
 from llmnav_local.llm.gguf import check_gguf
 from llmnav_local.llm.llama.chat import chat_template, named_chat_formatter, render_chat
-from llmnav_local.llm.llama.decode import ForcedTextDecoder, TextStream
+from llmnav_local.llm.llama.decode import MIN_P, TOP_K, TOP_P, ForcedTextDecoder, TextStream  # llama.cpp's sampling defaults
 from llmnav_local.llm.llama.kvcache import PromptCache, model_identity
 from llmnav_local.llm.llama.logs import (LOG_TAIL, Llama, LlamaGrammar, llama_cpp, log_errors, need_llama_cpp,
                                          set_verbose)
 from llmnav_local.llm.llama.scoring import OptionScoring
 from llmnav_local.llm.llama.vocab import Vocab, check_grammar
 
-# llama.cpp's own sampling defaults, used whenever temperature > 0.
-TOP_K = 40
-TOP_P = 0.95
-MIN_P = 0.05
 GRAMMAR_CACHE = 64  # compiled grammars kept per model
 MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
 PARALLEL_SEQUENCES = 16  # the context's sequences: the prompt + 15 options scored in one decode
@@ -57,7 +53,7 @@ class LlamaModel(OptionScoring):
         self.chat_format = chat_format
         self.chat_template = chat_template(chat_format, llama.metadata)
         self._grammars: OrderedDict[str, LlamaGrammar] = OrderedDict()
-        # temperature 0 with a grammar: our decoder that skips forced text (False: llama.cpp's
+        # with a grammar: our decoder that skips forced text, greedy or sampled (False: llama.cpp's
         # grammar sampler on every token; kept as the reference for tests and benchmarks)
         self.skip_forced = True
         self.decoder = ForcedTextDecoder(self.vocab, llama)
@@ -208,11 +204,12 @@ class LlamaModel(OptionScoring):
         max_tokens = min(max_tokens, self.n_ctx - len(tokens))
         compiled = self._grammar(grammar) if grammar is not None else None
         cached = self._reused_prefix(tokens)
-        self._llama.set_seed(self.seed if seed is None else seed)
+        seed = self.seed if seed is None else seed
+        self._llama.set_seed(seed)
         stream = TextStream(on_text)
         n_out, stop_reason, forced = 0, "length", 0
-        if max_tokens > 0 and compiled is not None and temperature == 0 and self.skip_forced:
-            n_out, stop_reason = self.decoder.decode(tokens, grammar, max_tokens, stream)
+        if max_tokens > 0 and compiled is not None and self.skip_forced:
+            n_out, stop_reason = self.decoder.decode(tokens, grammar, max_tokens, stream, temperature, seed)
             forced = self.decoder.last_forced
         elif max_tokens > 0:
             n_out, stop_reason = self._sample(tokens, compiled, max_tokens, temperature, stream)

@@ -1,0 +1,104 @@
+"""Speed numbers, printed, not asserted (ratios within one run: this machine is shared and noisy).
+
+    .venv/bin/python scripts/bench_speed.py warm [--model NAME] [--runs 2]   # cold process vs warm processes
+    .venv/bin/python scripts/bench_speed.py grammar [--model NAME]           # constrained vs unconstrained speed
+
+`warm` runs the same task (`llmnav-local run --profile`) in fresh processes over one new KV
+cache folder: the first process evaluates the system prompt and saves its state, the later
+ones load it. It prints each process's per-turn profile and the ratio of their first turns.
+
+`grammar` generates on one prompt with and without a grammar that constrains every token
+(free text of letters), greedy and sampled, our decoder and llama.cpp's grammar sampler, each
+from the same cache state, and prints tokens/s and the ratio to the unconstrained speed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def warm(model: str, runs: int, instruction: str, scene: str) -> None:
+    kv = Path(tempfile.mkdtemp(prefix="llmnav-kv-bench-"))
+    profiles = []
+    for i in range(runs):
+        out = Path(tempfile.mkdtemp(prefix=f"llmnav-speed-{i}-"))
+        cmd = [sys.executable, "-m", "llmnav_local.cli", "run", instruction, "--scene", scene, "--model", model,
+               "--out", str(out), "--cache-dir", str(kv), "--profile"]
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        wall = time.perf_counter() - t0
+        found = sorted(out.glob("profile_*.json"))
+        if not found:
+            sys.exit(f"run {i} wrote no profile (exit {proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+        prof = json.loads(found[0].read_text())
+        prof["wall_s"] = wall
+        profiles.append(prof)
+        print(f"--- process {i + 1} ({'cold: empty cache' if i == 0 else 'warm'}), exit {proc.returncode}, "
+              f"{wall:.1f} s wall")
+        print(proc.stdout[proc.stdout.index("profile ("):].rstrip() if "profile (" in proc.stdout else proc.stdout)
+    first = [p["steps"][0]["model_s"] for p in profiles]
+    total = [sum(s["model_s"] for s in p["steps"]) for p in profiles]
+    print(f"\n{model}, '{instruction}' in the {scene}:")
+    print(f"  first turn in the model: cold {first[0]:.2f} s; warm {', '.join(f'{f:.2f}' for f in first[1:])} s; "
+          f"ratio cold/warm {first[0] / statistics.median(first[1:]):.1f}x")
+    print(f"  whole task in the model: cold {total[0]:.2f} s; warm {', '.join(f'{t:.2f}' for t in total[1:])} s")
+    rates = profiles[-1].get("rates") or {}
+    if rates:
+        print(f"  raw rates (last process): prompt {rates['prompt_tok_s']:.0f} tok/s, "
+              f"generation {rates['gen_tok_s']:.1f} tok/s")
+
+
+def grammar(model: str, repeats: int) -> None:
+    from llmnav_local.llm.config import resolve_model
+    from llmnav_local.llm.load import load_model
+
+    llm = load_model(resolve_model(model), cache=False)
+    prompt = llm.format_chat([{"role": "user", "content": "Describe a kitchen in a few sentences."}])
+    free = 'root ::= [a-zA-Z ,.]{60,200}'
+    n = 60
+    cases = [("unconstrained greedy", None, 0.0, True), ("our decoder, greedy", free, 0.0, True),
+             ("llama.cpp grammar sampler, greedy", free, 0.0, False),
+             ("unconstrained sampled t=0.8", None, 0.8, True), ("our decoder, sampled t=0.8", free, 0.8, True),
+             ("llama.cpp grammar sampler, sampled t=0.8", free, 0.8, False)]
+    speed: dict[str, list[float]] = {name: [] for name, *_ in cases}
+    for _ in range(repeats):
+        for name, gram, temp, ours in cases:
+            llm.skip_forced = ours
+            llm.complete("Unrelated.", max_tokens=1)  # same cache state for every case
+            t0 = time.perf_counter()
+            out = llm.complete(prompt, gram, max_tokens=n, temperature=temp, seed=3)
+            gen_s = time.perf_counter() - t0
+            speed[name].append(out.completion_tokens / gen_s)
+    llm.skip_forced = True
+    best = {name: max(v) for name, v in speed.items()}
+    print(f"{model}: {n} tokens per case, best of {repeats}, prompt evaluation included")
+    for name, _, temp, _ in cases:
+        ref = best["unconstrained greedy" if temp == 0 else "unconstrained sampled t=0.8"]
+        print(f"  {name:<42} {best[name]:6.1f} tok/s  {best[name] / ref:5.2f}x unconstrained")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("what", choices=["warm", "grammar"])
+    ap.add_argument("--model", default="smollm2-135m")
+    ap.add_argument("--runs", type=int, default=2, help="warm: processes (the first is cold)")
+    ap.add_argument("--repeats", type=int, default=3, help="grammar: rounds over the cases")
+    ap.add_argument("--instruction", default="I'm thirsty, take me to the fridge")
+    ap.add_argument("--scene", default="kitchen")
+    a = ap.parse_args()
+    if a.what == "warm":
+        warm(a.model, max(2, a.runs), a.instruction, a.scene)
+    else:
+        grammar(a.model, a.repeats)
+
+
+if __name__ == "__main__":
+    main()
