@@ -17,9 +17,12 @@ TIMING_FIELDS = ("wall_s", "model_s")  # the only fields that differ between ide
 
 def read_records(path: Path) -> dict[str, dict]:
     """Records by key; a trailing partial line (a kill mid-write) is cut off the file."""
-    if not path.exists():
-        return {}
-    data = path.read_bytes()
+    try:
+        if not path.exists():
+            return {}
+        data = path.read_bytes()
+    except OSError as exc:  # a folder in its place, no permission
+        raise UserError(f"{path}: cannot read the records file ({exc.strerror or exc})") from None
     out, good_end, pos = {}, 0, 0
     while pos < len(data):
         nl = data.find(b"\n", pos)
@@ -58,6 +61,15 @@ def _record_problem(rec) -> str:
     missing = [k for k in REQUIRED_KEYS if k not in rec]
     if missing:
         return "no " + ", ".join(repr(k) for k in missing)
+    for k in ("final_dist_m", "min_dist_m", "path_length_m"):
+        v = rec[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            return f"{k!r} must be a finite number >= 0, got {v!r}"
+    v = rec["shortest_m"]
+    if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+        return f"'shortest_m' must be a number or null, got {v!r}"
+    if not isinstance(rec["reachable"], bool):
+        return f"'reachable' must be true or false, got {rec['reachable']!r}"
     return ""
 
 

@@ -61,7 +61,7 @@ class BenchRun:
 def resolve_scenes(spec: str | list[str]) -> list[str]:
     """`all`, a comma list, or a list of names -> scene names; unknown names raise UserError."""
     names = spec.split(",") if isinstance(spec, str) else list(spec)
-    names = [n.strip() for n in names if n.strip()]
+    names = list(dict.fromkeys(n.strip() for n in names if n.strip()))  # a name given twice runs once
     known = scene_files()
     if names == ["all"]:
         return list(known)
@@ -76,7 +76,7 @@ def resolve_families(spec: str | list[str] | None) -> list[Family]:
     if spec is None or spec == "all" or spec == ["all"]:
         return list(fams.values())
     names = spec.split(",") if isinstance(spec, str) else list(spec)
-    names = [n.strip() for n in names if n.strip()]
+    names = list(dict.fromkeys(n.strip() for n in names if n.strip()))
     bad = [n for n in names if n not in fams]
     if bad or not names:
         raise UserError(f"unknown instruction family {', '.join(bad) or '(none)'}; available: {', '.join(fams)}")
@@ -177,11 +177,11 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
         raise UserError(f"--time-limit must be > 0 minutes, got {time_limit_s / 60:g}")
     deadline = None if time_limit_s is None else time.time() + time_limit_s
     scene_names = resolve_scenes(scenes)
-    methods = [m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()]
+    methods = list(dict.fromkeys(m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()))
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise UserError(f"unknown method {', '.join(bad) or '(none)'}; available: {', '.join(METHODS)}")
-    models = [m.strip() for m in (models.split(",") if isinstance(models, str) else models) if m.strip()]
+    models = list(dict.fromkeys(m.strip() for m in (models.split(",") if isinstance(models, str) else models) if m.strip()))
     models = models if "agent" in methods else []
     fams = resolve_families(families)
     configs = {}

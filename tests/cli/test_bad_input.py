@@ -87,6 +87,14 @@ def scene_toml(size=(6.0, 5.0), objects=1, start=(0.0, 0.0, 0.0)):
     (["navigate", "--to", "bed", "--scene", "bedroom", "--start", ""], ["--start"]),
     (["navigate", "--to", "bed", "--scene", "bedroom", "--start", "40,0"], ["start (40.0, 0.0) is off the map"]),
     (["bench", "--method", "conventional", "--scene", "bedroom", "--time-limit", "nan"], ["--time-limit"]),
+    (["bench", "--method", "conventional", "--scene", "bedroom", "--seed", "-1"], ["--seed", "-1"]),
+    (["bench", "--method", "conventional", "--scene", "bedroom", "--workers", "100000"], ["--workers", "100000"]),
+    (["run", "go \udcff there"], ["not UTF-8"]),
+    (["run", "hi", "--model", "/tmp"], ["is a folder, not a .gguf file"]),
+    (["run", "hi", "--model", "/dev/null"], ["not a regular file"]),
+    (["replay", "/dev/zero"], ["larger than"]),
+    (["navigate", "--to", "bed", "--scene", "/dev/zero"], ["larger than"]),
+    (["navigate", "--to", "bed", "--scene", "/tmp"], ["is a folder"]),
 ])
 def test_a_bad_option_is_one_error_line_before_any_work(args, needles, tmp_path):
     r = cli(*args, cwd=tmp_path)
@@ -106,6 +114,11 @@ def test_a_symlink_loop_as_model_is_an_error(tmp_path):
     ("[models]\nx = 5\n", ["[models.x] must be a table"]),
     ("[models.x]\nmax_steps = 0\nfile = \"x.gguf\"\n", ["max_steps"]),
     ("[models.x]\nn_ctx = \"big\"\n", ["n_ctx"]),
+    ("[models.x]\nn_ctx = -4\n", ["'n_ctx' must be in"]),
+    ("[models.x]\ntemperature = nan\n", ["'temperature' must be in"]),
+    ("[models.x]\nfile = \"x.gguf\"\nmax_steps = 0\n", ["'max_steps' must be in"]),
+    ("\xff\xfe", ["cannot read models file"]),
+    ("stray = 1\n", ["unknown top-level key 'stray'"]),
 ])
 def test_a_bad_models_file_is_an_error(text, needles, tmp_path):
     f = write(tmp_path / "bad-models.toml", text)
@@ -113,6 +126,10 @@ def test_a_bad_models_file_is_an_error(text, needles, tmp_path):
 
 
 # --- output paths: checked before the work, nothing overwritten ----------------------------------
+
+def test_a_models_file_that_is_not_there_is_an_error(tmp_path):
+    one_error(cli("run", "hi", cwd=tmp_path, env={"LLMNAV_MODELS": str(tmp_path / "nope.toml")}), "LLMNAV_MODELS", "no such")
+
 
 def test_out_naming_a_file_fails_before_the_work_and_keeps_the_file(tmp_path):
     f = write(tmp_path / "keep.txt", "precious")
@@ -233,6 +250,23 @@ def test_a_records_line_that_is_not_a_record_is_an_error_and_the_file_is_kept(li
     one_error(cli("bench", "--method", "conventional", "--scene", "bedroom", "--trials", "1", "--out", out,
                   "--no-progress", cwd=tmp_path), *needles)
     assert records.read_bytes() == before
+
+
+def test_a_records_file_that_is_a_folder_or_a_report_folder_that_is_a_file_is_an_error(tmp_path):
+    (tmp_path / "a" / "records.jsonl").mkdir(parents=True)
+    one_error(cli("bench", "--method", "conventional", "--scene", "bedroom", "--trials", "1", "--out", tmp_path / "a",
+                  cwd=tmp_path), "records.jsonl", "cannot read the records file")
+    f = write(tmp_path / "b" / "report", "not a folder")
+    one_error(cli("bench", "--method", "conventional", "--scene", "bedroom", "--trials", "1", "--out", tmp_path / "b",
+                  cwd=tmp_path), "report", "is a file")
+    assert f.read_text() == "not a folder" and not (tmp_path / "b" / "records.jsonl").exists()
+
+
+def test_a_name_given_twice_runs_once(tmp_path):
+    r = cli("bench", "--method", "conventional,conventional", "--scene", "bedroom,bedroom", "--trials", "1",
+            "--out", tmp_path, "--no-progress", cwd=tmp_path, timeout=120)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert len((tmp_path / "records.jsonl").read_text().splitlines()) == 1
 
 
 # --- a small benchmark: any n >= 1 makes a report ---------------------------------------------------
