@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Annotated, Optional
@@ -77,6 +78,7 @@ def navigate(
         check_in_room(sc, vals[0], vals[1], what="start")
         start_pose = (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
     check_out_dir(out)
+    check_gui(gui)
     with Navigator(sc, gui=gui, planner=planner) as nav:
         res = nav.go(target, start=start_pose)
         png = plot_nav_result(unique_path(out, f"navigate_{sc.name}_{_slug(target.label)}", ".png"), sc, nav.grid, res)
@@ -118,6 +120,7 @@ def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Option
     from llmnav_local.sim.world import World
 
     check_agent_flags(reasoning, temperature, max_steps)
+    check_gui(gui)
     spec = resolve_model(model)
     cfg = agent_config(spec, reasoning=reasoning, max_steps=max_steps, temperature=temperature)
     sc = load_scene(scene)
@@ -129,6 +132,13 @@ def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Option
     session = Session(sc, world, out_dir=out / "maps")
     session.on_drive = _drive_picture(out)
     return Agent(llm, session, cfg), spec, world
+
+
+def check_gui(gui: bool) -> None:
+    """--gui needs a display; without one PyBullet ends the process with no `error:` line (after the work)."""
+    if gui and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UserError("--gui needs a display, and DISPLAY is not set (no X server); leave out --gui, "
+                        "or run it where a desktop is")
 
 
 def check_agent_flags(reasoning: Optional[str], temperature: Optional[float], max_steps: Optional[int]) -> None:
@@ -315,6 +325,7 @@ def replay(
     from llmnav_local.robotics.scene import load_scene_name
     from llmnav_local.sim.world import World
 
+    check_gui(gui)
     model, h = replay_model(transcript)  # the header is checked there
     cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
     cfg.max_steps = len(model.outputs)

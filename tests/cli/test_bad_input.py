@@ -102,6 +102,14 @@ def test_a_bad_option_is_one_error_line_before_any_work(args, needles, tmp_path)
     assert r.seconds < 30
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display check is for X11")
+@pytest.mark.parametrize("args", [["navigate", "--to", "bed", "--scene", "bedroom"], ["run", "hi"],
+                                  ["replay", "transcript.jsonl"]])
+def test_gui_without_a_display_is_refused_before_the_work(args, tmp_path):
+    r = cli(*args, "--gui", cwd=tmp_path, env={"DISPLAY": "", "WAYLAND_DISPLAY": ""})
+    one_error(r, "--gui needs a display")
+
+
 def test_a_symlink_loop_as_model_is_an_error(tmp_path):
     (tmp_path / "a.gguf").symlink_to(tmp_path / "b.gguf")
     (tmp_path / "b.gguf").symlink_to(tmp_path / "a.gguf")
