@@ -9,7 +9,8 @@ ones load it. It prints each process's per-turn profile and the ratio of their f
 
 `grammar` generates on one prompt with and without a grammar that constrains every token
 (free text of letters), greedy and sampled, our decoder and llama.cpp's grammar sampler, each
-from the same cache state, and prints tokens/s and the ratio to the unconstrained speed.
+from the same cache state (the prompt evaluated), and prints generated tokens/s and the ratio
+to the unconstrained speed.
 """
 from __future__ import annotations
 
@@ -62,7 +63,7 @@ def grammar(model: str, repeats: int) -> None:
 
     llm = load_model(resolve_model(model), cache=False)
     prompt = llm.format_chat([{"role": "user", "content": "Describe a kitchen in a few sentences."}])
-    free = 'root ::= [a-zA-Z ,.]{60,200}'
+    free = 'root ::= [a-zA-Z ,.]{250,300}'  # cannot end within the 60 tokens
     n = 60
     cases = [("unconstrained greedy", None, 0.0, True), ("our decoder, greedy", free, 0.0, True),
              ("llama.cpp grammar sampler, greedy", free, 0.0, False),
@@ -72,14 +73,14 @@ def grammar(model: str, repeats: int) -> None:
     for _ in range(repeats):
         for name, gram, temp, ours in cases:
             llm.skip_forced = ours
-            llm.complete("Unrelated.", max_tokens=1)  # same cache state for every case
+            llm.complete(prompt, max_tokens=1)  # same cache state for every case: the prompt evaluated
             t0 = time.perf_counter()
             out = llm.complete(prompt, gram, max_tokens=n, temperature=temp, seed=3)
             gen_s = time.perf_counter() - t0
             speed[name].append(out.completion_tokens / gen_s)
     llm.skip_forced = True
     best = {name: max(v) for name, v in speed.items()}
-    print(f"{model}: {n} tokens per case, best of {repeats}, prompt evaluation included")
+    print(f"{model}: {n} tokens per case, best of {repeats}, the prompt already in the KV cache")
     for name, _, temp, _ in cases:
         ref = best["unconstrained greedy" if temp == 0 else "unconstrained sampled t=0.8"]
         print(f"  {name:<42} {best[name]:6.1f} tok/s  {best[name] / ref:5.2f}x unconstrained")

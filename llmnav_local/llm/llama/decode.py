@@ -23,6 +23,7 @@ from llmnav_local.llm.llama.vocab import GrammarCursor, Vocab
 
 TOP_CANDIDATES = 64  # the model's best tokens checked against the grammar first
 TOP_K, TOP_P, MIN_P = 40, 0.95, 0.05  # llama.cpp's sampling defaults
+QUICK_BYTES = b" etaoinshrdlucmfwypvbgkqjxz0123456789,."  # two of these allowed: nothing is forced
 RANKING_CHUNK = 1024  # then the rest of its ranking, this many at a time
 
 
@@ -60,6 +61,7 @@ class ForcedTextDecoder:
         self.vocab = vocab
         self._llama = llama  # llama_cpp.Llama; None for a decoder that only spells
         self._probe: np.ndarray | None = None  # see _byte_tokens
+        self._quick: np.ndarray | None = None  # the QUICK_BYTES tokens
         self._byte_of: dict[int, int] = {}  # single-byte token -> its byte
         self._by_piece: dict[bytes, int] | None = None  # see spell
         self.last_forced = 0  # tokens of forced text in the last `decode`
@@ -83,9 +85,14 @@ class ForcedTextDecoder:
         cannot end there; the grammar works on bytes, so this does not depend on tokens.
         """
         probe = self._byte_tokens()
+        if self._quick is None:
+            by_byte = {byte: token for token, byte in self._byte_of.items()}
+            self._quick = np.array([by_byte[b] for b in QUICK_BYTES if b in by_byte], dtype=np.int32)
         eog = self.vocab.eog_tokens()
         out = bytearray()
         while True:
+            if len(cursor.allowed_among(self._quick)) >= 2:  # free text: skip the full probe
+                return bytes(out), False
             allowed = cursor.allowed_among(probe)
             can_end = any(int(t) in eog for t in allowed)
             next_bytes = [int(t) for t in allowed if int(t) not in eog]
