@@ -129,7 +129,7 @@ def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Option
     typer.secho(f"loading {spec.name} ...", dim=True, err=True)
     llm = load_model(spec, verbose=verbose, cache_dir=cache_dir, cache=not no_cache)
     world = World(sc, gui=gui)
-    session = Session(sc, world, out_dir=out / "maps")
+    session = Session(sc, world, out_dir=unique_path(out / "maps", sc.name, ""))  # this run's own maps
     session.on_drive = _drive_picture(out)
     return Agent(llm, session, cfg), spec, world
 
@@ -332,7 +332,7 @@ def replay(
     sc = load_scene_name(h["scene"])  # a name from a file: never read as a path
     check_out_dir(out / "maps", "--out")
     with World(sc, gui=gui) as world:
-        session = Session(sc, world, out_dir=out / "maps")
+        session = Session(sc, world, out_dir=unique_path(out / "maps", f"replay_{sc.name}", ""))
         session.on_drive = _drive_picture(out)
         typer.secho(f"[replay {h.get('model')}] {h['instruction']}", bold=True)
         res = Agent(model, session, cfg).run(h["instruction"], on_event=_printer())

@@ -169,6 +169,15 @@ def test_two_runs_of_one_instruction_keep_both_transcripts(tmp_path):
     assert [str(p) for p in files] == sorted(paths)
 
 
+def test_two_replays_keep_both_pictures_and_maps(tmp_path):
+    transcript = os.path.join(os.path.dirname(__file__), "..", "data", "transcripts", "kitchen_fridge.jsonl")
+    for _ in range(2):
+        r = cli("replay", transcript, "--out", tmp_path, cwd=tmp_path, timeout=120)
+        assert r.returncode == 0 and "Traceback" not in r.stderr, r.stdout + r.stderr
+    assert len(list(tmp_path.glob("kitchen_drive1_*.png"))) == 2
+    assert len(list(tmp_path.glob("maps/replay_kitchen_*/map1.json"))) == 2
+
+
 def test_two_navigate_runs_keep_both_pictures(tmp_path):
     shown = []
     for _ in range(2):
