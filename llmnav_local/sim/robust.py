@@ -20,7 +20,8 @@ from __future__ import annotations
 import math
 import time
 
-from llmnav_local.robotics.control import ControllerParams, PathFollower, robust_params, wrap_angle
+from llmnav_local.robotics.control import (HUSKY_TRACK_M, MEASURED, ControllerParams, PathFollower, robust_params,
+                                           wrap_angle)
 from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid, plan_on_cost, shorten_on_cost
 from llmnav_local.robotics.shortcut import segment_cells
 from llmnav_local.robotics.state import DriveResult
@@ -39,10 +40,18 @@ TURN_TOL = 0.2  # [rad]
 NEW_OBSTACLE_M = 0.12  # a scan hit this far from every mapped obstacle is a new obstacle
 # turning in place sweeps ~1.0 m (quarter turn, control.MEASURED): with less clearance than this
 # the robot first drives straight (forward or back, whichever gains clearance) before it turns
-TURN_CLEARANCE_M = 0.8
+TURN_CLEARANCE_M = 0.75  # below this, make room first ...
+ROOM_TARGET_M = 0.85  # ... until this much clearance (or no more gain)
 MAKE_ROOM_M = 0.5  # [m] longest such straight move
 MAKE_ROOM_PER_DRIVE = 4
 PRUNE_M = 0.3  # [m] first waypoints closer than this to the robot are skipped
+# the collision footprint in the base frame (sim.kinematics.footprint_corners): the chassis box
+# x in [-0.416, 0.591], |y| <= 0.286, and the wheels x in +-[0.075, 0.437], |y| <= 0.346; sampled
+# along the outline every ~0.1 m
+FOOTPRINT_PTS = ([(x, y) for x in (-0.416, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.591) for y in (-0.286, 0.286)]
+                 + [(x, y) for x in (-0.416, 0.591) for y in (-0.2, -0.1, 0.0, 0.1, 0.2)]
+                 + [(x, y) for x in (-0.438, -0.256, -0.075, 0.075, 0.256, 0.437) for y in (-0.346, 0.346)])
+CAREFUL_TURNS_PER_DRIVE = 6
 
 
 def _polyline_distance(p, pts) -> float:
@@ -76,6 +85,7 @@ class RobustDrive:
         self.timeout_s = timeout_s if timeout_s is not None else 25.0 + 3.0 * length / self.params.max_speed
         self.log: list[dict] = []
         self.made_room = 0
+        self.careful_turns = 0
         self.rounds = 0
         self.replans = 0
         self._set_path(list(waypoints))
@@ -174,8 +184,13 @@ class RobustDrive:
             target = a
             if acc >= BACKUP_M:
                 break
-        if math.dist(target, start) < 0.1:  # nothing driven yet: straight back
-            target = (start[0] - BACKUP_M * math.cos(self.pose.yaw), start[1] - BACKUP_M * math.sin(self.pose.yaw))
+        if math.dist(target, start) < 0.1:  # nothing driven to back along: the move that gains clearance
+            move = self._escape_move(min_gain=0.0) or (-BACKUP_SPEED, -BACKUP_SPEED)
+            c0 = self.w.collisions
+            moved, _ = self._drive_for_clearance(move, BACKUP_M)
+            self._event("back_up", why, moved_m=moved, new_contacts=self.w.collisions - c0,
+                        direction="forward" if move[0] + move[1] > 0 else "back")
+            return
         t_end = self._t() + BACKUP_S
         c0 = self.w.collisions
         touching0 = set(getattr(self.w, "_touching", ()))
@@ -222,35 +237,108 @@ class RobustDrive:
         self._event("turn", why, toward_deg=round(math.degrees(target), 1),
                     turned_deg=round(math.degrees(wrap_angle(self.pose.yaw - yaw0)), 1))
 
+    def _escape_move(self, min_gain: float = 0.02):
+        """Wheel speeds (left, right) of the short straight or gently curved move that gains the
+        most clearance, predicted with the measured turn ratio (control.MEASURED); None if none gains."""
+        x, y, yaw = self.pose.x, self.pose.y, self.pose.yaw
+        here = self._clearance(x, y)
+        best, best_move = here + min_gain, None
+        for v in (0.3, -0.3):
+            for d in (0.0, 0.12, -0.12):
+                left, right = v - d, v + d
+                w = MEASURED["turn_ratio"] * (right - left) / HUSKY_TRACK_M
+                px, py, pyaw, worst = x, y, yaw, math.inf
+                for _ in range(15):  # 1.5 s at 0.1 s
+                    px += v * math.cos(pyaw) * 0.1
+                    py += v * math.sin(pyaw) * 0.1
+                    pyaw += w * 0.1
+                    worst = min(worst, self._clearance(px, py))
+                end = self._clearance(px, py)
+                if worst >= here - 0.03 and end > best:
+                    best, best_move = end, (left, right)
+        return best_move
+
+    def _sweep_clearance(self, angle: float) -> tuple[int, float]:
+        """Over an in-place turn by `angle` [rad] about the base origin (the measured drift of the
+        turning centre is not modelled): how many footprint samples come within 0.05 m of an
+        obstacle cell, and the least clearance [m]."""
+        x, y, yaw = self.pose.x, self.pose.y, self.pose.yaw
+        n = max(2, int(abs(angle) / 0.1) + 1)
+        worst, hits = math.inf, 0
+        for k in range(n + 1):
+            a = yaw + angle * k / n
+            c, s_ = math.cos(a), math.sin(a)
+            for fx, fy in FOOTPRINT_PTS:
+                d = self._clearance(x + c * fx - s_ * fy, y + s_ * fx + c * fy)
+                hits += d < 0.05
+                worst = min(worst, d)
+        return hits, worst
+
+    def careful_turn(self, e_theta: float) -> bool:
+        """Near furniture, turn in place the way whose swept footprint keeps the most clearance:
+        face the waypoint (forward) or put the rear to it (reverse), turning left or right."""
+        if self.careful_turns >= CAREFUL_TURNS_PER_DRIVE:
+            return False
+        options = []
+        for mode, e in (("forward", e_theta), ("reverse", wrap_angle(e_theta - math.pi))):
+            for angle in (e, e - 2 * math.pi if e > 0 else e + 2 * math.pi):
+                hits, worst = self._sweep_clearance(angle)
+                options.append(((hits, -round(worst, 2), abs(angle)), angle, mode, worst))
+        default = min(options, key=lambda o: abs(o[1]))  # what the follower would do (about)
+        best = min(options, key=lambda o: o[0])
+        if best is default or best[0][:2] >= default[0][:2]:
+            return False  # the usual turn is as good as any
+        self.careful_turns += 1
+        angle = best[1]
+        sgn = 1.0 if angle > 0 else -1.0
+        s = self.params.turn_speed
+        t_end = self._t() + abs(angle) / MEASURED["turn_rate_rad_s"] + 2.0
+        turned, prev = 0.0, self.pose.yaw
+        while self._t() < t_end and abs(turned) < abs(angle) - 0.3:
+            self._tick(-sgn * s, sgn * s)
+            turned += wrap_angle(self.pose.yaw - prev)
+            prev = self.pose.yaw
+        self._tick(0.0, 0.0)
+        self._event("careful_turn", "turn near furniture", mode=best[2], planned_deg=round(math.degrees(angle), 1),
+                    turned_deg=round(math.degrees(turned), 1), swept_clearance_m=round(best[3], 3),
+                    usual_clearance_m=round(default[3], 3))
+        self.follower.pid.reset()
+        return True
+
     def make_room(self) -> bool:
-        """Before an in-place turn near furniture: drive straight to where there is room to turn."""
+        """Before an in-place turn near furniture: drive (straight or gently curved) to where there is room to turn."""
         if self.made_room >= MAKE_ROOM_PER_DRIVE:
             return False
-        x, y, yaw = self.pose.x, self.pose.y, self.pose.yaw
+        x, y = self.pose.x, self.pose.y
         here = self._clearance(x, y)
         if here >= TURN_CLEARANCE_M:
             return False
-        ahead = self._clearance(x + 0.3 * math.cos(yaw), y + 0.3 * math.sin(yaw))
-        behind = self._clearance(x - 0.3 * math.cos(yaw), y - 0.3 * math.sin(yaw))
-        if max(ahead, behind) <= here + 0.02:
-            return False  # straight moves do not help here
+        move = self._escape_move()
+        if move is None:
+            return False  # no short move gains clearance here
         self.made_room += 1
-        sign = 1.0 if ahead >= behind else -1.0
-        start, t_end = (x, y), self._t() + MAKE_ROOM_M / 0.3 + 1.0
-        best = here
-        while self._t() < t_end and math.dist(start, (self.pose.x, self.pose.y)) < MAKE_ROOM_M:
+        moved, best = self._drive_for_clearance(move, MAKE_ROOM_M)
+        self._event("make_room", "in-place turn with %.2f m clearance" % here,
+                    direction="forward" if move[0] + move[1] > 0 else "back", moved_m=moved,
+                    clearance_m=round(self._clearance(self.pose.x, self.pose.y), 3))
+        self.replan("made room to turn")  # the old waypoints may now lie behind the robot
+        return True
+
+    def _drive_for_clearance(self, move, max_m: float):
+        """Apply `move` until ROOM_TARGET_M clearance, max_m driven, clearance falling, or time out."""
+        start, t_end = (self.pose.x, self.pose.y), self._t() + max_m / 0.3 + 1.0
+        best = self._clearance(*start)
+        touching0 = set(getattr(self.w, "_touching", ()))
+        while self._t() < t_end and math.dist(start, (self.pose.x, self.pose.y)) < max_m:
             c = self._clearance(self.pose.x, self.pose.y)
-            if c >= TURN_CLEARANCE_M or c < best - 0.03:
+            if c >= ROOM_TARGET_M or c < best - 0.03:
                 break
             best = max(best, c)
-            self._tick(sign * 0.3, sign * 0.3)
+            self._tick(*move)
+            if set(getattr(self.w, "_touching", ())) - touching0:
+                break
         self._tick(0.0, 0.0)
-        self._event("make_room", "in-place turn with %.2f m clearance" % here,
-                    direction="forward" if sign > 0 else "back",
-                    moved_m=round(math.dist(start, (self.pose.x, self.pose.y)), 3),
-                    clearance_m=round(self._clearance(self.pose.x, self.pose.y), 3))
-        self.follower.pid.reset()
-        return True
+        return round(math.dist(start, (self.pose.x, self.pose.y)), 3), best
 
     def _clearance(self, x, y) -> float:
         c = self.cg.to_cell((x, y))
@@ -295,8 +383,9 @@ class RobustDrive:
                     break
                 continue
             active = wrap_angle(cmd.e_theta - math.pi) if cmd.reverse else cmd.e_theta
-            if abs(active) > 0.6 and self.make_room():  # a sharp turn ahead, near furniture
-                continue
+            if abs(active) > 0.3 and self._clearance(x, y) < TURN_CLEARANCE_M:  # a sharp turn near furniture
+                if self.careful_turn(cmd.e_theta) or self.make_room():
+                    continue
             self._tick(cmd.left, cmd.right)
             t = self._t()
             # contact with an obstacle: recover at once

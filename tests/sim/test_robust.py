@@ -33,12 +33,13 @@ def test_robot_against_a_wall_facing_it_recovers_and_arrives():
         assert r.planner == "robust"
 
 
-def test_robot_facing_a_wall_makes_room_before_turning():
-    # planned from scratch: it backs off the wall before the in-place turn that would swing into it
+def test_robot_facing_a_wall_turns_without_touching_it():
+    # planned from scratch: it backs off the wall, or picks the turn whose swept footprint clears
+    # it, before the in-place turn that would swing into it
     with Navigator(room(), planner="robust") as nav:
         res = nav.go(Target(xy=(2.2, 1.3)), start=(2.41, -0.6, 0.0))
         assert res.success and res.drive.arrived and res.drive.collisions == 0, res.drive.recoveries
-        assert res.drive.recoveries[0]["kind"] == "make_room"
+        assert res.drive.recoveries[0]["kind"] in ("make_room", "careful_turn")
 
 
 def test_robot_against_a_wall_paper_planner_is_unchanged():
