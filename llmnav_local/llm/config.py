@@ -81,7 +81,8 @@ class ModelSpec:
 _FIELDS = {f.name: f.type for f in fields(ModelSpec)}
 _TYPES = {"str": str, "int": int, "bool": bool, "float": (int, float), "tuple[str, ...]": list}
 # numbers of an entry that have a range (NaN is outside every range)
-RANGES = {"n_ctx": (1, 1_048_576), "n_threads": (0, 1024), "temperature": (0.0, 5.0), "max_tokens": (1, 32768),
+MIN_N_CTX = 256  # llama.cpp's smallest context; below it the scoring context aborts the process (GGML_ASSERT)
+RANGES = {"n_ctx": (MIN_N_CTX, 1_048_576), "n_threads": (0, 1024), "temperature": (0.0, 5.0), "max_tokens": (1, 32768),
           "max_steps": (1, 1000), "size": (0, 2**50)}
 _TYPE_NAMES = {"tuple[str, ...]": "a list of strings"}
 
