@@ -48,7 +48,7 @@ def unexpected(exc: BaseException) -> None:
     if os.environ.get(DEBUG_ENV) or "--verbose" in sys.argv[1:]:
         raise exc
     text = str(exc).splitlines()[0] if str(exc).strip() else ""
+    how = f"{DEBUG_ENV}=1" + (" or --verbose" if sys.argv[1:2] in (["run"], ["chat"]) else "")
     typer.secho(f"error: unexpected {type(exc).__name__}{': ' + text if text else ''} "
-                f"(a bug in llmnav-local; rerun with {DEBUG_ENV}=1 or --verbose to see the traceback)",
-                fg=typer.colors.RED, err=True)
+                f"(a bug in llmnav-local; rerun with {how} to see the traceback)", fg=typer.colors.RED, err=True)
     raise typer.Exit(1) from None
