@@ -34,10 +34,15 @@ RELATION_WORDS = {"between": r"\bbetween\b|\bmidway\b|\bhalfway\b", "left of": r
                   "in front of": r"\bfront\b", "behind": r"\bbehind\b", "next to": r"\bnext to\b|\bbeside\b"}
 
 
+FIRST_GOAL = "<thinking>First goal: the "  # ranked, for an instruction that names several goals
+NEXT_GOAL = "<thinking>Next goal: the "  # ranked, after an arrival
+
+
 @dataclass
 class Decision:
     stated: str | None  # "fridge", "point 1.2, -0.5", "point left of the bed"; None: all goals reached
     completion: Completion
+    prefix: str = GOAL_PREFIX  # the thinking text before the stated goal
 
 
 def instruction_point(instruction: str) -> str | None:
@@ -55,12 +60,22 @@ def cued_relations(instruction: str) -> list[str]:
     return [rel for rel in RELATIONS if re.search(RELATION_WORDS[rel], text)]
 
 
+def _plain(text: str) -> str:
+    return " " + normalize_word(re.sub(r"[^\w\s-]", " ", text)) + " "
+
+
+def named_objects(instruction: str, session: Session) -> set[str]:
+    """The scene's objects the instruction names, by name or alias ("the couch" -> sofa)."""
+    text = _plain(instruction)
+    return {o.name for o in session.scene.objects for w in o.words if f" {normalize_word(w)} " in text}
+
+
 def names_several_goals(instruction: str, session: Session, reached: list[str] = ()) -> bool:
     """True when the instruction may hold another goal: a sequence word ("then", "after"), or two
     objects named of which one is in no goal reached so far ("between the sink and the stove" is
     one goal). Never more goals than the instruction names objects, and at least two."""
-    text = " " + normalize_word(re.sub(r"[^\w\s-]", " ", instruction)) + " "
-    named = {o.name for o in session.scene.objects for w in o.words if f" {normalize_word(w)} " in text}
+    text = _plain(instruction)
+    named = named_objects(instruction, session)
     if len(reached) >= max(2, len(named)):
         return False
     involved = {o.name for goal in reached for o in session.scene.objects
@@ -76,17 +91,24 @@ class GoalChooser:
         self.rank = rank and getattr(model, "supports_scoring", False)
 
     def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
-        """Complete "<thinking>Goal: the " (the prompt ends before it)."""
+        """Complete "<thinking>Goal: the " (the prompt ends before it). Ranked with the guard, an
+        instruction that names several goals reads "First goal: the ", a later goal "Next goal:
+        the ": the order is said where the model chooses."""
         emit = kw["on_text"]
-        emit(GOAL_PREFIX)
-        head = prompt + GOAL_PREFIX
+        prefix = GOAL_PREFIX
+        if self.rank and self.guard:
+            several = names_several_goals(instruction, self.session) and not (
+                not SEQUENCE_WORDS.search(_plain(instruction)) and set(cued_relations(instruction)) & set(TWO_OBJECTS))
+            prefix = NEXT_GOAL if reached else FIRST_GOAL if several else prefix  # "between the A and the B": one goal
+        emit(prefix)
+        head = prompt + prefix
         t0 = time.perf_counter()
         if not self.rank:
             out = self.model.complete(head, goal_grammar(self.session), **dict(kw, on_text=None))
             stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
             emit(stated + GOAL_SUFFIX)
             return Decision(stated, out)
-        words = self._candidates(reached)
+        words = self._candidates(reached, instruction)
         copied = instruction_point(instruction) if self.guard else None
         if copied is not None and POINT_WORD + copied in reached:
             copied = None
@@ -99,17 +121,25 @@ class GoalChooser:
         else:
             stated, extra = self._point(head + POINT_WORD, copied, relations, words, kw)
         emit(stated + GOAL_SUFFIX)
-        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra))
+        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra),
+                        prefix)
 
-    def _candidates(self, reached: list[str]) -> list[str]:
-        """Object words not reached yet for this instruction; with the guard, not the object the
-        robot already stands at either (a person does not ask to be taken where they are, and a
-        small model otherwise re-states the previous instruction's goal and completes without a
-        drive). Never empty while the scene has an object left."""
-        words = [w for w in goal_words(self.session) if self.session.scene.find(w).name not in reached]
+    def _candidates(self, reached: list[str], instruction: str = "") -> list[str]:
+        """Object words not reached yet for this instruction. With the guard, also:
+        - not the object the robot already stands at (a person does not ask to be taken where
+          they are, and a small model otherwise re-states the previous instruction's goal and
+          completes without a drive);
+        - only the objects the instruction names, when it names any not reached yet (grounding
+          by name: "the couch" is the sofa; a model ranks among the named ones, e.g. the order
+          of "the fridge, then the sink"). An instruction that names none (an implicit need,
+          "I'm thirsty") leaves every object to the model.
+        Never empty while the scene has an object left."""
+        find = self.session.scene.find
+        words = [w for w in goal_words(self.session) if find(w).name not in reached]
         if self.guard:
-            away = [w for w in words if not arrived_at(self.session, w)]
-            words = away or words
+            words = [w for w in words if not arrived_at(self.session, w)] or words
+            named = named_objects(instruction, self.session)
+            words = [w for w in words if find(w).name in named] or words
         return words
 
     def next_or_finish(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
@@ -119,7 +149,8 @@ class GoalChooser:
         head = prompt + "<thinking>"
         t0 = time.perf_counter()
         if self.rank:
-            best, _ = self.model.best_option(head, [FINISHED, GOAL_PREFIX[len("<thinking>"):]])
+            another = (NEXT_GOAL if self.guard else GOAL_PREFIX)[len("<thinking>"):]
+            best, _ = self.model.best_option(head, [FINISHED, another])
             done, spent = best == 0, Completion(text="", seconds=time.perf_counter() - t0)
         else:
             spent = self.model.complete(head, finish_grammar(), **dict(kw, on_text=None))
@@ -127,7 +158,7 @@ class GoalChooser:
         if done:
             return Decision(None, spent)
         decision = self.first(prompt, instruction, reached, kw)
-        return Decision(decision.stated, spent.then(decision.completion))
+        return Decision(decision.stated, spent.then(decision.completion), decision.prefix)
 
     def _point(self, head: str, copied: str | None, relations: list[str], words: list[str],
                kw: dict) -> tuple[str, Completion]:

@@ -81,6 +81,7 @@ class Agent:
         self.messages: list[dict] = [{"role": "system", "content": self.system}]
         self.state = TurnState()
         self.goal: str | None = None  # "goal" mode: the goal stated now (FINISHED: all goals reached)
+        self.goal_prefix = GOAL_PREFIX  # and the thinking text before it ("<thinking>First goal: the ")
         self.reached: list[str] = []  # goals of the current instruction the robot arrived at
         self.offered: list[str] | None = None  # the tools this turn's grammar offers
         self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals)
@@ -187,12 +188,12 @@ class Agent:
             decide = self.chooser.next_or_finish if self.reached else self.chooser.first
             decision = decide(prompt, self.instruction, self.reached, kw)
             first = decision.completion
-            self.goal = decision.stated or FINISHED
+            self.goal, self.goal_prefix = decision.stated or FINISHED, decision.prefix
             self.state.new_goal(finished=decision.stated is None)
             if decision.stated is None:
                 first = Completion.empty().then(first, text="")
         finished = self.goal == FINISHED
-        thinking = f"<thinking>{FINISHED}</thinking>\n" if finished else GOAL_PREFIX + self.goal + GOAL_SUFFIX
+        thinking = f"<thinking>{FINISHED}</thinking>\n" if finished else self.goal_prefix + self.goal + GOAL_SUFFIX
         if not first.text:
             emit("text", thinking)
         stated = None if finished else stated_goal_value(self.goal)

@@ -27,8 +27,9 @@ registry = Registry()
 # --- offering rules (applied with the guard on: leave out calls that cannot make progress) ----
 
 def _pose_unknown(offer: Offer) -> bool:
-    """A pose query is useless once its answer is in the context: asked before, or a drive's final pose."""
-    return not {"get_husky_position", "motion_control"} & set(offer.called)
+    """A pose query is useless once its answer is in the context (asked before, or a drive's final
+    pose) or once a path exists (the planner starts from the robot's true pose)."""
+    return not {"get_husky_position", "motion_control"} & set(offer.called) and not offer.session.paths
 
 
 def _scene_unread(offer: Offer) -> bool:
@@ -88,10 +89,10 @@ def arrived_at(session: Session, stated_goal: str | None) -> bool:
 
 # --- the tools --------------------------------------------------------------------------------
 
-@registry.tool(progress=_pose_unknown)
+@registry.tool(progress=_pose_unknown, hidden=("quaternion", "yaw_rad"))
 def get_husky_position(session: Session,
                        robot_id: Annotated[int, Spec("simulator id of the robot", "robot_id")] = ROBOT_ID) -> dict:
-    """Ground-truth pose of the robot from the simulator: x, y in metres, yaw in rad and degrees, quaternion."""
+    """Ground-truth pose of the robot from the simulator: x, y in metres, yaw in degrees."""
     if robot_id != ROBOT_ID:
         raise ToolError(f"robot_id must be {ROBOT_ID} (the Husky), got {robot_id}")
     return session.world.get_husky_position().as_dict()
@@ -109,7 +110,7 @@ def get_scene_info(session: Session) -> dict:
     return {"scene": s.name, "room_m": [s.width, s.depth], "objects": objects}
 
 
-@registry.tool(progress=_no_map)
+@registry.tool(progress=_no_map, hidden=("file",))
 def create_grid_map(session: Session,
                     resolution: Annotated[float, Spec("cell size in metres", "number", 0.02, 0.2)] = DEFAULT_RESOLUTION_M,
                     inflation_radius: Annotated[float, Spec("obstacle inflation for the robot's size, metres",

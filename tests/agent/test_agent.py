@@ -390,7 +390,7 @@ class RankingModel(QueuedModel):
     ("go to x = 5, y = 1 and then the fridge", "5, 1"),
 ])
 def test_guarded_point_goals_copy_the_instructions_numbers(kitchen, instruction, point):
-    from llmnav_local.agent.goals import instruction_point
+    from llmnav_local.agent.goals import FIRST_GOAL, instruction_point
 
     assert instruction_point(instruction) == point
     plan = f"<plan_global_path>\n<map_id>map1</map_id>\n<goal>{point}</goal>\n</plan_global_path>"
@@ -398,7 +398,8 @@ def test_guarded_point_goals_copy_the_instructions_numbers(kitchen, instruction,
     res, model, _, _ = run([GRID, plan], kitchen, AgentConfig(reasoning="goal", guard=True, max_steps=2),
                            instruction=instruction, model=model)
     assert model.option_lists[0][-1] == "point " and "fridge." in model.option_lists[0]
-    assert res.steps[0].raw.startswith(GOAL_PREFIX + "point " + point + GOAL_SUFFIX)
+    lead = FIRST_GOAL if " then " in instruction else GOAL_PREFIX  # a second goal follows: the order is said
+    assert res.steps[0].raw.startswith(lead + "point " + point + GOAL_SUFFIX)
     assert f'stated-goal ::= "{point}"' in model.grammars[1]  # the call may only repeat the copied point
     assert len(model.prompts) == 2  # no model call wrote the coordinates
 

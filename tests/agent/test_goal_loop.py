@@ -7,7 +7,7 @@ import pytest
 from conftest import fake_session
 
 from llmnav_local.agent.config import AgentConfig
-from llmnav_local.agent.goals import cued_relations, names_several_goals
+from llmnav_local.agent.goals import FIRST_GOAL, NEXT_GOAL, cued_relations, names_several_goals
 from llmnav_local.agent.grammar import FINISHED, GOAL_PREFIX, GOAL_SUFFIX
 from llmnav_local.agent.loop import Agent
 from llmnav_local.llm.fakes import QueuedModel
@@ -42,7 +42,7 @@ def goal_agent(model, scene="kitchen") -> Agent:
 
 
 def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
-    model = ScriptedRanker(["fridge.", "Goal: the ", "sink.", FINISHED])
+    model = ScriptedRanker(["fridge.", "Next goal: the ", "sink.", FINISHED])
     model.enqueue(GRID, plan("fridge"), DRIVE1, plan("sink"), DRIVE2, DONE)
     agent = goal_agent(model)
     res = agent.run("Go to the fridge, then the sink.")
@@ -50,7 +50,8 @@ def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
                                                    "plan_global_path", "motion_control", "attempt_completion"]
     assert [d["goal"] for d in res.drives] == ["fridge", "sink"] and res.arrived
     assert res.result.startswith("Arrived at the fridge (") and "Arrived at the sink (" in res.result
-    assert res.steps[3].raw.startswith(GOAL_PREFIX + "sink" + GOAL_SUFFIX)
+    assert res.steps[0].raw.startswith(FIRST_GOAL + "fridge" + GOAL_SUFFIX)  # the order is said where it is chosen
+    assert res.steps[3].raw.startswith(NEXT_GOAL + "sink" + GOAL_SUFFIX)
     assert res.steps[5].raw.startswith(f"<thinking>{FINISHED}</thinking>\n")
     assert "fridge." not in model.option_lists[2]  # a goal just reached is not a candidate again
     assert "<attempt_completion>" not in model.grammars[3]  # the second goal is not driven yet
@@ -90,13 +91,29 @@ def test_the_object_the_robot_stands_at_is_not_a_candidate_of_the_next_instructi
     assert second.arrived and [d["goal"] for d in second.drives] == ["sink"]
 
 
+def test_named_objects_are_the_candidates_when_the_instruction_names_any():
+    model = ScriptedRanker(["fridge.", "Next goal: the ", "sink.", FINISHED])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, plan("sink"), DRIVE2, DONE)
+    agent = goal_agent(model)
+    scene = agent.session.scene
+    assert agent.run("Go to the refrigerator, then the sink.").arrived
+    first, second = model.option_lists[0], model.option_lists[2]
+    assert {scene.find(o[:-1]).name for o in first} == {"fridge", "sink"}  # named (an alias counts), in any order
+    assert {scene.find(o[:-1]).name for o in second} == {"sink"}  # the one named and not reached yet
+    model = ScriptedRanker(["fridge."])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, DONE)
+    goal_agent(model).run("I'm thirsty.")  # names nothing: every object is a candidate
+    assert len({scene.find(o[:-1]).name for o in model.option_lists[0]}) == len(scene.objects)
+
+
 def test_a_relation_goal_is_chosen_object_by_object_and_planned_to_its_point():
     model = ScriptedRanker(["point ", "sink and the ", "stove."])  # one relation cued: no choice to rank
     model.enqueue(GRID, plan("between the sink and the stove"), DRIVE1, DONE)
     agent = goal_agent(model)
     res = agent.run("Stop between the sink and the stove.")
-    assert res.steps[0].raw.startswith(GOAL_PREFIX + "point between the sink and the stove" + GOAL_SUFFIX)
-    assert "point " in model.option_lists[0] and model.option_lists[1][0] == "fridge and the "
+    assert res.steps[0].raw.startswith(GOAL_PREFIX + "point between the sink and the stove" + GOAL_SUFFIX)  # one goal
+    assert "point " in model.option_lists[0] and model.option_lists[1][0] == "sink and the "
+    assert "fridge and the " not in model.option_lists[1]  # the objects the instruction names, only
     assert all(not o.startswith("sink") for o in model.option_lists[-1])  # the second object is another one
     scene = agent.session.scene
     want = relation_point("between", scene.object("sink"), scene.object("stove"), viewer_xy=(0, 0))

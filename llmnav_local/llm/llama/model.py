@@ -31,6 +31,7 @@ from llmnav_local.llm.llama.vocab import Vocab, check_grammar
 GRAMMAR_CACHE = 64  # compiled grammars kept per model
 MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
 PARALLEL_SEQUENCES = 16  # the context's sequences: the prompt + 15 options scored in one decode
+MIN_PARALLEL_CTX = 512  # below this, one sequence (scored one option at a time)
 
 
 class LlamaModel(OptionScoring):
@@ -276,7 +277,7 @@ def _parallel_context(llama, n_seq: int) -> int:
     from llama_cpp import _internals
 
     n_seq = max(1, min(n_seq, int(llama_cpp.llama_max_parallel_sequences())))
-    if n_seq == 1:
+    if n_seq == 1 or llama.n_ctx() < MIN_PARALLEL_CTX:  # llama.cpp asserts on tiny multi-sequence contexts
         return 1
     params = llama.context_params
     params.n_seq_max = n_seq
