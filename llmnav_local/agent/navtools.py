@@ -33,8 +33,10 @@ def _pose_unknown(offer: Offer) -> bool:
 
 
 def _scene_unread(offer: Offer) -> bool:
-    """Scene facts choose a goal: read them once, and not once a path to the goal exists."""
-    return "get_scene_info" not in offer.called and not offer.session.paths
+    """Scene facts choose a goal: read them once, not once a path to the goal exists, and not when
+    the goal is already stated this turn (they cannot change it; the objects and their uses are
+    in the system prompt, and the result costs ~400 tokens of context for the rest of the task)."""
+    return "get_scene_info" not in offer.called and not offer.session.paths and offer.stated_goal is None
 
 
 def _no_map(offer: Offer) -> bool:

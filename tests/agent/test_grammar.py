@@ -426,3 +426,13 @@ def test_what_the_grammar_allows_parses(phi3, grammars, state, text):
     with pytest.raises(CallError):
         parse_turn(text)
     assert not grammar_allows(phi3, grammars[state], text)
+
+
+def test_guard_drops_scene_facts_once_the_goal_is_stated():
+    from conftest import fake_session
+
+    s = fake_session("kitchen")
+    assert "get_scene_info" in offered(build_grammar(s, TurnState(), guard=True))
+    stated = offered(build_grammar(s, TurnState(), guard=True, stated_goal="fridge"))
+    assert "get_scene_info" not in stated and "create_grid_map" in stated
+    assert "get_scene_info" in offered(build_grammar(s, TurnState(), guard=False, stated_goal="fridge"))
