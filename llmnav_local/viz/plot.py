@@ -124,6 +124,6 @@ def plot_compare(path, scene: Scene, grid: OccupancyGrid, results: dict, title: 
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path

@@ -255,6 +255,23 @@ def test_two_workers_give_the_same_records(conventional_run, tmp_path):
     assert strip_timing(par.records) == strip_timing(conventional_run.records[:4])
 
 
+def test_records_say_which_planner_ran_and_a_folder_holds_one_planner(conventional_run, tmp_path):
+    from llmnav_local.errors import UserError
+
+    assert {r["planner"] for r in conventional_run.records} == {"robust"}  # the bench's default
+    assert all(isinstance(r["recoveries"], list) and r["replans"] >= 0 for r in conventional_run.records)
+    with pytest.raises(UserError, match="robust planner"):
+        run_bench(conventional_run.out, scenes="bedroom", methods="conventional", trials=5, progress=False,
+                  planner="paper")
+    shutil.copytree(conventional_run.out / "trials", tmp_path / "trials")
+    paper = run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=2, progress=False, planner="paper")
+    # a paper record holds exactly the fields it held before planners existed, and its planner
+    assert [r["planner"] for r in paper.records] == ["paper", "paper"]
+    assert not any("recoveries" in r for r in paper.records)
+    with pytest.raises(UserError, match="unknown planner"):
+        run_bench(tmp_path, scenes="bedroom", methods="conventional", trials=2, progress=False, planner="nav2")
+
+
 CALLS = ["<create_grid_map>\n</create_grid_map>",
          "<plan_global_path>\n<map_id>map1</map_id>\n<goal>{goal}</goal>\n</plan_global_path>",
          "<motion_control>\n<path_id>path1</path_id>\n</motion_control>",

@@ -1,0 +1,88 @@
+"""Table of the conventional bench per scene for one or more records files (one per planner).
+
+    .venv/bin/python scripts/planner_tables.py runs/bench-paper/records.jsonl runs/bench-robust/records.jsonl
+
+Per scene: trials, reachable trials, SR on reachable targets (Wilson 95 %), mean collisions per
+trial (all trials), share of trials touching anything, SPL on reachable targets (mean of
+S·ℓ/max(p, ℓ) over them), SR on all targets; then, for the robust records, the share of trials in
+which each recovery or drive event ran.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from collections import Counter
+
+from llmnav_local.bench.metrics import record_success, spl_term, wilson_ci
+
+SCENES = ("living_room", "kitchen", "bedroom")
+# starts from which none of 12 open-loop moves leaves without touching (scripts/start_clearance.py,
+# seed 0): every trial from them has at least one unavoidable collision
+TRAPPED_STARTS = {("living_room", -0.675, -2.525), ("bedroom", 2.075, 1.925)}
+
+
+def trapped(r: dict) -> bool:
+    return (r["scene"], round(r["start"][0], 3), round(r["start"][1], 3)) in TRAPPED_STARTS
+
+
+def load(path):
+    return [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
+
+
+def event_kind(e: dict) -> str:
+    if e["kind"] != "replan":
+        return e["kind"]
+    why = e["why"]
+    if why.startswith("recovery"):
+        return "replan (recovery round)"
+    if "blocked" in why:
+        return "replan (path ahead blocked)"
+    if "off the path" in why:
+        return "replan (off the path)"
+    if "made room" in why:
+        return "replan (after making room)"
+    return f"replan ({why})"
+
+
+def main(paths) -> None:
+    print("| planner | scene | n | reachable | SR reachable [%] | collisions / trial | trials touching [%] "
+          "| collisions / trial, trapped start excluded | SPL reachable | SR all [%] |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    events = {}
+    for path in paths:
+        recs = load(path)
+        planner = recs[0].get("planner", "paper")
+        for sc in SCENES:
+            rs = [r for r in recs if r["scene"] == sc]
+            if not rs:
+                continue
+            reach = [r for r in rs if r["reachable"]]
+            if not reach:
+                continue
+            k = sum(record_success(r) for r in reach)
+            lo, hi = wilson_ci(k, len(reach))
+            coll = sum(r["collisions"] for r in rs) / len(rs)
+            touch = 100 * sum(r["collisions"] > 0 for r in rs) / len(rs)
+            free = [r for r in rs if not trapped(r)]
+            coll_free = sum(r["collisions"] for r in free) / len(free)
+            spl = sum(spl_term(record_success(r), r["shortest_m"], r["path_length_m"]) for r in reach) / len(reach)
+            sr_all = 100 * sum(record_success(r) for r in rs) / len(rs)
+            print(f"| {planner} | {sc} | {len(rs)} | {len(reach)} | {100 * k / len(reach):.1f} "
+                  f"({100 * lo:.1f}–{100 * hi:.1f}) | {coll:.3f} | {touch:.1f} | {coll_free:.3f} (n={len(free)}) "
+                  f"| {spl:.3f} | {sr_all:.1f} |")
+            if "recoveries" in rs[0]:
+                c = Counter()
+                for r in rs:
+                    c.update({event_kind(e) for e in r["recoveries"]})
+                events[(planner, sc)] = (len(rs), c)
+    if events:
+        kinds = sorted({k for _, c in events.values() for k in c})
+        print()
+        print("| planner | scene | " + " | ".join(kinds) + " |")
+        print("|---|---|" + "---|" * len(kinds))
+        for (planner, sc), (n, c) in events.items():
+            print(f"| {planner} | {sc} | " + " | ".join(f"{100 * c[k] / n:.1f} %" for k in kinds) + " |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
