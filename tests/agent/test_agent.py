@@ -294,7 +294,7 @@ def test_replay_of_a_real_transcript_reaches_the_same_pose(kitchen):
     model, _ = replay_model(TRANSCRIPT)
     assert model.name == "replay:SmolLM2-135M-Instruct.Q4_1" and len(model.outputs) == len(steps)
     config = AgentConfig(**{**header["config"], "reasoning": "off", "grammar": False, "max_steps": len(steps)})
-    with World(kitchen) as world:
+    with World(kitchen, planner="paper") as world:  # recorded with the paper's pipeline
         res = Agent(model, Session(kitchen, world), config).run(header["instruction"])
         pose = world.get_husky_position()
     assert tools_of(res) == [s["call"]["tool"] for s in steps] == [
