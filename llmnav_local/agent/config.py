@@ -28,11 +28,15 @@ class AgentConfig:
     rank_goals: bool = True  # "goal" mode: pick the stated goal by full-sequence likelihood
     max_consecutive_errors: int = 4
     observation_chars: int = 1500  # longer tool results are cut
+    # False: each instruction of a chat starts from the system prompt; what carries over is the
+    # world (the robot's pose, the maps and paths the tools made), not the previous turns' text,
+    # which a small model reads as evidence about the new goal (and which costs evaluation)
+    keep_history: bool = False
 
     def __post_init__(self):
         if self.reasoning not in REASONING_MODES:
             raise UserError(f"reasoning must be one of {', '.join(REASONING_MODES)}, got {self.reasoning!r}")
-        for name in ("guard", "grammar", "rank_goals"):
+        for name in ("guard", "grammar", "rank_goals", "keep_history"):
             if not isinstance(getattr(self, name), bool):
                 raise UserError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, (lo, hi) in INT_RANGES.items():

@@ -89,11 +89,14 @@ class Agent:
         self.prime_info: dict | None = None
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
-        """Carry out one instruction; the conversation continues across calls (chat)."""
+        """Carry out one instruction. In a chat the world carries over from the previous ones; their
+        turns stay in the model's context only with `keep_history`."""
         emit = on_event or (lambda kind, data: None)
         cfg = self.config
         session = self.session
         session.begin_instruction()
+        if not cfg.keep_history and len(self.messages) > 1:
+            self.messages, self.state = self.messages[:1], TurnState()  # the system prompt's KV state is kept
         self.state.new_goal()
         self.goal, self.reached = None, []
         self.instruction = instruction

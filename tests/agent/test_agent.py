@@ -226,14 +226,18 @@ def test_goal_mode_point_goal(kitchen):
     assert res.goals == [{"object": None, "xy": [1.2, -0.5], "label": "1.20, -0.50"}]
 
 
-def test_the_conversation_continues_across_instructions(kitchen):
+@pytest.mark.parametrize("keep_history", [False, True])
+def test_the_world_carries_over_across_instructions(kitchen, keep_history):
     plan_sink = PLAN_FRIDGE.replace("fridge", "sink")
     model = QueuedModel().enqueue(GRID, PLAN_FRIDGE, DRIVE, DONE, plan_sink, DRIVE.replace("path1", "path2"), DONE)
-    agent = Agent(model, fake_session(kitchen), AgentConfig(reasoning="off"))
+    agent = Agent(model, fake_session(kitchen), AgentConfig(reasoning="off", keep_history=keep_history))
     first = agent.run("go to the fridge")
     second = agent.run("now the sink")
     assert first.stop == second.stop == "completed" and first.arrived and second.arrived
-    assert model.prompts[4].startswith(model.prompts[3] + DONE)
+    if keep_history:  # the previous turns stay in the context
+        assert model.prompts[4].startswith(model.prompts[3] + DONE)
+    else:  # a new instruction starts from the system prompt; map1 still exists (no second map)
+        assert model.prompts[4] == model.format_chat(agent.messages[:1] + [{"role": "user", "content": "now the sink"}])
     assert model.prompts[4].endswith("<|user|>\nnow the sink\n<|assistant|>\n")
     assert [s.call["tool"] for s in second.steps] == ["plan_global_path", "motion_control", "attempt_completion"]
     assert second.result.startswith("Arrived at the sink") and "fridge" not in second.result
