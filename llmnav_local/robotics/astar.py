@@ -57,7 +57,16 @@ def a_star(cells: np.ndarray, start, goal) -> list[tuple[int, int]]:
         return []
     if start == goal:
         return [start]
-    occ = cells.astype(np.uint8).tobytes()
+    return grid_search(cells.astype(np.uint8).tobytes(), rows, cols, start, goal)
+
+
+def grid_search(occ: bytes, rows: int, cols: int, start: tuple[int, int], goal: tuple[int, int],
+                mult: list[float] | None = None) -> list[tuple[int, int]]:
+    """8-connected A* over flat cell indices (`occ[i]` non-zero: blocked; no corner cutting).
+
+    A step costs 1 or sqrt(2), times the mean of its two cells' `mult` when given (a cost grid's
+    multipliers, each >= 1, so the octile heuristic stays admissible). [] when unreachable.
+    """
     s, g = start[0] * cols + start[1], goal[0] * cols + goal[1]
     gi, gj = goal
     g_cost = {s: 0.0}
@@ -86,7 +95,7 @@ def a_star(cells: np.ndarray, start, goal) -> list[tuple[int, int]]:
                 continue
             if di and dj and (occ[u + di * cols] or occ[u + dj]):
                 continue
-            tentative = gu + cost
+            tentative = gu + (cost if mult is None else cost * 0.5 * (mult[u] + mult[v]))
             if tentative < g_cost.get(v, math.inf):
                 g_cost[v] = tentative
                 parent[v] = u
@@ -187,7 +196,8 @@ def cell_centres(grid: OccupancyGrid) -> tuple[np.ndarray, np.ndarray]:
     return np.meshgrid(xs, ys)
 
 
-def plan(grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None) -> Plan:
+def plan(grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None, *, blocked: np.ndarray | None = None,
+         search=None) -> Plan:
     """Plan from world `start_xy` to world `goal_xy`, or to the reachable cell nearest a target.
 
     `goal_distance(X, Y) -> array` (distance [m] of each cell centre to the target, e.g. an
@@ -199,17 +209,18 @@ def plan(grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None) -> Pla
     if not grid.in_bounds(start):
         return Plan([], [], 0.0, tuple(goal_xy or (math.nan, math.nan)), (math.nan, math.nan),
                      reason=f"start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) is outside the map")
+    blocked = grid.cells if blocked is None else blocked
     prefix: list[tuple[int, int]] = []
     notes = []
-    if grid.cells[start]:
-        prefix = escape_start(grid.cells, start)
+    if blocked[start]:
+        prefix = escape_start(blocked, start)
         if not prefix:
             return Plan([], [], 0.0, tuple(goal_xy or (math.nan, math.nan)), (math.nan, math.nan),
                         reason="the robot is stuck inside an obstacle: no free cell within 2 m")
         notes.append("start was inside the obstacle inflation; the path first leaves it")
         start = prefix[-1]
         prefix = prefix[:-1]
-    reach = reachable_mask(grid.cells, start)
+    reach = reachable_mask(blocked, start)
     X, Y = cell_centres(grid)
     sx, sy = grid.to_world(start)
     tiebreak = np.hypot(X - sx, Y - sy)
@@ -226,7 +237,7 @@ def plan(grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None) -> Pla
         requested = (math.nan, math.nan)
     if goal is None:
         return Plan([], [], 0.0, requested, (math.nan, math.nan), reason="no reachable free cell")
-    cells = a_star(grid.cells, start, goal)
+    cells = a_star(blocked, start, goal) if search is None else search(start, goal)
     if not cells:  # cannot happen for a reachable goal; kept as a guard, not a silent empty path
         return Plan([], [], 0.0, requested, grid.to_world(goal), reason="A* found no path")
     cells = prefix + cells

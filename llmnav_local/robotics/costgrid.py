@@ -21,13 +21,12 @@ in place ~48, so paths hold about a turning radius off furniture when there is r
 """
 from __future__ import annotations
 
-import heapq
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from llmnav_local.robotics.astar import SQRT2, Plan, cell_centres, escape_start, reachable_mask, snap_goal
+from llmnav_local.robotics.astar import Plan, grid_search, plan
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid
 from llmnav_local.robotics.shortcut import segment_cells
 
@@ -152,43 +151,7 @@ def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float = COST_PENALTY) -
     flat = cg.cost.ravel()
     mult = (1.0 + cost_penalty * flat.astype(float) / (INSCRIBED - 1)).tolist()
     occ = (flat >= INSCRIBED).tobytes()
-    s, g = start[0] * cols + start[1], goal[0] * cols + goal[1]
-    gi, gj = goal
-    k = SQRT2 - 1.0
-    g_cost = {s: 0.0}
-    parent: dict[int, int] = {}
-    heap = [(0.0, 0.0, s)]
-    closed = set()
-    moves = [(-1, 0, 1.0), (1, 0, 1.0), (0, -1, 1.0), (0, 1, 1.0),
-             (-1, -1, SQRT2), (-1, 1, SQRT2), (1, -1, SQRT2), (1, 1, SQRT2)]
-    while heap:
-        _, gu, u = heapq.heappop(heap)
-        if u == g:
-            path = [u]
-            while u in parent:
-                u = parent[u]
-                path.append(u)
-            return [(p // cols, p % cols) for p in reversed(path)]
-        if u in closed:
-            continue
-        closed.add(u)
-        ui, uj = divmod(u, cols)
-        for di, dj, step in moves:
-            vi, vj = ui + di, uj + dj
-            if vi < 0 or vi >= rows or vj < 0 or vj >= cols:
-                continue
-            v = vi * cols + vj
-            if occ[v] or v in closed:
-                continue
-            if di and dj and (occ[u + di * cols] or occ[u + dj]):
-                continue
-            t = gu + step * 0.5 * (mult[u] + mult[v])
-            if t < g_cost.get(v, math.inf):
-                g_cost[v] = t
-                parent[v] = u
-                a, b = abs(vi - gi), abs(vj - gj)
-                heapq.heappush(heap, (t + (k * a + b if a < b else k * b + a), t, v))
-    return []
+    return grid_search(occ, rows, cols, start, goal, mult)
 
 
 def shorten_on_cost(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
@@ -222,47 +185,5 @@ def shorten_on_cost(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
 
 def plan_on_cost(cg: CostGrid, start_xy, goal_xy=None, goal_distance=None) -> Plan:
     """`astar.plan` on the cost grid: same goal snapping and start escape, cost-aware search."""
-    grid = cg.base
-    blocked = cg.blocked
-    nan2 = (math.nan, math.nan)
-    start = cg.to_cell(start_xy)
-    if not cg.in_bounds(start):
-        return Plan([], [], 0.0, tuple(goal_xy or nan2), nan2,
-                    reason=f"start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) is outside the map")
-    prefix: list[tuple[int, int]] = []
-    notes = []
-    if blocked[start]:
-        prefix = escape_start(blocked, start)
-        if not prefix:
-            return Plan([], [], 0.0, tuple(goal_xy or nan2), nan2,
-                        reason="the robot is stuck inside an obstacle: no free cell within 2 m")
-        notes.append("start was inside the obstacle inflation; the path first leaves it")
-        start, prefix = prefix[-1], prefix[:-1]
-    reach = reachable_mask(blocked, start)
-    X, Y = cell_centres(grid)
-    sx, sy = cg.to_world(start)
-    tiebreak = np.hypot(X - sx, Y - sy)
-    if goal_distance is None:
-        gx, gy = float(goal_xy[0]), float(goal_xy[1])
-        goal_cell = cg.to_cell((gx, gy))
-        if cg.in_bounds(goal_cell) and reach[goal_cell]:
-            goal, snapped = goal_cell, False
-        else:
-            goal, snapped = snap_goal(grid, reach, np.hypot(X - gx, Y - gy), tiebreak), True
-        requested = (gx, gy)
-    else:
-        goal, snapped = snap_goal(grid, reach, goal_distance(X, Y), tiebreak), False
-        requested = nan2
-    if goal is None:
-        return Plan([], [], 0.0, requested, nan2, reason="no reachable free cell")
-    cells = cost_a_star(cg, start, goal)
-    if not cells:
-        return Plan([], [], 0.0, requested, cg.to_world(goal), reason="A* found no path")
-    cells = prefix + cells
-    used = cg.to_world(goal)
-    if snapped:
-        d = math.hypot(used[0] - requested[0], used[1] - requested[1])
-        notes.append(f"goal is inside an obstacle or unreachable; moved {d:.2f} m to the nearest "
-                     f"reachable free point ({used[0]:.2f}, {used[1]:.2f})")
-    length = sum(math.dist(a, b) for a, b in zip(cells, cells[1:])) * grid.resolution
-    return Plan(cells, [cg.to_world(c) for c in cells], length, requested, used, snapped, bool(prefix), "", notes)
+    return plan(cg.base, start_xy, goal_xy, goal_distance, blocked=cg.blocked,
+                search=lambda start, goal: cost_a_star(cg, start, goal))
