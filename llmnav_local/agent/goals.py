@@ -78,9 +78,13 @@ def names_several_goals(instruction: str, session: Session, reached: list[str] =
     named = named_objects(instruction, session)
     if len(reached) >= max(2, len(named)):
         return False
-    involved = {o.name for goal in reached for o in session.scene.objects
-                if any(f" {normalize_word(w)} " in f" {normalize_word(goal)} " for w in o.words)}
-    return bool(SEQUENCE_WORDS.search(text)) or (len(named) >= 2 and bool(named - involved))
+    return bool(SEQUENCE_WORDS.search(text)) or (len(named) >= 2 and bool(named - involved_objects(reached, session)))
+
+
+def involved_objects(reached: list[str], session: Session) -> set[str]:
+    """The objects the goals reached so far name ("point between the sink and the stove": both)."""
+    return {o.name for goal in reached for o in session.scene.objects
+            if any(f" {normalize_word(w)} " in f" {normalize_word(goal)} " for w in o.words)}
 
 
 class GoalChooser:
@@ -142,10 +146,19 @@ class GoalChooser:
             words = [w for w in words if find(w).name in named] or words
         return words
 
+    def _named_goal_left(self, instruction: str, reached: list[str]) -> bool:
+        """A sequence word ("then", "after that") and an object the instruction names that no goal
+        reached so far involves: the instruction itself says another goal follows."""
+        if not SEQUENCE_WORDS.search(_plain(instruction)):
+            return False
+        return bool(named_objects(instruction, self.session) - involved_objects(reached, self.session))
+
     def next_or_finish(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
         """After an arrival: "All goals reached." or another goal (only if the instruction names several)."""
         if self.guard and not names_several_goals(instruction, self.session, reached):
             return Decision(None, Completion.empty())
+        if self.guard and self._named_goal_left(instruction, reached):  # "..., then the sink": nothing to ask
+            return self.first(prompt, instruction, reached, kw)
         head = prompt + "<thinking>"
         t0 = time.perf_counter()
         if self.rank:

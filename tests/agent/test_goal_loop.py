@@ -42,7 +42,7 @@ def goal_agent(model, scene="kitchen") -> Agent:
 
 
 def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
-    model = ScriptedRanker(["fridge.", "Next goal: the ", "sink.", FINISHED])
+    model = ScriptedRanker(["fridge.", "sink."])  # "then" + the sink named: another goal without asking
     model.enqueue(GRID, plan("fridge"), DRIVE1, plan("sink"), DRIVE2, DONE)
     agent = goal_agent(model)
     res = agent.run("Go to the fridge, then the sink.")
@@ -53,8 +53,21 @@ def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
     assert res.steps[0].raw.startswith(FIRST_GOAL + "fridge" + GOAL_SUFFIX)  # the order is said where it is chosen
     assert res.steps[3].raw.startswith(NEXT_GOAL + "sink" + GOAL_SUFFIX)
     assert res.steps[5].raw.startswith(f"<thinking>{FINISHED}</thinking>\n")
-    assert "fridge." not in model.option_lists[2]  # a goal just reached is not a candidate again
+    assert "fridge." not in model.option_lists[1]  # a goal just reached is not a candidate again
+    assert len(model.option_lists) == 2  # after the last named goal: finished, no question asked
     assert "<attempt_completion>" not in model.grammars[3]  # the second goal is not driven yet
+
+
+def test_without_a_sequence_word_the_model_decides_whether_another_goal_follows():
+    model = ScriptedRanker(["fridge.", "Next goal: the ", "stove."])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, plan("stove"), DRIVE2, DONE)
+    res = goal_agent(model).run("Take me to the fridge and the stove.")
+    assert model.option_lists[1] == [FINISHED, "Next goal: the "]  # asked, and it said another goal
+    assert [d["goal"] for d in res.drives] == ["fridge", "stove"] and res.arrived
+    model = ScriptedRanker(["fridge.", FINISHED])
+    model.enqueue(GRID, plan("fridge"), DRIVE1, DONE)
+    res = goal_agent(model).run("Take me to the fridge and the stove.")
+    assert [d["goal"] for d in res.drives] == ["fridge"]  # the model's answer stands
 
 
 def test_a_single_goal_instruction_finishes_without_asking_the_model():
@@ -92,12 +105,12 @@ def test_the_object_the_robot_stands_at_is_not_a_candidate_of_the_next_instructi
 
 
 def test_named_objects_are_the_candidates_when_the_instruction_names_any():
-    model = ScriptedRanker(["fridge.", "Next goal: the ", "sink.", FINISHED])
+    model = ScriptedRanker(["fridge.", "sink."])  # "then" + the sink named: another goal without asking
     model.enqueue(GRID, plan("fridge"), DRIVE1, plan("sink"), DRIVE2, DONE)
     agent = goal_agent(model)
     scene = agent.session.scene
     assert agent.run("Go to the refrigerator, then the sink.").arrived
-    first, second = model.option_lists[0], model.option_lists[2]
+    first, second = model.option_lists[0], model.option_lists[1]
     assert {scene.find(o[:-1]).name for o in first} == {"fridge", "sink"}  # named (an alias counts), in any order
     assert {scene.find(o[:-1]).name for o in second} == {"sink"}  # the one named and not reached yet
     model = ScriptedRanker(["fridge."])
