@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt
+from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
@@ -108,7 +108,7 @@ ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name
 
 def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Optional[str], temperature: Optional[float],
                  max_steps: Optional[int], verbose: bool = False, cache_dir: Optional[Path] = None,
-                 no_cache: bool = False):
+                 no_cache: bool = False, threads: Optional[int] = None):
     """Check every option, the scene and the output folder, then load the model and the world;
     return (agent, spec, world). Nothing slow happens before all the input is known to be good."""
     from llmnav_local.agent.config import agent_config
@@ -121,7 +121,13 @@ def _agent_setup(model: str, scene: str, gui: bool, out: Path, reasoning: Option
 
     check_agent_flags(reasoning, temperature, max_steps)
     check_gui(gui)
+    if threads is not None and not 1 <= threads <= 1024:
+        raise UserError(f"--threads must be a whole number in [1, 1024], got {threads}")
     spec = resolve_model(model)
+    if threads is not None:
+        from dataclasses import replace
+
+        spec = replace(spec, n_threads=threads)
     cfg = agent_config(spec, reasoning=reasoning, max_steps=max_steps, temperature=temperature)
     sc = load_scene(scene)
     check_out_dir(out / "maps", "--out")
@@ -211,6 +217,7 @@ def run(
     verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log and the KV cache's notes.")] = False,
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
+    threads: ThreadsOpt = None,
     profile: Annotated[bool, typer.Option(
         "--profile", help="After the run, print per turn the tokens evaluated, reused, generated and forced, model "
                           "and tool seconds, and the model's raw rates (also written as profile_*.json).")] = False,
@@ -223,7 +230,7 @@ def run(
     if transcript is not None:
         check_new_file(transcript, "--transcript")  # before the run, so a bad path loses no run
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose,
-                                      cache_dir, no_cache)
+                                      cache_dir, no_cache, threads)
     try:
         # measured first: it empties the context, which the run then fills (from the cache if warm)
         rates = agent.model.measure_rates() if profile and hasattr(agent.model, "measure_rates") else None
@@ -258,10 +265,11 @@ def chat(
     verbose: Annotated[bool, typer.Option(help="Show llama.cpp's log and the KV cache's notes.")] = False,
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
+    threads: ThreadsOpt = None,
 ) -> None:
     """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave."""
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose,
-                                      cache_dir, no_cache)
+                                      cache_dir, no_cache, threads)
     sc = agent.session.scene
     typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
     typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or quit (also exit, bye).", dim=True)
@@ -307,7 +315,7 @@ def demo(
     typer.secho("llmnav-local demo: SmolLM2-135M (embedded) drives the Husky in the kitchen.", bold=True)
     run.__wrapped__("I'm thirsty, take me to the fridge", scene="kitchen", model=EMBEDDED_MODEL, gui=gui, out=out,
                     reasoning=None, temperature=None, max_steps=None, transcript=None, verbose=False,
-                    cache_dir=None, no_cache=False, profile=profile)
+                    cache_dir=None, no_cache=False, profile=profile, threads=None)
 
 
 @app.command()

@@ -11,6 +11,9 @@ from llmnav_local.cli.errors import friendly
 
 CacheDirOpt = Annotated[Optional[Path], typer.Option(
     "--cache-dir", help="Folder of the KV prompt cache (default: $LLMNAV_LOCAL_KV_DIR, else ~/.cache/llmnav-local/kv).")]
+ThreadsOpt = Annotated[Optional[int], typer.Option(
+    "--threads", help="llama.cpp threads for prompt evaluation and generation (default: the entry's n_threads, "
+                      "else $LLMNAV_LOCAL_THREADS, else the cores other processes leave free).")]
 NoCacheOpt = Annotated[bool, typer.Option(
     "--no-cache", help="Do not load or save the system prompt's KV state (every process starts cold).")]
 

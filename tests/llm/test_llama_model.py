@@ -238,10 +238,25 @@ def test_streaming_delivers_the_same_text(model):
     assert isinstance(c, Completion) and c.completion_tokens == 10 and c.stop_reason == "length"
 
 
-def test_default_threads_are_all_cores():
+def test_default_threads_are_the_free_cores(monkeypatch):
+    from llmnav_local.llm.llama import model as model_module
+
+    monkeypatch.delenv(model_module.THREADS_ENV, raising=False)
+    cores = os.cpu_count()
+    monkeypatch.setattr(model_module, "busy_cores", lambda: 0.0)
+    assert model_module.auto_threads() == cores  # idle: every core (llama-cpp-python alone would use half)
+    monkeypatch.setattr(model_module, "busy_cores", lambda: cores + 3.0)
+    assert model_module.auto_threads() == 1  # every core busy elsewhere: one thread, never zero
+    monkeypatch.setenv(model_module.THREADS_ENV, "3")
+    assert model_module.auto_threads() == 3  # the user's choice wins
+    monkeypatch.setenv(model_module.THREADS_ENV, "many")
+    with pytest.raises(ModelError, match="LLMNAV_LOCAL_THREADS"):
+        model_module.auto_threads()
+    monkeypatch.setattr(model_module, "busy_cores", lambda: 0.0)
+    monkeypatch.delenv(model_module.THREADS_ENV)
     m = LlamaModel.load(find_embedded_model(), n_ctx=256)
     try:
-        assert m._llama.n_threads == os.cpu_count()  # llama-cpp-python alone would use half
+        assert m._llama.n_threads == m._llama.n_threads_batch == cores
     finally:
         m.close()
 

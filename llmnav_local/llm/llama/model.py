@@ -81,7 +81,7 @@ class LlamaModel(OptionScoring):
         set_verbose(verbose)
         if chat_format not in (None, "chatml"):
             named_chat_formatter(chat_format)  # fail before loading anything
-        threads = n_threads or os.cpu_count() or 1  # llama-cpp-python would use half the cores
+        threads = n_threads if n_threads else auto_threads()
         LOG_TAIL.clear()
         try:
             llama = Llama(
@@ -286,3 +286,37 @@ def _parallel_context(llama, n_seq: int) -> int:
     old, llama._ctx = llama._ctx, llama._stack.enter_context(contextlib.closing(ctx))
     old.close()
     return n_seq
+
+
+THREADS_ENV = "LLMNAV_LOCAL_THREADS"
+
+
+def auto_threads() -> int:
+    """Threads for both phases when neither the entry nor the user chose: $LLMNAV_LOCAL_THREADS,
+    else the cores other processes leave free (cores minus the 1-minute load average, at least
+    one). Measured on 2 cores, smollm2: idle, 2 threads evaluate prompts at 110-128 tok/s against
+    64 with one and generate at 34-40 tok/s against 30; with another job on the cores, 2 threads
+    fell to 4-7 tok/s generation against 12-18 with one (llama.cpp's threads wait on each other)."""
+    env = os.environ.get(THREADS_ENV, "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise ModelError(f"${THREADS_ENV} must be a whole number, got {env!r}") from None
+    cores = os.cpu_count() or 1
+    return max(1, min(cores, int(cores - busy_cores() + 0.5)))
+
+
+def busy_cores() -> float:
+    """Cores other processes keep busy: the 1-minute load average, capped by the processes
+    runnable right now besides this one (the average still counts work that just ended, and
+    this process itself)."""
+    try:
+        load = os.getloadavg()[0]
+    except OSError:  # not available on this platform
+        return 0.0
+    try:
+        running = int(Path("/proc/loadavg").read_text().split()[3].split("/")[0]) - 1
+    except (OSError, ValueError, IndexError):
+        return load
+    return max(0.0, min(load, float(running)))
