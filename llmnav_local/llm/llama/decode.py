@@ -176,13 +176,16 @@ class ForcedTextDecoder:
         token = int(tokens[rng.choice(len(tokens), p=probs)])
         if len(cursor.allowed_among(np.array([token], dtype=np.int32))):
             return token
-        order = np.argsort(-logits, kind="stable").astype(np.int32)
-        allowed: list[np.ndarray] = []
-        for i in range(0, len(order), RANKING_CHUNK):  # the allowed tokens, best first, until TOP_K of them
-            allowed.append(cursor.allowed_among(order[i : i + RANKING_CHUNK]))
-            if sum(map(len, allowed)) >= TOP_K:
-                break
-        candidates = np.concatenate(allowed)
+        wide = np.argpartition(-logits, RANKING_CHUNK)[:RANKING_CHUNK]  # the best 1024, sorted: no full sort
+        candidates = cursor.allowed_among(wide[np.argsort(-logits[wide], kind="stable")].astype(np.int32))
+        if len(candidates) < TOP_K:  # the grammar wants unlikely tokens: the whole ranking, in chunks
+            order = np.argsort(-logits, kind="stable").astype(np.int32)
+            allowed: list[np.ndarray] = []
+            for i in range(0, len(order), RANKING_CHUNK):  # the allowed tokens, best first, until TOP_K of them
+                allowed.append(cursor.allowed_among(order[i : i + RANKING_CHUNK]))
+                if sum(map(len, allowed)) >= TOP_K:
+                    break
+            candidates = np.concatenate(allowed)
         if not len(candidates):
             raise GrammarError("no token of the vocab continues the grammar here")
         tokens, probs = self._chain(candidates, logits[candidates], temperature)

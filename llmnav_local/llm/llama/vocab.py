@@ -183,6 +183,16 @@ class GrammarCursor:
         kept = data[: arr.size]
         return kept["id"][np.isfinite(kept["logit"])]
 
+    def _passing_mask(self, data: np.ndarray) -> np.ndarray | None:
+        """Like `_passing`, as a mask over `data` in its order (llama.cpp's grammar sampler sets a
+        rejected candidate's logit to -inf in place); None if it reordered or resized `data`."""
+        ids = data["id"].copy()
+        passing = self._passing(data)
+        mask = np.isfinite(data["logit"])
+        if not np.array_equal(data["id"], ids) or int(mask.sum()) != len(passing):
+            return None
+        return mask
+
     def allowed_mask(self) -> np.ndarray:
         """Boolean mask over the vocab: True where the grammar allows the token next."""
         if self._allowed is None:
@@ -210,7 +220,8 @@ class GrammarCursor:
             return tokens[self._allowed[tokens]]
         data = np.zeros(len(tokens), dtype=_TOKEN_DATA)
         data["id"] = tokens
-        return tokens[np.isin(tokens, self._passing(data))]
+        mask = self._passing_mask(data)
+        return tokens[mask] if mask is not None else tokens[np.isin(tokens, self._passing(data))]
 
     def allows(self, token: int) -> bool:
         return bool(self.allowed_mask()[token])
