@@ -101,9 +101,7 @@ class GoalChooser:
         emit = kw["on_text"]
         prefix = GOAL_PREFIX
         if self.rank and self.guard:
-            several = names_several_goals(instruction, self.session) and not (
-                not SEQUENCE_WORDS.search(_plain(instruction)) and set(cued_relations(instruction)) & set(TWO_OBJECTS))
-            prefix = NEXT_GOAL if reached else FIRST_GOAL if several else prefix  # "between the A and the B": one goal
+            prefix = NEXT_GOAL if reached else FIRST_GOAL if self._says_several(instruction) else prefix
         emit(prefix)
         head = prompt + prefix
         t0 = time.perf_counter()
@@ -145,6 +143,13 @@ class GoalChooser:
             named = named_objects(instruction, self.session)
             words = [w for w in words if find(w).name in named] or words
         return words
+
+    def _says_several(self, instruction: str) -> bool:
+        """Several goals, for the lead: a sequence word, or several objects named outside a
+        two-object relation ("between the A and the B" is one goal)."""
+        if SEQUENCE_WORDS.search(_plain(instruction)):
+            return True
+        return names_several_goals(instruction, self.session) and not set(cued_relations(instruction)) & set(TWO_OBJECTS)
 
     def _named_goal_left(self, instruction: str, reached: list[str]) -> bool:
         """A sequence word ("then", "after that") and an object the instruction names that no goal

@@ -429,7 +429,6 @@ def test_terminating_a_background_run_stops_its_workers_and_keeps_the_records(tm
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "rerun the same command to resume" in err
-    time.sleep(1)
 
     def marked(pid: str) -> bool:
         try:
@@ -437,7 +436,13 @@ def test_terminating_a_background_run_stops_its_workers_and_keeps_the_records(tm
         except OSError:
             return False
 
-    assert [p for p in os.listdir("/proc") if p.isdigit() and marked(p)] == []  # no orphaned worker
+    def orphans() -> list[str]:
+        return [p for p in os.listdir("/proc") if p.isdigit() and marked(p)]
+
+    deadline = time.time() + 10  # workers get a moment to exit; a live one after that is an orphan
+    while orphans() and time.time() < deadline:
+        time.sleep(0.1)
+    assert orphans() == []  # no orphaned worker
     done = read_records(records)
     assert 2 <= len(done) < 200
     assert len(done) == len(records.read_text().splitlines())  # every line written is a whole record

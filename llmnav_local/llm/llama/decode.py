@@ -134,7 +134,7 @@ class ForcedTextDecoder:
         """Make the KV cache hold `tokens` (reusing its longest cached prefix); logits after it."""
         llama = self._llama
         keep = min(Llama.longest_token_prefix(llama._input_ids[: llama.n_tokens].tolist(), tokens), len(tokens) - 1)
-        llama.n_tokens = keep  # eval() drops the cache after n_tokens
+        llama.n_tokens = keep  # Llama's own evaluation drops the KV cells after n_tokens
         llama.eval(tokens[keep:])
         return np.ctypeslib.as_array(llama._ctx.get_logits(), shape=(llama.n_vocab(),))
 

@@ -126,7 +126,7 @@ class PromptCache:
         if problem is not None:
             self._note(f"entry {key[:12]} unusable ({problem}); recomputing it")
             self._drop(key)
-            _clear_context(llama)
+            empty_context(llama)
             return False
         now = time.time()
         os.utime(kv, (now, now))  # least recently used goes first
@@ -245,7 +245,7 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def _clear_context(llama) -> None:
+def empty_context(llama) -> None:
     llama._ctx.kv_cache_clear()
     llama.n_tokens = 0
     llama._requires_eval = True

@@ -22,8 +22,9 @@ from llmnav_local.llm.base import Completion
 from llmnav_local.llm.gguf import check_gguf
 from llmnav_local.llm.llama.chat import chat_template, named_chat_formatter, render_chat
 from llmnav_local.llm.llama.decode import MIN_P, TOP_K, TOP_P, ForcedTextDecoder, TextStream  # llama.cpp's sampling defaults
-from llmnav_local.llm.llama.kvcache import PromptCache, model_identity
-from llmnav_local.llm.llama.logs import (LOG_TAIL, Llama, LlamaGrammar, llama_cpp, log_errors, need_llama_cpp,
+from llmnav_local.llm.llama.kvcache import PromptCache, empty_context, model_identity
+from llmnav_local.llm.llama.logs import (LOG_TAIL, Llama, LlamaGrammar, llama_cpp, llama_internals, log_errors,
+                                         need_llama_cpp,
                                          set_verbose)
 from llmnav_local.llm.llama.scoring import OptionScoring
 from llmnav_local.llm.llama.vocab import Vocab, check_grammar
@@ -160,8 +161,7 @@ class LlamaModel(OptionScoring):
         if llama.n_tokens >= len(tokens) and llama._input_ids[: len(tokens)].tolist() == tokens:
             info["source"] = "kept"
         else:
-            llama._ctx.kv_cache_clear()
-            llama.n_tokens = 0
+            empty_context(llama)
             fields = None
             if self.prompt_cache is not None:
                 if self._identity is None:
@@ -230,8 +230,7 @@ class LlamaModel(OptionScoring):
         llama = self._llama
         text = "The robot drives from the sofa to the fridge and back, past the table and the chairs. "
         tokens = self.vocab.tokenize(text * (1 + n_prompt // 8))[:n_prompt]
-        llama._ctx.kv_cache_clear()
-        llama.n_tokens = 0
+        empty_context(llama)
         t0 = time.perf_counter()
         llama.eval(tokens)
         prompt_s = time.perf_counter() - t0
@@ -239,8 +238,7 @@ class LlamaModel(OptionScoring):
         for token in tokens[:n_gen]:
             llama.eval([token])
         gen_s = time.perf_counter() - t0
-        llama._ctx.kv_cache_clear()
-        llama.n_tokens = 0
+        empty_context(llama)
         return {"prompt_tok_s": len(tokens) / prompt_s, "gen_tok_s": min(n_gen, len(tokens)) / gen_s,
                 "n_threads": llama.context_params.n_threads, "n_threads_batch": llama.context_params.n_threads_batch}
 
@@ -274,15 +272,13 @@ def _parallel_context(llama, n_seq: int) -> int:
     """Give `llama` a context of `n_seq` sequences over one unified KV cache (the same cells and
     memory as one sequence; llama-cpp-python creates a one-sequence context for generation).
     Sequences 1.. share the prompt's cells, so options are scored side by side. Returns n_seq."""
-    from llama_cpp import _internals
-
     n_seq = max(1, min(n_seq, int(llama_cpp.llama_max_parallel_sequences())))
     if n_seq == 1 or llama.n_ctx() < MIN_PARALLEL_CTX:  # llama.cpp asserts on tiny multi-sequence contexts
         return 1
     params = llama.context_params
     params.n_seq_max = n_seq
     params.kv_unified = True
-    ctx = _internals.LlamaContext(model=llama._model, params=params, verbose=llama.verbose)
+    ctx = llama_internals.LlamaContext(model=llama._model, params=params, verbose=llama.verbose)
     old, llama._ctx = llama._ctx, llama._stack.enter_context(contextlib.closing(ctx))
     old.close()
     return n_seq
