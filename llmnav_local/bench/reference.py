@@ -39,6 +39,15 @@ ARC_STEP_RAD = math.radians(15.0)  # largest arc angle one polygon segment stand
 PUSH_M = 1e-6  # graph nodes sit this far outside their obstacle [m]
 TOL_M = 1e-9  # a point counts as inside an obstacle only when deeper than this [m]
 _CHUNK = 200_000  # segments per vectorised batch (bounds temporary memory)
+_VECTOR_CELLS = 400_000  # segments x half-planes up to which all obstacles are tested in one pass
+_MEMO = 4096  # points remembered per planner (nearest free point, visible nodes)
+_GRAPHS: dict = {}  # (obstacles, radius) -> (nodes, all-pairs distances, next hops)
+
+
+def _graph_key(scene: Scene, radius_m: float) -> tuple:
+    objs = tuple((o.shape, tuple(map(float, o.centre)), tuple(map(float, o.size)), float(o.yaw_deg))
+                 for o in scene.objects)
+    return (tuple(map(float, scene.bounds)), objs, float(radius_m))
 
 
 def grown_polygon(obj: SceneObject, radius_m: float) -> np.ndarray:
@@ -103,8 +112,25 @@ class ReferencePlanner:
         self._planes = [_half_planes(p) for p in self.obstacles]
         self._bbox = np.array([[p[:, 0].min(), p[:, 1].min(), p[:, 0].max(), p[:, 1].max()]
                                for p in self.obstacles]).reshape(-1, 4)
-        self.nodes = self._make_nodes()  # (N, 2) graph vertices [m]
-        self._dist, self._next = self._all_pairs()
+        # every obstacle's half-planes stacked, so one matrix product tests all obstacles at once;
+        # _starts[k] is obstacle k's first row (np.*.reduceat folds each obstacle's rows)
+        k = len(self._planes)
+        self._N = np.vstack([n for n, _ in self._planes]) if k else np.zeros((0, 2))
+        self._C = np.concatenate([c for _, c in self._planes]) if k else np.zeros(0)
+        self._starts = np.cumsum([0] + [len(c) for _, c in self._planes[:-1]]) if k else np.zeros(0, int)
+        self._edges = None  # nearest_free's boundary edges, built on first use
+        self._free_memo: dict = {}  # nearest_free of a point asked before (starts repeat over trials)
+        self._vis_memo: dict = {}  # nodes visible from a point asked before
+        key = _graph_key(scene, self.radius_m)
+        graph = _GRAPHS.get(key)
+        if graph is None:  # the static graph depends only on the obstacles: built once per process
+            nodes = self._make_nodes()
+            self.nodes = nodes
+            graph = (nodes, *self._all_pairs())
+            _GRAPHS[key] = graph
+            while len(_GRAPHS) > 16:
+                _GRAPHS.pop(next(iter(_GRAPHS)))
+        self.nodes, self._dist, self._next = graph  # (N, 2) graph vertices [m]; shared, read only
 
     # ---- geometry -------------------------------------------------------------------------
 
@@ -129,10 +155,10 @@ class ReferencePlanner:
 
     def _inside_any(self, pts: np.ndarray) -> np.ndarray:
         """True where a point lies strictly inside (deeper than TOL_M) some grown obstacle."""
-        inside = np.zeros(len(pts), dtype=bool)
-        for n, c in self._planes:
-            inside |= np.all(pts @ n.T - c < -TOL_M, axis=1)
-        return inside
+        if not len(self._C) or not len(pts):
+            return np.zeros(len(pts), dtype=bool)
+        inner = pts @ self._N.T - self._C < -TOL_M  # (P, all half-planes)
+        return np.logical_and.reduceat(inner, self._starts, axis=1).any(axis=1)
 
     def _free_mask(self, pts: np.ndarray) -> np.ndarray:
         pts = np.asarray(pts, dtype=float).reshape(-1, 2)
@@ -147,6 +173,29 @@ class ReferencePlanner:
         return out
 
     def _blocked_chunk(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+        if len(p0) * max(1, len(self._C)) <= _VECTOR_CELLS:
+            return self._blocked_all(p0, p1)
+        return self._blocked_loop(p0, p1)
+
+    def _blocked_all(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+        """`_blocked_loop` for all obstacles in one pass (few segments: start/goal to every node)."""
+        if not len(self._C) or not len(p0):
+            return np.zeros(len(p0), dtype=bool)
+        lo_xy, hi_xy = np.minimum(p0, p1), np.maximum(p0, p1)
+        bb = self._bbox
+        cand = ((hi_xy[:, 0, None] > bb[None, :, 0]) & (lo_xy[:, 0, None] < bb[None, :, 2])
+                & (hi_xy[:, 1, None] > bb[None, :, 1]) & (lo_xy[:, 1, None] < bb[None, :, 3]))  # (S, K)
+        d = p1 - p0
+        num = (self._C - TOL_M)[None, :] - p0 @ self._N.T  # > 0: start lies inside this half-plane
+        den = d @ self._N.T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = num / den
+        t_lo = np.maximum(np.maximum.reduceat(np.where(den < 0, t, -np.inf), self._starts, axis=1), 0.0)
+        t_hi = np.minimum(np.minimum.reduceat(np.where(den > 0, t, np.inf), self._starts, axis=1), 1.0)
+        parallel_out = np.logical_or.reduceat((den == 0) & (num <= 0), self._starts, axis=1)
+        return (cand & (t_lo < t_hi) & ~parallel_out).any(axis=1)
+
+    def _blocked_loop(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
         blocked = np.zeros(len(p0), dtype=bool)
         lo_xy, hi_xy = np.minimum(p0, p1), np.maximum(p0, p1)
         for (n, c), (bx0, by0, bx1, by1) in zip(self._planes, self._bbox):
@@ -199,6 +248,16 @@ class ReferencePlanner:
 
         Raises ValueError when C-free is empty (the whole room is covered).
         """
+        key = (float(x), float(y))
+        hit = self._free_memo.get(key)
+        if hit is None:
+            hit = self._nearest_free(*key)
+            if len(self._free_memo) >= _MEMO:
+                self._free_memo.clear()
+            self._free_memo[key] = hit
+        return hit
+
+    def _nearest_free(self, x: float, y: float) -> tuple[float, float]:
         p = np.array([x, y], dtype=float)
         if self._free_mask(p)[0]:
             return float(x), float(y)
@@ -206,16 +265,19 @@ class ReferencePlanner:
             raise ValueError("configuration space is empty: the room is narrower than the robot")
         x0, y0, x1, y1 = self.room
         rect = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
-        # every boundary edge of C-free lies on an obstacle edge or a room edge: the nearest
-        # point is a projection onto one of them, a vertex, or a crossing of two of them.
-        edges_a, edges_b, owner = [], [], []
-        for k, poly in enumerate([*self.obstacles, rect]):
-            edges_a.append(poly)
-            edges_b.append(np.roll(poly, -1, axis=0))
-            owner.append(np.full(len(poly), k))
-        a, b, owner = np.vstack(edges_a), np.vstack(edges_b), np.concatenate(owner)
-        d = b - a
-        t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+        if self._edges is None:
+            # every boundary edge of C-free lies on an obstacle edge or a room edge: the nearest
+            # point is a projection onto one of them, a vertex, or a crossing of two of them.
+            edges_a, edges_b, owner = [], [], []
+            for k, poly in enumerate([*self.obstacles, rect]):
+                edges_a.append(poly)
+                edges_b.append(np.roll(poly, -1, axis=0))
+                owner.append(np.full(len(poly), k))
+            a, b, owner = np.vstack(edges_a), np.vstack(edges_b), np.concatenate(owner)
+            d = b - a
+            self._edges = (a, d, owner, np.einsum("ij,ij->i", d, d))
+        a, d, owner, dd = self._edges
+        t = np.clip(np.einsum("ij,ij->i", p - a, d) / dd, 0.0, 1.0)
         proj = a + t[:, None] * d
         cheap = np.vstack([np.clip(p, rect[0], rect[2])[None, :], proj, a])
         cheap = cheap[self._free_mask(cheap)]
@@ -256,10 +318,7 @@ class ReferencePlanner:
         v = self.nodes
         if len(v) == 0:
             return math.inf, []
-        n = len(v)
-        vis = ~self._blocked(np.vstack([np.repeat(s[None, :], n, 0), np.repeat(g[None, :], n, 0)]),
-                             np.vstack([v, v]))
-        idx_s, idx_g = np.flatnonzero(vis[:n]), np.flatnonzero(vis[n:])
+        idx_s, idx_g = self._visible(s), self._visible(g)
         if idx_s.size == 0 or idx_g.size == 0:
             return math.inf, []
         ds = np.linalg.norm(v[idx_s] - s, axis=1)
@@ -276,6 +335,18 @@ class ReferencePlanner:
             path.append((float(v[i, 0]), float(v[i, 1])))
         path.append((float(g[0]), float(g[1])))
         return length, path
+
+    def _visible(self, p: np.ndarray) -> np.ndarray:
+        """Indices of the graph nodes the segment from `p` reaches unblocked (memoised per point)."""
+        key = (float(p[0]), float(p[1]))
+        hit = self._vis_memo.get(key)
+        if hit is None:
+            v = self.nodes
+            hit = np.flatnonzero(~self._blocked(np.repeat(p[None, :], len(v), 0), v))
+            if len(self._vis_memo) >= _MEMO:
+                self._vis_memo.clear()
+            self._vis_memo[key] = hit
+        return hit
 
     def shortest_path(self, start_xy, goal_xy) -> list[tuple[float, float]]:
         """Shortest collision-free polyline [(x, y), ...] [m] from start to goal; [] if none.

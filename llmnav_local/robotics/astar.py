@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from llmnav_local.robotics.grid import OccupancyGrid
+from llmnav_local.robotics.grid import reachable_mask as grid_reachable_mask
 
 SQRT2 = math.sqrt(2.0)
 # (di, dj, cost); the diagonal entries carry the two orthogonal cells they must not cut.
@@ -111,27 +112,8 @@ def path_cost(path) -> float:
 
 
 def reachable_mask(cells: np.ndarray, start) -> np.ndarray:
-    """Free cells connected to `start`.
-
-    4-connectivity gives exactly the components of the no-corner-cutting 8-connected graph: a
-    legal diagonal move needs both orthogonal cells free, so it can be replaced by two moves.
-    """
-    rows, cols = cells.shape
-    seen = np.zeros(rows * cols, bool)
-    occ = cells.astype(np.uint8).tobytes()
-    s = int(start[0]) * cols + int(start[1])
-    if occ[s]:
-        return seen.reshape(rows, cols)
-    seen[s] = True
-    queue = deque([s])
-    while queue:
-        u = queue.popleft()
-        ui, uj = divmod(u, cols)
-        for v, ok in ((u - cols, ui > 0), (u + cols, ui < rows - 1), (u - 1, uj > 0), (u + 1, uj < cols - 1)):
-            if ok and not occ[v] and not seen[v]:
-                seen[v] = True
-                queue.append(v)
-    return seen.reshape(rows, cols)
+    """Free cells connected to `start` (grid.reachable_mask: region labels cached per grid)."""
+    return grid_reachable_mask(cells, start)
 
 
 def escape_start(cells: np.ndarray, start, max_cells: int = 40) -> list[tuple[int, int]]:

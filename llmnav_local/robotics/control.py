@@ -31,18 +31,21 @@ HUSKY_TRACK_M = 0.5708  # wheel separation, from husky.urdf
 
 
 # Measured in PyBullet by `python -m llmnav_local.sim.kinematics` (husky.urdf of pybullet_data,
-# lateral friction 1.0, 60 N m per wheel, 240 Hz); tests/sim/test_kinematics.py re-measures.
+# lateral friction 1.0, 60 N m per wheel) in the default `fast` simulator (sim.world.SimSettings:
+# 30 Hz physics, 30 solver iterations); tests/sim/test_kinematics.py re-measures. The `faithful`
+# simulator (240 Hz, the setting before issue #13) gave turn ratio 0.34 (0.84 rad/s), swing 1.09 m
+# (quarter turn) and 1.29 m (half turn), centre drift 0.70 m; the straight line and footprint are the same.
 MEASURED = {
     # in-place turn at wheel speeds (-s, +s): achieved yaw rate / ideal 2 s / track
-    "turn_ratio": 0.34,  # at s = 0.7 m/s: 0.84 rad/s of an ideal 2.45 rad/s (0.34 at 0.4, 0.39 at 1.0)
-    "turn_rate_rad_s": 0.84,  # at s = 0.7 m/s
+    "turn_ratio": 0.36,  # at s = 0.7 m/s: 0.87 rad/s of an ideal 2.45 rad/s (0.36 at 0.4, 0.40 at 1.0)
+    "turn_rate_rad_s": 0.87,  # at s = 0.7 m/s
     # collision footprint (chassis box offset 0.087 m forward, wheels): farthest corner 0.657 m
-    # from the base origin at rest; while it spins the turning centre drifts (0.55-0.8 m over a
-    # full turn), so the footprint sweeps ~1.0 m (quarter turn) to ~1.3 m (half turn) from where
+    # from the base origin at rest; while it spins the turning centre drifts (0.53-0.73 m over a
+    # full turn), so the footprint sweeps ~1.0 m (quarter turn) to ~1.2 m (half turn) from where
     # the turn began
     "footprint_radius_m": 0.657,
-    "swing_quarter_turn_m": 1.09,
-    "swing_half_turn_m": 1.29,
+    "swing_quarter_turn_m": 1.04,
+    "swing_half_turn_m": 1.19,
     "straight_speed_ratio": 0.82,  # at 1.0 m/s commanded (1.08 at 0.5 m/s)
 }
 

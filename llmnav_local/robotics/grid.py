@@ -10,8 +10,10 @@ Cell (i, j) is row i (along y) and column j (along x); g_ij = 1 is an obstacle, 
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -198,3 +200,80 @@ def build_occupancy(scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
             lethal |= (np.abs(lx) <= obj.size[0] / 2) & (np.abs(ly) <= obj.size[1] / 2)
     lethal = lethal.astype(np.uint8)
     return OccupancyGrid(inflate(lethal, inflation_m / resolution), lethal, resolution, origin, inflation_m)
+
+
+# --- reachability: connected free regions, labelled once per distinct grid ----------------------
+
+_LABELS: "OrderedDict[tuple, np.ndarray]" = OrderedDict()
+_LABELS_KEPT = 32  # distinct grids remembered (a scene's map, its cost grid's blocked cells, ...)
+
+
+def free_components(cells: np.ndarray) -> np.ndarray:
+    """Label the 4-connected free regions (cells == 0) of a grid: int32 (rows, cols), 0 on
+    occupied cells, 1.. one label per region.
+
+    Works on runs of free cells per row (union-find over runs that overlap the previous row's), so
+    it costs about one pass over the grid in numpy plus a loop over runs, not over cells. Results
+    are cached by the grid's bytes: a scene's grid is labelled once per process however many
+    plans use it. The returned array is shared: do not write to it.
+    """
+    occ = np.ascontiguousarray(cells != 0)
+    key = (occ.shape, hashlib.blake2b(occ.tobytes(), digest_size=16).digest())
+    hit = _LABELS.get(key)
+    if hit is not None:
+        _LABELS.move_to_end(key)
+        return hit
+    rows, cols = occ.shape
+    free = ~occ
+    # run starts/ends per row: where the padded row switches from occupied to free and back
+    pad = np.zeros((rows, cols + 2), bool)
+    pad[:, 1:-1] = free
+    d = np.diff(pad.astype(np.int8), axis=1)
+    si, sj = np.nonzero(d == 1)  # run start (row, col)
+    ei, ej = np.nonzero(d == -1)  # run end, exclusive (row-major order matches the starts)
+    n = len(si)
+    parent = list(range(n))
+
+    def find(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    row_first = np.searchsorted(si, np.arange(rows + 1))
+    for r in range(1, rows):
+        a0, a1 = int(row_first[r - 1]), int(row_first[r])  # runs of the previous row
+        b0, b1 = a1, int(row_first[r + 1])
+        a = a0
+        for b in range(b0, b1):  # both rows' runs are sorted: a two-pointer sweep over overlaps
+            while a < a1 and ej[a] <= sj[b]:
+                a += 1
+            k = a
+            while k < a1 and sj[k] < ej[b]:
+                ra, rb = find(k), find(b)
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+                k += 1
+    roots = {}
+    labels = np.zeros((rows, cols), np.int32)
+    for k in range(n):
+        lab = roots.setdefault(find(k), len(roots) + 1)
+        labels[si[k], sj[k]:ej[k]] = lab
+    labels.setflags(write=False)
+    _LABELS[key] = labels
+    while len(_LABELS) > _LABELS_KEPT:
+        _LABELS.popitem(last=False)
+    return labels
+
+
+def reachable_mask(cells: np.ndarray, start) -> np.ndarray:
+    """Free cells connected to `start` (4-connected; a new bool array). Empty when start is occupied.
+
+    4-connectivity gives exactly the components of the no-corner-cutting 8-connected graph: a
+    legal diagonal move needs both orthogonal cells free, so it can be replaced by two moves.
+    """
+    labels = free_components(cells)
+    lab = labels[int(start[0]), int(start[1])]
+    if lab == 0:
+        return np.zeros(labels.shape, bool)
+    return labels == lab

@@ -6,8 +6,11 @@ only place where the controller meets the physics.
 from __future__ import annotations
 
 import math
+import os
 import time
+from dataclasses import dataclass, replace
 
+from llmnav_local.errors import UserError
 from llmnav_local.sim.quiet import quiet_fds
 
 with quiet_fds():  # pybullet prints its build time on import, straight to fd 1
@@ -19,11 +22,86 @@ from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import Scene
 from llmnav_local.robotics.state import DriveResult, Pose
 
-PHYSICS_HZ = 240  # fixed physics step
 CONTROL_HZ = 30  # controller rate
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """How the physics is stepped; one setting per process (`LLMNAV_SIM`, read at import).
+
+    * `faithful`: the simulator as it was through issue #12 (240 Hz, PyBullet's 50 solver
+      iterations, plane.urdf's 200 m x 200 m x 10 m ground box). Kept to check the fast setting.
+    * `fast` (default, issue #13): 30 Hz physics (one step per control tick), 30 solver
+      iterations, the ground an infinite static plane with plane.urdf's friction. What each
+      change gave (scripts/bench_sim.py, the same 20 kitchen trials, CPU time in stepSimulation):
+      the plane ground 1.5x (its contacts with the wheel hulls are cheaper than the box's
+      polyhedral clipping; trajectories within 0.014 m); 30 Hz with 30 iterations 11x in all.
+      At 30 Hz more iterations change nothing measurable (50 and 100 give the same turn), fewer
+      do (10 iterations: 16x, but trajectories drift further); the step size is what changes the
+      Husky's in-place turn (yaw rate 0.87 instead of 0.84 rad/s, control.MEASURED).
+      A step is mostly the articulated-body solver's contact rows (`perf`:
+      btMultiBody::calcAccelerationDeltasMultiDof, cone friction), not collision detection;
+      static furniture never pairs with static furniture in Bullet's broadphase (measured:
+      10 boxes add 6 us a step with no robot), so there is nothing to filter there.
+      `lumped=1` (sim.husky: the six fixed links lumped into the base, same mass properties)
+      gives another 5 % at 30 iterations and 23 % at 10; it is off by default because it renumbers
+      the wheel joints and moves the chassis box to link -1, which sim.kinematics and the robust
+      drive's motion model read directly.
+
+    `LLMNAV_SIM` is a mode name, optionally followed by overrides, e.g.
+    `fast`, `faithful`, `fast,hz=60,iters=20`, `faithful,ground=plane`.
+    """
+
+    name: str
+    physics_hz: int  # physics steps per simulated second (a multiple of CONTROL_HZ)
+    solver_iterations: int  # PyBullet numSolverIterations
+    ground: str  # "box": plane.urdf (a box); "plane": an infinite static plane (cheaper contacts)
+    implicit_cylinders: bool = False  # wheels as Bullet cylinders instead of their convex hulls
+    lumped: bool = False  # the Husky with its fixed links lumped into the base (sim.husky)
+
+    def spec(self) -> str:
+        return (f"{self.name},hz={self.physics_hz},iters={self.solver_iterations},ground={self.ground},"
+                f"implicit={int(self.implicit_cylinders)},lumped={int(self.lumped)}")
+
+
+FAITHFUL = SimSettings("faithful", 240, 50, "box")
+FAST = SimSettings("fast", 30, 30, "plane")
+SIM_MODES = {"faithful": FAITHFUL, "fast": FAST}
+
+
+def parse_sim(text: str | None) -> SimSettings:
+    """`LLMNAV_SIM`'s value -> SimSettings (None or empty: FAST)."""
+    parts = [p.strip() for p in (text or "fast").split(",") if p.strip()]
+    if not parts or parts[0] not in SIM_MODES:
+        raise UserError(f"LLMNAV_SIM={text!r}: start with a mode, one of {', '.join(SIM_MODES)}")
+    sim = SIM_MODES[parts[0]]
+    keys = {"hz": ("physics_hz", int), "iters": ("solver_iterations", int), "ground": ("ground", str),
+            "implicit": ("implicit_cylinders", lambda v: bool(int(v))), "lumped": ("lumped", lambda v: bool(int(v)))}
+    for part in parts[1:]:
+        k, _, v = part.partition("=")
+        if k not in keys:
+            raise UserError(f"LLMNAV_SIM={text!r}: unknown key {k!r}; known: {', '.join(keys)}")
+        field_name, conv = keys[k]
+        try:
+            sim = replace(sim, **{field_name: conv(v)})
+        except ValueError:
+            raise UserError(f"LLMNAV_SIM={text!r}: bad value for {k}") from None
+        sim = replace(sim, name=sim.name if sim.name.endswith("*") else sim.name + "*")
+    if sim.physics_hz < CONTROL_HZ or sim.physics_hz % CONTROL_HZ or sim.solver_iterations < 1 \
+            or sim.ground not in ("box", "plane"):
+        raise UserError(f"LLMNAV_SIM={text!r}: hz must be a multiple of {CONTROL_HZ}, iters >= 1, "
+                        "ground box or plane")
+    return sim
+
+
+SIM = parse_sim(os.environ.get("LLMNAV_SIM"))
+PHYSICS_HZ = SIM.physics_hz  # fixed physics step [1/s]
 WHEEL_FORCE_N = 60.0  # max motor torque per wheel [N m]
-WHEEL_JOINTS = (2, 3, 4, 5)  # front_left, front_right, rear_left, rear_right in husky.urdf
-LEFT_WHEELS, RIGHT_WHEELS = (2, 4), (3, 5)
+_WHEEL_FORCES = [WHEEL_FORCE_N] * 4
+# front_left, front_right, rear_left, rear_right: joints 2-5 in husky.urdf, 0-3 in the lumped one
+WHEEL_JOINTS = (0, 1, 2, 3) if SIM.lumped else (2, 3, 4, 5)
+LEFT_WHEELS, RIGHT_WHEELS = WHEEL_JOINTS[0::2], WHEEL_JOINTS[1::2]
+CHASSIS_LINK = -1 if SIM.lumped else 0  # the link holding the chassis collision box
 SCAN_RAYS = 48  # simulated 2-D range finder of the robust drive
 SCAN_RANGE_M = 3.0
 SCAN_HEIGHT_M = 0.15
@@ -44,13 +122,26 @@ class World:
         c = self.client
         pb.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=c)
         pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        self.sim = SIM
         pb.setTimeStep(1.0 / PHYSICS_HZ, physicsClientId=c)
+        pb.setPhysicsEngineParameter(numSolverIterations=SIM.solver_iterations, physicsClientId=c)
         sx, sy, syaw = start if start is not None else scene.robot_start[:2] + (math.radians(scene.robot_start[2]),)
         with quiet_fds():  # the Husky URDF has links without inertia: harmless C-level warnings
-            self.plane = pb.loadURDF("plane.urdf", physicsClientId=c)
-            self.robot = pb.loadURDF("husky/husky.urdf", [sx, sy, 0.15],
-                                     pb.getQuaternionFromEuler([0, 0, syaw]), physicsClientId=c)
+            self.plane = self._ground()
+            flags = pb.URDF_USE_IMPLICIT_CYLINDER if SIM.implicit_cylinders else 0
+            urdf = "husky/husky.urdf"
+            if SIM.lumped:
+                from llmnav_local.sim.husky import lumped_urdf
+
+                urdf, flags = lumped_urdf(), flags | pb.URDF_USE_INERTIA_FROM_FILE
+            self.robot = pb.loadURDF(urdf, [sx, sy, 0.15],
+                                     pb.getQuaternionFromEuler([0, 0, syaw]), flags=flags, physicsClientId=c)
         assert self.plane == 0 and self.robot == 1, "the paper's robot id 1 needs a fresh client"
+        self._com = self._com_inv = None  # the base's inertial frame in its link frame (lumped: not identity)
+        if SIM.lumped:
+            d = pb.getDynamicsInfo(self.robot, -1, physicsClientId=c)
+            self._com = (d[3], d[4])
+            self._com_inv = pb.invertTransform(d[3], d[4])
         for j in WHEEL_JOINTS:
             pb.changeDynamics(self.robot, j, lateralFriction=1.0, physicsClientId=c)
         self.obstacles: dict[int, str] = {}
@@ -64,6 +155,18 @@ class World:
         self._initial_state = pb.saveState(physicsClientId=c)
 
     # --- scene bodies -----------------------------------------------------------------
+    def _ground(self) -> int:
+        c = self.client
+        if SIM.ground == "box":
+            return pb.loadURDF("plane.urdf", physicsClientId=c)
+        # the same surface as plane.urdf (top face at z = 0, lateral friction 1), as an infinite
+        # static plane: Bullet's convex-plane contact instead of box-convex polyhedral clipping
+        col = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+        vis = pb.createVisualShape(pb.GEOM_MESH, fileName="plane100.obj", physicsClientId=c) if self.gui else -1
+        body = pb.createMultiBody(0, col, vis, physicsClientId=c)
+        pb.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=c)
+        return body
+
     def _box(self, centre, half, yaw_deg, colour, name):
         c = self.client
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
@@ -94,23 +197,27 @@ class World:
 
     # --- state ------------------------------------------------------------------------
     def get_husky_position(self) -> Pose:
+        """Pose of the base frame (base_footprint: on the ground, between the wheels)."""
         pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        if self._com_inv is not None:  # PyBullet reports the base's centre-of-mass frame
+            pos, orn = pb.multiplyTransforms(pos, orn, *self._com_inv)
         yaw = pb.getEulerFromQuaternion(orn)[2]
         return Pose(pos[0], pos[1], yaw, tuple(orn))
 
     def speed(self) -> float:
-        lin, _ = pb.getBaseVelocity(self.robot, physicsClientId=self.client)
+        lin, ang = pb.getBaseVelocity(self.robot, physicsClientId=self.client)
+        if self._com_inv is not None:  # velocity of the base frame origin: v_com + w x (origin - com)
+            pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+            o = pb.multiplyTransforms(pos, orn, *self._com_inv)[0]
+            r = (o[0] - pos[0], o[1] - pos[1], o[2] - pos[2])
+            lin = (lin[0] + ang[1] * r[2] - ang[2] * r[1], lin[1] + ang[2] * r[0] - ang[0] * r[2])
         return math.hypot(lin[0], lin[1])
 
     def set_wheels(self, left: float, right: float) -> None:
-        """Wheel surface speeds [m/s] -> joint velocity targets [rad/s]."""
-        c = self.client
-        for j in LEFT_WHEELS:
-            pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, targetVelocity=left / HUSKY_WHEEL_RADIUS_M,
-                                     force=WHEEL_FORCE_N, physicsClientId=c)
-        for j in RIGHT_WHEELS:
-            pb.setJointMotorControl2(self.robot, j, pb.VELOCITY_CONTROL, targetVelocity=right / HUSKY_WHEEL_RADIUS_M,
-                                     force=WHEEL_FORCE_N, physicsClientId=c)
+        """Wheel surface speeds [m/s] -> joint velocity targets [rad/s] (one call for the four motors)."""
+        l, r = left / HUSKY_WHEEL_RADIUS_M, right / HUSKY_WHEEL_RADIUS_M
+        pb.setJointMotorControlArray(self.robot, WHEEL_JOINTS, pb.VELOCITY_CONTROL, targetVelocities=[l, r, l, r],
+                                     forces=_WHEEL_FORCES, physicsClientId=self.client)
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):
@@ -146,8 +253,10 @@ class World:
         """
         c = self.client
         pb.restoreState(stateId=self._initial_state, physicsClientId=c)
-        pb.resetBasePositionAndOrientation(self.robot, [x, y, 0.15], pb.getQuaternionFromEuler([0, 0, yaw]),
-                                           physicsClientId=c)
+        pos, orn = [x, y, 0.15], pb.getQuaternionFromEuler([0, 0, yaw])
+        if self._com_inv is not None:  # place the base frame there, PyBullet takes its centre of mass
+            pos, orn = pb.multiplyTransforms(pos, orn, *self._com)
+        pb.resetBasePositionAndOrientation(self.robot, pos, orn, physicsClientId=c)
         pb.resetBaseVelocity(self.robot, [0, 0, 0], [0, 0, 0], physicsClientId=c)
         for j in WHEEL_JOINTS:
             pb.resetJointState(self.robot, j, 0.0, 0.0, physicsClientId=c)
