@@ -1,4 +1,10 @@
-"""The records file: one JSON line per finished trial, read back on resume; a progress line."""
+"""The records file: one JSON line per finished trial, read back on resume; the run's manifest; a progress line.
+
+`bench.json` next to `records.jsonl` (written by the driver when a command starts, the same for
+every rerun of that command) holds the command's job order (record keys), the share of unreachable
+point targets per scene over all generated trials, and the planner: with it, a report rebuilt from
+the records alone equals the one the run wrote (the tables and pictures depend on the order).
+"""
 from __future__ import annotations
 
 import json
@@ -11,12 +17,15 @@ from llmnav_local.bench.metrics import REQUIRED_KEYS
 from llmnav_local.errors import UserError
 
 RECORDS_FILE = "records.jsonl"
+MANIFEST_FILE = "bench.json"
+MANIFEST_FORMAT = 1
 RECORD_STR_KEYS = ("key", "scene", "method")  # with metrics.REQUIRED_KEYS, what every trial record holds
 TIMING_FIELDS = ("wall_s", "model_s")  # the only fields that differ between identical runs
 
 
-def read_records(path: Path) -> dict[str, dict]:
-    """Records by key; a trailing partial line (a kill mid-write) is cut off the file."""
+def read_records(path: Path, repair: bool = True) -> dict[str, dict]:
+    """Records by key, in file order; a trailing partial line (a kill mid-write) is cut off the file
+    (`repair=False`: only left out, the file is not touched; for a reader while a run may be writing)."""
     try:
         if not path.exists():
             return {}
@@ -45,7 +54,7 @@ def read_records(path: Path) -> dict[str, dict]:
                 raise UserError(f"{path}: line {line_no} is not a trial record ({problem}); fix or remove it")
             out[rec["key"]] = rec
         pos = good_end = nl + 1
-    if good_end < len(data):
+    if repair and good_end < len(data):
         with path.open("r+b") as f:
             f.truncate(good_end)
     return out
@@ -71,6 +80,34 @@ def _record_problem(rec) -> str:
     if not isinstance(rec["reachable"], bool):
         return f"'reachable' must be true or false, got {rec['reachable']!r}"
     return ""
+
+
+def write_manifest(out: Path, keys: list[str], unreachable: dict[str, float], planner: str) -> Path:
+    """`out/bench.json`: the job order of this command and the unreachable shares (0..1), atomically."""
+    path = Path(out) / MANIFEST_FILE
+    data = {"format": MANIFEST_FORMAT, "planner": planner, "unreachable_share": unreachable, "keys": keys}
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=0) + "\n", encoding="utf-8")
+    tmp.replace(path)
+    return path
+
+
+def read_manifest(folder: Path) -> dict | None:
+    """The manifest next to the records, or None when there is none; a broken one is a UserError."""
+    path = Path(folder) / MANIFEST_FILE
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{path}: cannot read the run's manifest ({exc}); remove it to report the records "
+                        "in file order") from None
+    ok = (isinstance(data, dict) and data.get("format") == MANIFEST_FORMAT and isinstance(data.get("keys"), list)
+          and all(isinstance(k, str) for k in data["keys"]) and isinstance(data.get("unreachable_share"), dict))
+    if not ok:
+        raise UserError(f"{path}: not a bench manifest of format {MANIFEST_FORMAT}; remove it to report the "
+                        "records in file order")
+    return data
 
 
 class Progress:

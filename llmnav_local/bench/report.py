@@ -11,6 +11,10 @@ the last. Every row shows `distinct`, the number of distinct trials (`metrics.di
 simulator is deterministic, so records sharing one are copies). Table 1 has 95 % Wilson (rates)
 and normal (means) intervals over records; Table 2 and the family table have 95 % cluster
 bootstrap intervals over the distinct trials (`metrics.summarize(..., intervals="cluster")`).
+
+`rebuild_report("runs/bench")` (`llmnav-local bench report`) writes the same report from the
+records file alone, no simulator: the run's `bench.json` gives the job order the run reported in
+and the unreachable shares over all generated point targets.
 """
 from __future__ import annotations
 
@@ -23,8 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records
 from llmnav_local.bench.metrics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, false_success,
                                         record_success, summarize)
+from llmnav_local.errors import UserError
 
 # The paper's Tables 1 and 2 (Results), verbatim. TL, NE in m; SR in %; PL, SPL, SU ratios.
 PAPER_TABLE1 = [
@@ -224,6 +230,48 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
     md = out / "summary.md"
     md.write_text("\n".join(parts), encoding="utf-8")
     return Report(md, files, pngs, t1_md)
+
+
+@dataclass
+class Rebuilt:
+    report: Report
+    records_path: Path
+    records: list[dict]  # reported, in the run's job order (file order without a manifest)
+    manifest: bool  # the run's bench.json was there
+    left_out: int = 0  # records in the file that the last command did not ask for
+
+
+def records_path(source: str | Path) -> Path:
+    """The records file of a bench --out folder (or the file itself); a UserError when there is none."""
+    path = Path(source)
+    if path.is_dir():
+        path = path / RECORDS_FILE
+    if not path.is_file():
+        raise UserError(f"{path}: no records file (give the bench's --out folder or its {RECORDS_FILE})")
+    return path
+
+
+def rebuild_report(source: str | Path, out: str | Path | None = None) -> Rebuilt:
+    """The run's report again, from its records alone (no simulation): `source` is the bench's
+    --out folder or its records.jsonl; `out` defaults to `report/` next to the records.
+
+    With the run's `bench.json` the records are those of the last command, in its job order, and
+    the unreachable shares are over all its generated point targets: the report equals the run's.
+    Without it: every record in file order, unreachable shares over the point trials among them.
+    The records file is only read (a half-written last line is left out, not cut off)."""
+    path = records_path(source)
+    recs = read_records(path, repair=False)
+    manifest = read_manifest(path.parent)
+    if manifest is not None:
+        records = [recs[k] for k in manifest["keys"] if k in recs]
+        unreachable = {str(k): float(v) for k, v in manifest["unreachable_share"].items()}
+    else:
+        records, unreachable = list(recs.values()), None
+    if not records:
+        why = f"none of the trials its {MANIFEST_FILE} lists" if manifest is not None and recs else "no records"
+        raise UserError(f"{path}: {why}; nothing to report")
+    report = write_report(records, Path(out) if out is not None else path.parent / "report", unreachable=unreachable)
+    return Rebuilt(report, path, records, manifest is not None, len(recs) - len(records))
 
 
 # --- pictures ---------------------------------------------------------------------------------

@@ -12,9 +12,14 @@ Methods (`trial.py`): `conventional` drives the ground-truth goal with `Navigato
 `agent` gives the instruction to the LLM loop (`agent.loop.Agent`) with a fresh `Session` on the
 trial's start pose, and checks from the goals it planned whether it understood (SU).
 
-With `workers > 1`, trials are dealt round-robin to that many "spawn" processes; each builds its
-own Navigator per scene and loads each model once, and sends records back to this process, which
-alone writes the file.
+With `workers > 1`, that many "spawn" processes take the trials from one shared queue, in job
+order, each the next untaken one as soon as it is free (so no worker idles while a trial is left);
+each builds its own Navigator per scene and loads each model once, and sends records back to this
+process, which alone writes the file (in the order they finish). `backend="ray"` runs the same
+trials on Ray actors instead (`ray_backend.py`), one machine or a cluster; records come back the same way.
+
+`bench.json` (`records.write_manifest`) holds the last command's job order and unreachable shares,
+so `report.rebuild_report` makes the same report from the records alone, without a simulator.
 """
 from __future__ import annotations
 
@@ -32,12 +37,13 @@ from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
 from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
-from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records
+from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records, write_manifest
 from llmnav_local.bench.trial import DefaultModels, Job, ModelFactory, TrialRunner, record_key, worker_main
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trials import load_or_generate
 
 METHODS = ("conventional", "agent")
+BACKENDS = ("processes", "ray")
 AGENT_ROUND = 10  # agent tasks per scene and family in one round of the job order
 
 @dataclass
@@ -154,7 +160,8 @@ def agent_configs_for(models: list[str], override=None) -> dict:
 def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(), trials: int = 600,
               agent_trials: int = 60, families=None, seed: int = 0, workers: int = 1,
               model_factory: ModelFactory | None = None, agent_config=None, progress: bool = True,
-              time_limit_s: float | None = None, planner: str = DEFAULT_PLANNER) -> BenchRun:
+              time_limit_s: float | None = None, planner: str = DEFAULT_PLANNER, backend: str = "processes",
+              address: str | None = None) -> BenchRun:
     """Run (or resume) a benchmark into `out`; see the module docstring.
 
     `model_factory(name)` replaces loading from models.toml (tests inject a queued fake); it must
@@ -164,8 +171,19 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     is False) and the same call later resumes it. `planner`: "robust" (default) or "paper" (the
     paper's pipeline, to reproduce its Table 1); every record says which ran, and one `out` holds
     one planner's records (a record without the field was written before planners existed: paper).
+    `backend`: "processes" (default; `workers` spawned processes, or this one for 1) or "ray" (`workers`
+    Ray actors on a local Ray this call starts, or on the cluster at `address`, e.g. "auto").
     """
     planner = check_planner(planner)
+    if backend not in BACKENDS:
+        raise UserError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
+    if address is not None and backend != "ray":
+        raise UserError("--address needs --backend ray")
+    if backend == "ray":
+        from llmnav_local.bench.ray_backend import check_address, require_ray
+
+        require_ray()  # not installed: say how to install it, before any work
+        check_address(address)
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -205,6 +223,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
         raise UserError(f"{path} holds records of the {', '.join(sorted(other))} planner; "
                         f"use a new --out folder for --planner {planner}")
     todo = [j for j in jobs if j.key not in done]
+    write_manifest(out, [j.key for j in jobs], shares, planner)
     bar = Progress(len(jobs), len(jobs) - len(todo), progress)
     with path.open("a", encoding="utf-8") as f:
         def write(rec: dict) -> None:
@@ -214,7 +233,11 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
             bar.step(rec)
 
         try:
-            if workers == 1 or len(todo) <= 1:
+            if backend == "ray" and todo:
+                from llmnav_local.bench.ray_backend import run_ray
+
+                run_ray(todo, workers, model_factory, configs, write, deadline, planner, address)
+            elif workers == 1 or len(todo) <= 1:
                 runner = TrialRunner(model_factory, configs, planner)
                 try:
                     for job in todo:
@@ -237,9 +260,10 @@ def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, 
                   planner: str = DEFAULT_PLANNER) -> None:
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
+    taken = ctx.Value("l", 0)  # the shared queue: every worker holds `todo`, this is the next untaken job
     n = min(workers, len(todo))
     factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=worker_main, args=(todo[w::n], results, factory, configs, deadline, planner),
+    procs = [ctx.Process(target=worker_main, args=(todo, taken, results, factory, configs, deadline, planner),
                          daemon=True)
              for w in range(n)]
     for p in procs:

@@ -178,13 +178,27 @@ class TrialRunner:
         self.models.clear()
 
 
-def worker_main(jobs: list[Job], results, model_factory, agent_configs, deadline: float | None = None,
+def next_job(jobs: list[Job], counter, deadline: float | None = None) -> Job | None:
+    """The next job nobody has taken yet (`counter`: a shared `multiprocessing.Value`), or None
+    when every job is taken or the deadline has passed."""
+    if deadline is not None and time.time() >= deadline:
+        return None
+    with counter.get_lock():
+        k = counter.value
+        if k >= len(jobs):
+            return None
+        counter.value = k + 1
+    return jobs[k]
+
+
+def worker_main(jobs: list[Job], counter, results, model_factory, agent_configs, deadline: float | None = None,
                 planner: str = "robust") -> None:
+    """A worker process: take the next untaken job from the shared queue (every worker holds the same
+    job list; `counter` is the index of the next job, shared by all), run it, send its record back;
+    so no worker sits idle while a job is left."""
     runner = TrialRunner(model_factory, agent_configs, planner)
     try:
-        for job in jobs:
-            if deadline is not None and time.time() >= deadline:
-                break
+        while (job := next_job(jobs, counter, deadline)) is not None:
             results.put(("record", runner.run(job)))
         results.put(("done", None))
     except LlmnavError as exc:  # bad input (a model that does not load, a context too small): its message

@@ -1,0 +1,143 @@
+"""`bench --backend ray`: the same trials as `--workers`, run by Ray actors.
+
+One actor per worker (`TrialActor`, one CPU each) holds a `TrialRunner`: a Navigator per scene and
+each model loaded once, as a worker process does. The driver hands the jobs out through Ray's
+`ActorPool` (the next job to the first actor that is free, job order) and writes every record that
+comes back itself, to the same resumable `records.jsonl`, so resume works as with `--workers`.
+
+* No `address`: this call starts a local Ray (`ray.init(address="local")`, `num_cpus=workers`, no
+  dashboard, nothing but 127.0.0.1, usage stats off, the workers' output not forwarded) and shuts
+  it down at the end, interrupted or not.
+* `address` ("auto", "HOST:PORT", "ray://HOST:PORT"): connect to a cluster someone runs; the actors
+  are killed at the end and the cluster keeps running. Its nodes need llmnav-local installed (the
+  same version) and the models of the run.
+
+Ray is optional (`pip install 'llmnav-local[ray]'`) and imported only here, lazily.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+
+from llmnav_local.bench.trial import DefaultModels, Job, TrialRunner
+from llmnav_local.errors import LlmnavError, UserError
+
+INSTALL_HINT = "pip install 'llmnav-local[ray]'"
+LOCAL_OBJECT_STORE_BYTES = 128 * 1024**2  # records are a few kB; Ray's default takes 30 % of the RAM
+
+
+def require_ray():
+    """The `ray` module, or a UserError that says how to install it."""
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # read by ray at import and init: never phone home
+    try:
+        import ray
+    except ImportError:
+        raise UserError(f"--backend ray needs Ray, which is not installed; install it with: {INSTALL_HINT} "
+                        "(or pip install 'ray>=2.9' into this environment)") from None
+    return ray
+
+
+def check_address(address: str | None, timeout_s: float = 5.0) -> None:
+    """A HOST:PORT (or ray://HOST:PORT) that nothing listens on is a UserError now: Ray itself
+    retries such an address for minutes. `auto` is left to Ray (it fails at once without a cluster)."""
+    if not address or address == "auto":
+        return
+    import socket
+
+    hostport = address.split("://", 1)[-1].rstrip("/")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise UserError(f"--address {address!r}: give auto, HOST:PORT or ray://HOST:PORT")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise UserError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); "
+                        "start one with `ray start --head`, or leave out --address for a local Ray") from None
+
+
+class TrialActor:
+    """A Ray actor's state: one TrialRunner, kept across its trials (Navigators and models reused)."""
+
+    def __init__(self, model_factory, agent_configs, planner: str):
+        self.runner = TrialRunner(model_factory, agent_configs, planner)
+
+    def run(self, job: Job) -> tuple[str, object]:
+        try:
+            return "record", self.runner.run(job)
+        except LlmnavError as exc:  # bad input (a model that does not load, a context too small): its message
+            return "user_error", str(exc)
+
+    def close(self) -> None:
+        self.runner.close()
+
+
+def _start(ray, workers: int, address: str | None) -> bool:
+    """Start a local Ray or connect to `address`; True when this call started it (and must stop it)."""
+    if ray.is_initialized():
+        return False
+    sigterm = signal.getsignal(signal.SIGTERM)
+    quiet = dict(logging_level=logging.WARNING, log_to_driver=False, configure_logging=True)
+    try:
+        if address:
+            ray.init(address=address, **quiet)
+        else:
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
+                     object_store_memory=LOCAL_OBJECT_STORE_BYTES, **quiet)
+    except (ConnectionError, ValueError, RuntimeError) as exc:  # no cluster there, a bad address
+        where = f"the Ray cluster at {address}" if address else "a local Ray"
+        raise UserError(f"cannot start or reach {where}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+    finally:
+        # ray.init installs its own SIGTERM handler (sys.exit); keep ours (the CLI's stops the run like Ctrl-C)
+        if sigterm is not None and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGTERM, sigterm)
+    return True
+
+
+def run_ray(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
+            planner: str = "robust", address: str | None = None) -> None:
+    """Run `todo` on `workers` Ray actors; `write(record)` for each, in the order they finish."""
+    ray = require_ray()
+    from ray.util import ActorPool
+
+    n = min(workers, len(todo))
+    if model_factory is None:  # local: each actor its share of this machine's cores; a cluster: the node's own default
+        model_factory = DefaultModels(0 if address else max(1, (os.cpu_count() or 1) // n))
+    started = _start(ray, workers, address)
+    actors = []
+    try:
+        cls = ray.remote(num_cpus=1, max_restarts=0)(TrialActor)
+        actors = [cls.remote(model_factory, configs, planner) for _ in range(n)]
+        pool = ActorPool(actors)
+        jobs = iter(todo)
+
+        def submit_next() -> None:
+            if deadline is not None and time.time() >= deadline:
+                return  # start no trial after the deadline; those under way finish
+            job = next(jobs, None)
+            if job is not None:
+                pool.submit(lambda actor, j: actor.run.remote(j), job)
+
+        for _ in range(n):
+            submit_next()
+        while pool.has_next():
+            try:
+                kind, payload = pool.get_next_unordered()
+            except ray.exceptions.RayTaskError as exc:  # a bug in a trial: its traceback, from the actor
+                raise RuntimeError(f"a bench actor failed:\n{exc}") from None
+            except ray.exceptions.RayActorError as exc:
+                raise RuntimeError(f"a bench actor died: {str(exc).splitlines()[0]}") from None
+            if kind == "user_error":
+                raise UserError(payload)
+            write(payload)
+            submit_next()
+        ray.get([a.close.remote() for a in actors], timeout=60)  # all done: close the simulators, the models
+    finally:
+        if actors:  # interrupted or failed: a trial under way is not waited for
+            for a in actors:
+                ray.kill(a)
+        if started:
+            ray.shutdown()
