@@ -62,7 +62,11 @@ def child(out: str, scenes: str, trials: int, planner: str) -> None:
     run = run_bench(out, scenes=scenes, methods="conventional", trials=trials, workers=1, progress=False,
                     planner=planner)
     trial_wall = sum(r["wall_s"] for r in run.records)
+    import hashlib
+
+    code = hashlib.sha256(b"".join(p.read_bytes() for p in sorted((ROOT / "llmnav_local").rglob("*.py")))).hexdigest()
     print(json.dumps({**counts, "sim": world.SIM.spec(), "hz": world.PHYSICS_HZ, "records": len(run.records),
+                      "code_sha": code[:12],
                       "trial_wall_s": trial_wall, "process_cpu_s": time.process_time() - c0,
                       "process_wall_s": time.perf_counter() - w0}))
 
@@ -186,6 +190,9 @@ def main() -> None:
             twr = statistics.median(b["trial_wall_s"] / r["trial_wall_s"] for r, b in zip(rs, base))
             print(f"  {rs[0]['sim']:52s} {rs[0]['steps']:8d} {rs[0]['sim_s']:7.0f} {us:8.1f} {rate:11.0f} "
                   f"{ratio:5.1f}x {tw:12.1f} {twr:5.1f}x")
+        shas = {r["code_sha"] for rs in runs.values() for r in rs}
+        if len(shas) > 1:
+            print(f"  WARNING: the package's code changed between the runs ({', '.join(sorted(shas))})")
         print(f"\n== planner {planner}: behaviour against {modes[0]} ==")
         ref = read(base[0]["records_path"])
         for m in modes[1:]:

@@ -32,15 +32,15 @@ HUSKY_TRACK_M = 0.5708  # wheel separation, from husky.urdf
 
 # Measured in PyBullet by `python -m llmnav_local.sim.kinematics` (husky.urdf of pybullet_data,
 # lateral friction 1.0, 60 N m per wheel) in the default `fast` simulator (sim.world.SimSettings:
-# 30 Hz physics, 30 solver iterations); tests/sim/test_kinematics.py re-measures. The `faithful`
+# 30 Hz physics, 50 solver iterations); tests/sim/test_kinematics.py re-measures. The `faithful`
 # simulator (240 Hz, the setting before issue #13) gave turn ratio 0.34 (0.84 rad/s), swing 1.09 m
 # (quarter turn) and 1.29 m (half turn), centre drift 0.70 m; the straight line and footprint are the same.
 MEASURED = {
     # in-place turn at wheel speeds (-s, +s): achieved yaw rate / ideal 2 s / track
-    "turn_ratio": 0.36,  # at s = 0.7 m/s: 0.87 rad/s of an ideal 2.45 rad/s (0.36 at 0.4, 0.40 at 1.0)
+    "turn_ratio": 0.36,  # at s = 0.7 m/s: 0.87 rad/s of an ideal 2.45 rad/s (0.34 at 0.4, 0.40 at 1.0)
     "turn_rate_rad_s": 0.87,  # at s = 0.7 m/s
     # collision footprint (chassis box offset 0.087 m forward, wheels): farthest corner 0.657 m
-    # from the base origin at rest; while it spins the turning centre drifts (0.53-0.73 m over a
+    # from the base origin at rest; while it spins the turning centre drifts (0.53-0.74 m over a
     # full turn), so the footprint sweeps ~1.0 m (quarter turn) to ~1.2 m (half turn) from where
     # the turn began
     "footprint_radius_m": 0.657,

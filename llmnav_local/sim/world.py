@@ -31,22 +31,26 @@ class SimSettings:
 
     * `faithful`: the simulator as it was through issue #12 (240 Hz, PyBullet's 50 solver
       iterations, plane.urdf's 200 m x 200 m x 10 m ground box). Kept to check the fast setting.
-    * `fast` (default, issue #13): 30 Hz physics (one step per control tick), 30 solver
-      iterations, the ground an infinite static plane with plane.urdf's friction. What each
-      change gave (scripts/bench_sim.py, the same 20 kitchen trials, CPU time in stepSimulation):
-      the plane ground 1.5x (its contacts with the wheel hulls are cheaper than the box's
-      polyhedral clipping; trajectories within 0.014 m); 30 Hz with 30 iterations 11x in all.
-      At 30 Hz more iterations change nothing measurable (50 and 100 give the same turn), fewer
-      do (10 iterations: 16x, but trajectories drift further); the step size is what changes the
-      Husky's in-place turn (yaw rate 0.87 instead of 0.84 rad/s, control.MEASURED).
+    * `fast` (default, issue #13): 30 Hz physics (one step per control tick), PyBullet's 50
+      solver iterations, the ground an infinite static plane with plane.urdf's friction. What
+      each change gave (scripts/bench_sim.py, the same kitchen trials, CPU time in stepSimulation,
+      ratios within one run on a shared 2-core machine): the plane ground 1.5x (its contacts
+      with the wheel hulls are cheaper than the box's polyhedral clipping; trajectories within
+      0.014 m); 30 Hz about 8x fewer steps at a cost per step about as high (more contact work
+      per step), 7-9x in all. Fewer iterations at 30 Hz are cheaper (30: 11x, 10: 16x) but let
+      the robot slide past furniture it pushes against, where 240 Hz and 50 iterations leave it
+      stuck (tests/sim/test_sim_equivalence.py's kitchen drives to the sink and the dishwasher);
+      the step size is what changes the Husky's in-place turn (yaw rate 0.88 instead of
+      0.84 rad/s, control.MEASURED).
       A step is mostly the articulated-body solver's contact rows (`perf`:
       btMultiBody::calcAccelerationDeltasMultiDof, cone friction), not collision detection;
       static furniture never pairs with static furniture in Bullet's broadphase (measured:
       10 boxes add 6 us a step with no robot), so there is nothing to filter there.
-      `lumped=1` (sim.husky: the six fixed links lumped into the base, same mass properties)
-      gives another 5 % at 30 iterations and 23 % at 10; it is off by default because it renumbers
-      the wheel joints and moves the chassis box to link -1, which sim.kinematics and the robust
-      drive's motion model read directly.
+      `lumped=1` (sim.husky: the six fixed links lumped into the base, same mass properties,
+      the same turn and drift to 0.002) gives another 1.3x (10x in all at 50 iterations); it is
+      off by default because it renumbers the wheel joints and PyBullet then reports the base's
+      centre of mass, not its frame: World converts, but sim.kinematics (link 0's box) and the
+      robust drive's motion model (raw base poses) read PyBullet directly.
 
     `LLMNAV_SIM` is a mode name, optionally followed by overrides, e.g.
     `fast`, `faithful`, `fast,hz=60,iters=20`, `faithful,ground=plane`.
@@ -65,7 +69,7 @@ class SimSettings:
 
 
 FAITHFUL = SimSettings("faithful", 240, 50, "box")
-FAST = SimSettings("fast", 30, 30, "plane")
+FAST = SimSettings("fast", 30, 50, "plane")
 SIM_MODES = {"faithful": FAITHFUL, "fast": FAST}
 
 
