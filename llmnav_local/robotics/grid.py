@@ -192,12 +192,20 @@ def build_occupancy(scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
     lethal = ~((X > xmin) & (X < xmax) & (Y > ymin) & (Y < ymax))
     for obj in scene.objects:
         cx, cy = obj.centre
+        # only the cells of the object's bounding box (one cell of slack) can be inside it; the
+        # test per cell is the same as over the whole grid
+        reach = math.hypot(obj.size[0], obj.size[1]) / 2 + resolution
+        j0, j1 = np.searchsorted(xs, [cx - reach, cx + reach])
+        i0, i1 = np.searchsorted(ys, [cy - reach, cy + reach])
+        if i0 >= i1 or j0 >= j1:
+            continue
+        Xw, Yw, out = X[i0:i1, j0:j1], Y[i0:i1, j0:j1], lethal[i0:i1, j0:j1]
         if obj.shape == "cylinder":
-            lethal |= (X - cx) ** 2 + (Y - cy) ** 2 <= (obj.size[0] / 2) ** 2
+            out |= (Xw - cx) ** 2 + (Yw - cy) ** 2 <= (obj.size[0] / 2) ** 2
         else:
             c, s = math.cos(math.radians(obj.yaw_deg)), math.sin(math.radians(obj.yaw_deg))
-            lx, ly = c * (X - cx) + s * (Y - cy), -s * (X - cx) + c * (Y - cy)
-            lethal |= (np.abs(lx) <= obj.size[0] / 2) & (np.abs(ly) <= obj.size[1] / 2)
+            lx, ly = c * (Xw - cx) + s * (Yw - cy), -s * (Xw - cx) + c * (Yw - cy)
+            out |= (np.abs(lx) <= obj.size[0] / 2) & (np.abs(ly) <= obj.size[1] / 2)
     lethal = lethal.astype(np.uint8)
     return OccupancyGrid(inflate(lethal, inflation_m / resolution), lethal, resolution, origin, inflation_m)
 
