@@ -32,9 +32,9 @@ DEFAULT_INFLATION_M = 0.45
 
 def world_to_grid(pos, resolution: float = DEFAULT_RESOLUTION_M, origin=(0.0, 0.0)) -> tuple[int, int]:
     """World (x, y) [m] -> grid (i, j): i is the row (y), j the column (x)."""
-    x, y = float(pos[0]), float(pos[1])
-    return (int(math.floor((y - origin[1]) / resolution + 1e-9)),
-            int(math.floor((x - origin[0]) / resolution + 1e-9)))
+    # math.floor of a float is an int already (called ~10^6 times a bench run: kept lean)
+    return (math.floor((float(pos[1]) - origin[1]) / resolution + 1e-9),
+            math.floor((float(pos[0]) - origin[0]) / resolution + 1e-9))
 
 
 def grid_to_world(cell, resolution: float = DEFAULT_RESOLUTION_M, origin=(0.0, 0.0)) -> tuple[float, float]:
@@ -58,13 +58,15 @@ class OccupancyGrid:
         return self.cells.shape
 
     def to_cell(self, pos) -> tuple[int, int]:
-        return world_to_grid(pos, self.resolution, self.origin)
+        res, (ox, oy) = self.resolution, self.origin  # world_to_grid, inlined
+        return (math.floor((float(pos[1]) - oy) / res + 1e-9), math.floor((float(pos[0]) - ox) / res + 1e-9))
 
     def to_world(self, cell) -> tuple[float, float]:
         return grid_to_world(cell, self.resolution, self.origin)
 
     def in_bounds(self, cell) -> bool:
-        return 0 <= cell[0] < self.cells.shape[0] and 0 <= cell[1] < self.cells.shape[1]
+        rows, cols = self.cells.shape
+        return 0 <= cell[0] < rows and 0 <= cell[1] < cols
 
     def is_free(self, cell) -> bool:
         return self.in_bounds(cell) and self.cells[cell] == 0
