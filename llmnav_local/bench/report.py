@@ -251,13 +251,26 @@ def records_path(source: str | Path) -> Path:
     return path
 
 
+def _saved_unreachable(folder: Path, records) -> dict[str, float] | None:
+    """Without a manifest: the unreachable shares of the run's saved trial files (`trials/`), when
+    every scene of the records has one; else None (counted over the records)."""
+    from llmnav_local.bench.trials import SceneTrials
+
+    scenes = list(dict.fromkeys(r["scene"] for r in records))
+    files = [folder / "trials" / f"trials_{sc}.json" for sc in scenes]
+    if not scenes or not all(f.is_file() for f in files):
+        return None
+    return {sc: SceneTrials.load(f).unreachable_share for sc, f in zip(scenes, files)}
+
+
 def rebuild_report(source: str | Path, out: str | Path | None = None) -> Rebuilt:
     """The run's report again, from its records alone (no simulation): `source` is the bench's
     --out folder or its records.jsonl; `out` defaults to `report/` next to the records.
 
     With the run's `bench.json` the records are those of the last command, in its job order, and
     the unreachable shares are over all its generated point targets: the report equals the run's.
-    Without it: every record in file order, unreachable shares over the point trials among them.
+    Without it: every record in file order, and the unreachable shares of the run's `trials/` files
+    (over the point trials among the records when those are not there either).
     The records file is only read (a half-written last line is left out, not cut off)."""
     path = records_path(source)
     recs = read_records(path, repair=False)
@@ -266,7 +279,7 @@ def rebuild_report(source: str | Path, out: str | Path | None = None) -> Rebuilt
         records = [recs[k] for k in manifest["keys"] if k in recs]
         unreachable = {str(k): float(v) for k, v in manifest["unreachable_share"].items()}
     else:
-        records, unreachable = list(recs.values()), None
+        records, unreachable = list(recs.values()), _saved_unreachable(path.parent, recs.values())
     if not records:
         why = f"none of the trials its {MANIFEST_FILE} lists" if manifest is not None and recs else "no records"
         raise UserError(f"{path}: {why}; nothing to report")

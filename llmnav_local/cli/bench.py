@@ -133,8 +133,7 @@ def report(
     res = rebuild_report(records, target)
     planners = sorted({r.get("planner", "paper") for r in res.records})
     typer.echo(f"{len(res.records)} trials from {res.records_path}, planner {', '.join(planners)}"
-               + ("" if res.manifest else " (no bench.json there: records in file order, unreachable shares "
-                                          "over these records)")
+               + ("" if res.manifest else " (no bench.json there: every record, in file order)")
                + (f"; {res.left_out} records of other commands left out" if res.left_out else ""))
     _print_report(res.report)
 

@@ -130,6 +130,11 @@ def test_a_report_covers_the_last_commands_trials_in_its_order(one_worker, tmp_p
     res = rebuild_report(tmp_path, tmp_path / "r2")
     assert not res.manifest and [r["key"] for r in res.records] == [r["key"] for r in lines]
     assert len(read_records(tmp_path / RECORDS_FILE, repair=False)) == 5
+    share = f"| bedroom | {100 * one_worker.unreachable_share['bedroom']:.1f} |"  # from the saved trials/
+    assert "share of all generated point trials" in res.report.markdown.read_text() and share in \
+        res.report.markdown.read_text()
+    shutil.rmtree(tmp_path / "trials")  # nor those: counted over the records
+    assert "share of the point trials run here" in rebuild_report(tmp_path, tmp_path / "r3").report.markdown.read_text()
 
 
 def test_bench_report_errors_are_one_line(tmp_path):
