@@ -109,6 +109,37 @@ def measure_straight(speed: float = 0.8, seconds: float = 4.0) -> dict:
     return {"speed": speed, "achieved": v, "speed_ratio": v / speed}
 
 
+def measure_turn_by_heading(yaws=(0.0, 0.7, 1.9), wheel_speed: float = 0.39, seconds: float = 1.5) -> list[dict]:
+    """The same in-place turn from rest at different world headings: how far it turned and where
+    the base went, in the start's body frame (x forward, y left).
+
+    A skid-steered turn in PyBullet depends on the heading in the world, not only on the wheel
+    speeds: from yaw 0 the base slides backward as it turns, from yaw 0.7 it drifts to the side,
+    and the turn rate differs too. No body-frame model of the turn predicts the swept footprint
+    to the centimetres a tight spot needs, which is why sim.robust tries manoeuvres on a physics
+    model of the room (MotionModel) instead.
+    """
+    out = []
+    for yaw0 in yaws:
+        with World(parse_scene({"name": "empty", "size_m": [8, 8], "objects": [
+                {"name": "box", "category": "x", "centre_m": [3.5, 3.5], "size_m": [0.2, 0.2, 0.2]}]}),
+                start=(0.0, 0.0, yaw0)) as w:
+            w.reset_pose(0.0, 0.0, yaw0)
+            p0 = w.get_husky_position()
+            w.set_wheels(-wheel_speed, wheel_speed)
+            turned, prev = 0.0, p0.yaw
+            for _ in range(int(seconds * CONTROL_HZ)):
+                w.step(PHYSICS_HZ // CONTROL_HZ)
+                p = w.get_husky_position()
+                turned += math.remainder(p.yaw - prev, 2 * math.pi)
+                prev = p.yaw
+            c, s = math.cos(p0.yaw), math.sin(p0.yaw)
+            dx, dy = p.x - p0.x, p.y - p0.y
+            out.append({"yaw0": yaw0, "turned_deg": math.degrees(turned),
+                        "forward_m": c * dx + s * dy, "left_m": -s * dx + c * dy})
+    return out
+
+
 def main() -> None:
     for s in (0.4, 0.7, 1.0):
         m = measure_turn(s)
@@ -119,6 +150,9 @@ def main() -> None:
     for v in (0.5, 1.0):
         m = measure_straight(v)
         print(f"line  v={v:.1f} m/s: {m['achieved']:.3f} m/s (ratio {m['speed_ratio']:.3f})")
+    for m in measure_turn_by_heading():
+        print(f"turn from rest at yaw {m['yaw0']:.1f} rad, 1.5 s at 0.39 m/s per wheel: {m['turned_deg']:.1f} deg, "
+              f"base moved {m['forward_m']:+.3f} m forward, {m['left_m']:+.3f} m left")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ from llmnav_local.robotics.state import Pose
 from llmnav_local.sim import robust
 from llmnav_local.sim.navigate import Navigator
 from llmnav_local.sim.robust import MAX_REPLANS, MAX_ROUNDS, RobustDrive
-from llmnav_local.sim.world import World
+from llmnav_local.sim.world import CONTROL_HZ, PHYSICS_HZ, World
 
 
 def room(w=6.0, d=4.0, objects=None):
@@ -21,9 +21,28 @@ def room(w=6.0, d=4.0, objects=None):
         {"name": "box", "category": "x", "centre_m": [w / 2 - 0.2, d / 2 - 0.2], "size_m": [0.2, 0.2, 0.3]}]})
 
 
-def test_robot_against_a_wall_facing_it_recovers_and_arrives():
-    # front bumper at the wall (x = 3), and a stale path that runs into the wall first: the drive
-    # touches it, backs up, turns toward free space, replans from where it is, and arrives
+def test_robot_against_a_wall_facing_it_leaves_it_and_arrives():
+    # the robot's collision shapes ~2 cm from the wall (x = 3), and a stale path that runs into
+    # the wall first: the start is a tight spot, so the drive first leaves it (the escape found on
+    # the motion model), plans again from there, and arrives without touching the wall
+    with World(room(), start=(2.48, -0.6, 0.0), planner="robust") as w:
+        w.reset_pose(2.48, -0.6, 0.0)
+        m = robust.MotionModel.of(w)
+        m.sync(w)
+        assert 0.0 < m.clearance() < 0.03
+        r = w.drive([(2.48, -0.6), (2.9, -0.6), (2.2, 1.3)], goal=(2.2, 1.3))
+        kinds = [e["kind"] for e in r.recoveries]
+        assert r.arrived and math.dist((r.final.x, r.final.y), (2.2, 1.3)) < 0.5, r.recoveries
+        assert kinds[:2] == ["escape", "replan"], kinds
+        esc = r.recoveries[0]
+        assert esc["clearance_m"][0] < robust.ESCAPE_BELOW_M <= esc["clearance_m"][1], esc
+        assert r.collisions == 0 and esc["new_contacts"] == 0
+
+
+def test_robot_against_a_wall_facing_it_recovers_and_arrives(monkeypatch):
+    # the same without the motion model: the drive touches the wall, backs up, turns toward free
+    # space, replans from where it is, and arrives
+    monkeypatch.setattr(robust, "USE_MOTION_MODEL", False)
     with World(room(), start=(2.41, -0.6, 0.0), planner="robust") as w:
         r = w.drive([(2.41, -0.6), (2.9, -0.6), (2.2, 1.3)], goal=(2.2, 1.3))
         kinds = [e["kind"] for e in r.recoveries]
@@ -33,13 +52,57 @@ def test_robot_against_a_wall_facing_it_recovers_and_arrives():
         assert r.planner == "robust"
 
 
-def test_robot_facing_a_wall_turns_without_touching_it():
-    # planned from scratch: it backs off the wall, or picks the turn whose swept footprint clears
-    # it, before the in-place turn that would swing into it
+@pytest.mark.parametrize("model", [True, False])
+def test_robot_facing_a_wall_turns_without_touching_it(monkeypatch, model):
+    # planned from scratch, the goal behind it: with the motion model the follower's own turn is
+    # tried there first and kept only if it clears the wall (else a careful turn or room first);
+    # without it, it backs off the wall or picks the turn whose swept footprint clears it
+    monkeypatch.setattr(robust, "USE_MOTION_MODEL", model)
     with Navigator(room(), planner="robust") as nav:
         res = nav.go(Target(xy=(2.2, 1.3)), start=(2.41, -0.6, 0.0))
         assert res.success and res.drive.arrived and res.drive.collisions == 0, res.drive.recoveries
-        assert res.drive.recoveries[0]["kind"] in ("make_room", "careful_turn")
+        kinds = {e["kind"] for e in res.drive.recoveries}
+        assert kinds <= {"make_room", "careful_turn", "escape", "replan"}, kinds
+        if not model:
+            assert res.drive.recoveries[0]["kind"] in ("make_room", "careful_turn")
+
+
+def pocket():
+    """A 0.62 m wide pocket between two boxes, open to the south; the robot stands in it facing
+    east, its wheels ~1 cm off the north box and its front ~1 cm off the east box."""
+    return parse_scene({"name": "t", "size_m": [6.0, 4.0], "objects": [
+        {"name": "north box", "category": "x", "centre_m": [0.0, 0.66], "size_m": [2.0, 0.6, 0.5]},
+        {"name": "east box", "category": "x", "centre_m": [0.90, 0.0], "size_m": [0.6, 0.8, 0.5]}]})
+
+
+def test_trapped_start_leaves_along_the_most_clearance_without_touching():
+    with Navigator(pocket(), planner="robust") as nav:
+        nav.world.reset_pose(0.0, 0.0, 0.0)
+        m = robust.MotionModel.of(nav.world)
+        m.sync(nav.world)
+        assert m.clearance() < robust.ESCAPE_BELOW_M  # a tight spot: the footprint nearly touches
+        res = nav.go(Target(xy=(-2.0, -1.2)), start=(0.0, 0.0, 0.0))
+        kinds = [e["kind"] for e in res.drive.recoveries]
+        assert kinds[0] == "escape" and res.drive.recoveries[0]["ok"], res.drive.recoveries
+        assert res.success and res.drive.collisions == 0, res.drive.recoveries
+
+
+def test_motion_model_predicts_the_world():
+    # the model, synced to the world, predicts where a primitive takes the robot (to a few mm)
+    with World(pocket(), start=(-1.0, -1.0, 0.7), planner="robust") as w:
+        w.reset_pose(-1.0, -1.0, 0.7)
+        m = robust.MotionModel.of(w)
+        for name in ("spin left", "back arc right", "forward"):
+            m.sync(w)
+            left, right = robust.PRIMITIVES[name]
+            m.rollout(left, right)
+            n_on = round(robust.PRIMITIVE_S * CONTROL_HZ)
+            for k in range(round((robust.PRIMITIVE_S + robust.PRIMITIVE_BRAKE_S) * CONTROL_HZ)):
+                w.set_wheels(*((left, right) if k < n_on else (0.0, 0.0)))
+                w.step(PHYSICS_HZ // CONTROL_HZ)
+            p = w.get_husky_position()
+            mx, my, myaw = m._pose()
+            assert math.dist((p.x, p.y), (mx, my)) < 0.005 and abs(p.yaw - myaw) < 0.01, name
 
 
 def test_robot_against_a_wall_paper_planner_is_unchanged():
@@ -151,3 +214,12 @@ def test_point_inside_furniture_says_the_goal_moved():
         res = nav.go(Target(xy=(2.8, 1.8)), start=(-2.0, -1.0, 0.0))  # inside the box's inflation
         assert res.goal_moved is not None and res.goal_moved["by_m"] > 0.3
         assert not res.summary()["target_reachable"]
+
+
+def test_an_in_place_turn_depends_on_the_world_heading():
+    # why the drive tries manoeuvres on a physics model: the same turn from rest at two headings
+    # moves the base differently (friction in PyBullet acts along the world's axes)
+    from llmnav_local.sim.kinematics import measure_turn_by_heading
+
+    a, b = measure_turn_by_heading((0.0, 0.7))
+    assert math.dist((a["forward_m"], a["left_m"]), (b["forward_m"], b["left_m"])) > 0.05, (a, b)
