@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/bench_sim.py                                  # kitchen, 60 paper trials
     .venv/bin/python scripts/bench_sim.py --scenes all --trials 60 --planners paper,robust --out runs/sim
-    .venv/bin/python scripts/bench_sim.py --modes faithful,"faithful,ground=plane",fast --trials 20
+    .venv/bin/python scripts/bench_sim.py --modes "faithful;faithful,ground=plane;fast" --trials 20
 
 Every mode (an `LLMNAV_SIM` value, see sim.world.SimSettings) runs the same seeded conventional
 trials (the benchmark's first N per scene, `bench.runner.run_bench`, one worker) in its own
@@ -16,6 +16,13 @@ second of the whole trial), and the ratio to the first mode. Then, per planner, 
 against the first mode on the same trials: SR@0.5m with Wilson 95 % intervals, TL and
 collisions per trial with 95 % intervals, outcomes that flipped, and the per-trial distance
 between trajectories (symmetric Hausdorff over the recorded polylines) and between final poses.
+
+Measured on the shared 2-core machine (load 6-10), all scenes, first 60 trials each, paper planner
+(`--scenes all --trials 60 --planners paper`): faithful 290 us a step, 14 simulated s per CPU s
+in the physics; fast 231 us, 144: 10.0x (trial wall 18.8x, planning caches included). SR@0.5m
+0.794 -> 0.789 (3 of 180 outcomes flipped, all drives pressed against furniture), TL 3.78 ->
+3.73 m, collisions 1.53 -> 1.29 per trial; trajectories median 0.024 m apart, 92 % within 0.1 m,
+97 % within 0.25 m.
 """
 from __future__ import annotations
 
