@@ -42,11 +42,23 @@ def require_ray():
 
 def check_address(address: str | None, timeout_s: float = 5.0) -> None:
     """A HOST:PORT (or ray://HOST:PORT) that nothing listens on is a UserError now: Ray itself
-    retries such an address for minutes. `auto` is left to Ray (it fails at once without a cluster)."""
-    if not address or address == "auto":
+    retries such an address for minutes. `auto` is what Ray finds ($RAY_ADDRESS, else the last
+    `ray start` on this machine), checked the same way; none found is left to Ray (it fails at once)."""
+    if not address:
         return
     import socket
 
+    shown = address
+    if address == "auto":
+        try:
+            from ray._private.services import canonicalize_bootstrap_address
+
+            found = canonicalize_bootstrap_address("auto")
+        except Exception:  # noqa: BLE001 - Ray's private helper moved or failed: let ray.init decide
+            return
+        if not found:
+            return
+        address, shown = found, f"auto ({found}, from $RAY_ADDRESS or the last `ray start` here)"
     hostport = address.split("://", 1)[-1].rstrip("/")
     host, sep, port = hostport.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
@@ -55,7 +67,7 @@ def check_address(address: str | None, timeout_s: float = 5.0) -> None:
         with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
             pass
     except OSError as exc:
-        raise UserError(f"--address {address}: no Ray cluster answers there ({exc.strerror or exc}); "
+        raise UserError(f"--address {shown}: no Ray cluster answers there ({exc.strerror or exc}); "
                         "start one with `ray start --head`, or leave out --address for a local Ray") from None
 
 

@@ -132,3 +132,24 @@ def test_backend_options_are_checked_first(tmp_path):
         assert r.returncode == 1 and "Traceback" not in r.stderr and len(errors) == 1, r.stderr
         assert needle in errors[0]
         assert not (tmp_path / "b").exists()
+
+
+def test_an_address_nobody_answers_is_refused_at_once():
+    """Ray retries a dead cluster address for minutes; the bench says so before any work."""
+    import socket
+
+    from llmnav_local.bench.ray_backend import check_address
+    from llmnav_local.errors import UserError
+
+    with socket.socket() as s:  # a port nothing listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    for address in (f"127.0.0.1:{port}", f"ray://127.0.0.1:{port}"):
+        with pytest.raises(UserError, match=f"--address {address}: no Ray cluster answers there"):
+            check_address(address)
+    assert time.perf_counter() - t0 < 10
+    for bad in ("nohost", "host:port", "host:0", ":6379"):
+        with pytest.raises(UserError, match="give auto, HOST:PORT or ray://HOST:PORT"):
+            check_address(bad)
+    check_address(None)  # a local Ray: nothing to check
