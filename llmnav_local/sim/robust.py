@@ -79,7 +79,9 @@ TURN_CHECK_AFTER_S = 0.5  # [s] ... and how long after it the rollout goes on
 # start escape: a start pose whose footprint is closer than ESCAPE_BELOW_M to furniture (a trapped
 # start) first leaves along the most clearance, searched on the motion model (MotionModel)
 ESCAPE_BELOW_M = 0.05  # [m] footprint clearance that triggers the escape ...
-ESCAPE_TO_M = 0.25  # [m] ... and the clearance it searches for
+ESCAPE_TO_M = 0.12  # [m] ... and the clearance it searches for
+ESCAPE_FAR_M = 0.25  # [m] a second escape, where the follower would still touch something from the first
+ESCAPE_CHECK_S = 4.0  # [s] unless the follower's own first seconds, tried on the model, touch nothing
 ESCAPE_DEPTH = 10  # primitives per escape at most
 ESCAPE_BEAM = 4  # states kept per depth
 ESCAPE_ATTEMPTS = 2  # searches per drive
@@ -788,11 +790,17 @@ class RobustDrive:
             return False
         model.sync(self.w)
         c0 = model.clearance()
-        if c0 >= ESCAPE_BELOW_M:
+        # the first escape leaves a tight spot (ESCAPE_TO_M); a second one, where the follower
+        # would still touch something from there, goes farther (ESCAPE_FAR_M)
+        target = ESCAPE_TO_M if self.escapes == 0 else ESCAPE_FAR_M
+        if c0 >= (ESCAPE_BELOW_M if self.escapes == 0 else ESCAPE_FAR_M):
             return False
+        if self._follower_clears(model):
+            return False  # tight, but the follower's own first ESCAPE_CHECK_S touch nothing: no detour
+        model.sync(self.w)  # the check moved the model
         self.escapes += 1
         touching0 = set(getattr(self.w, "_touching", ()))
-        seq, predicted, touches = model.plan_escape(self._clearance, touching=frozenset(touching0))
+        seq, predicted, touches = model.plan_escape(self._clearance, target_m=target, touching=frozenset(touching0))
         if not seq:
             self._event("escape", why, ok=False, clearance_m=round(c0, 3), detail="no move gains clearance")
             return False
@@ -813,6 +821,16 @@ class RobustDrive:
         self.follower.pid.reset()
         self.replan("left a tight spot")
         return True
+
+    def _follower_clears(self, model) -> bool:
+        """Do the follower's next ESCAPE_CHECK_S (from the synced state) keep TURN_SAFE_M clear?"""
+        import copy
+
+        f = copy.deepcopy(self.follower)
+        cmd = f.step(self.pose.x, self.pose.y, self.pose.yaw, self.w.speed(), 1.0 / 30)
+        if cmd.done:
+            return True
+        return model.follow(f, (cmd.left, cmd.right), ESCAPE_CHECK_S, lambda c: False) >= TURN_SAFE_M
 
     def recover(self, why: str) -> bool:
         """One recovery round; False once the rounds have run out."""
