@@ -12,9 +12,10 @@ Methods (`trial.py`): `conventional` drives the ground-truth goal with `Navigato
 `agent` gives the instruction to the LLM loop (`agent.loop.Agent`) with a fresh `Session` on the
 trial's start pose, and checks from the goals it planned whether it understood (SU).
 
-With `workers > 1`, that many "spawn" processes take the trials from one shared queue, in job
-order, each the next untaken one as soon as it is free (so no worker idles while a trial is left);
-each builds its own Navigator per scene and loads each model once, and sends records back to this
+With `workers > 1`, that many "spawn" processes take the trials from one shared queue
+(`trial.JobQueue`): each start pose's trials are one worker's (its caches stay warm), in job order,
+and a worker whose own are done takes the last of the longest list left, so no worker idles while
+a trial is left; each builds its own Navigator per scene and loads each model once, and sends records back to this
 process, which alone writes the file (in the order they finish). `backend="ray"` runs the same
 trials on Ray actors instead (`ray_backend.py`), one machine or a cluster; records come back the same way.
 
@@ -38,7 +39,7 @@ from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
 from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records, write_manifest
-from llmnav_local.bench.trial import DefaultModels, Job, ModelFactory, TrialRunner, record_key, worker_main
+from llmnav_local.bench.trial import DefaultModels, Job, JobQueue, ModelFactory, TrialRunner, record_key, worker_main
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trials import load_or_generate
 
@@ -260,10 +261,10 @@ def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, 
                   planner: str = DEFAULT_PLANNER) -> None:
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
-    taken = ctx.Value("l", 0)  # the shared queue: every worker holds `todo`, this is the next untaken job
     n = min(workers, len(todo))
+    jobs = JobQueue(ctx, todo, n)  # shared: no worker idles while a trial is left
     factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=worker_main, args=(todo, taken, results, factory, configs, deadline, planner),
+    procs = [ctx.Process(target=worker_main, args=(jobs, w, results, factory, configs, deadline, planner),
                          daemon=True)
              for w in range(n)]
     for p in procs:

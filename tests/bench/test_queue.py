@@ -13,7 +13,7 @@ import pytest
 from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, TIMING_FIELDS, read_manifest, read_records
 from llmnav_local.bench.report import rebuild_report
 from llmnav_local.bench.runner import run_bench
-from llmnav_local.bench.trial import next_job
+from llmnav_local.bench.trial import JobQueue
 from llmnav_local.errors import UserError
 
 CLI = [sys.executable, "-m", "llmnav_local.cli"]
@@ -23,41 +23,65 @@ def strip_timing(records):
     return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in records]
 
 
-def _take(jobs, counter, results, seconds):
+def _take(queue, w, results, seconds):
     """A worker of the queue test: take jobs until none is left, 'run' each for its seconds."""
     mine = []
-    while (job := next_job(jobs, counter)) is not None:
+    while (job := queue.take(w)) is not None:
         time.sleep(seconds[job])
         mine.append(job)
-    results.put(mine)
+    results.put((w, mine))
 
 
-def test_workers_take_the_next_untaken_job_so_none_idles():
-    """Job 0 is slow: with the old round-robin split its worker also had every other job;
-    with the queue the other worker takes all the rest meanwhile, each job exactly once."""
+def own(job):
+    return job  # each job its own start pose: the lists are the old round-robin split
+
+
+def test_workers_take_jobs_from_one_queue_so_none_idles():
+    """Job 0 is slow: with the old round-robin split its worker also had 2, 4, 6, 8 waiting;
+    with the queue the other worker takes them meanwhile (the last first), each job exactly once."""
     n = 9
     seconds = [2.0] + [0.05] * (n - 1)
     ctx = mp.get_context("spawn")
-    counter, results = ctx.Value("l", 0), ctx.Queue()
-    procs = [ctx.Process(target=_take, args=(list(range(n)), counter, results, seconds)) for _ in range(2)]
+    queue, results = JobQueue(ctx, list(range(n)), 2, key=own), ctx.Queue()
+    assert queue.homes == [[0, 2, 4, 6, 8], [1, 3, 5, 7]]
+    procs = [ctx.Process(target=_take, args=(queue, w, results, seconds)) for w in range(2)]
     t0 = time.perf_counter()
     for p in procs:
         p.start()
-    taken = sorted((results.get(timeout=60) for _ in procs), key=len)
+    taken = dict(results.get(timeout=60) for _ in procs)
     for p in procs:
         p.join(timeout=10)
     wall = time.perf_counter() - t0
-    assert sorted(taken[0] + taken[1]) == list(range(n))  # every job once
-    assert taken[0] == [0] and taken[1] == list(range(1, n))  # the slow worker took nothing else
+    assert taken == {0: [0], 1: [1, 3, 5, 7, 8, 6, 4, 2]}  # the slow worker took nothing else
     assert wall < 2.0 + 0.05 * (n // 2) + 3.0  # about the slow job alone (plus the spawn)
 
 
+def test_a_start_pose_stays_with_one_worker_and_the_lists_are_balanced():
+    from types import SimpleNamespace
+
+    from llmnav_local.bench.trial import affinity, home_lists
+
+    # 3 scenes x 20 point trials, round-robin over 10 starts, as the bench orders them
+    jobs = [SimpleNamespace(task=SimpleNamespace(scene=sc, start=(k % 10, 0.0, 0.0)))
+            for sc in ("a", "b", "c") for k in range(20)]
+    for n in (1, 2, 3, 4):
+        homes = home_lists(jobs, n)
+        assert sorted(i for h in homes for i in h) == list(range(len(jobs)))  # every job once
+        assert all(h == sorted(h) for h in homes)  # job order kept
+        owners = {}
+        for w, h in enumerate(homes):
+            for i in h:
+                assert owners.setdefault(affinity(jobs[i]), w) == w  # one worker per pose
+        sizes = [len(h) for h in homes]
+        assert max(sizes) - min(sizes) <= 2  # 30 poses of 2 jobs each
+
+
 def test_no_job_is_taken_after_the_deadline():
-    counter = mp.get_context("spawn").Value("l", 0)
-    assert next_job(["a", "b"], counter, deadline=time.time() - 1) is None and counter.value == 0
-    assert next_job(["a", "b"], counter, deadline=time.time() + 60) == "a"
-    assert next_job(["a", "b"], counter) == "b"
-    assert next_job(["a", "b"], counter) is None and counter.value == 2
+    queue = JobQueue(mp.get_context("spawn"), ["a", "b"], 1, key=own)
+    assert queue.take(0, deadline=time.time() - 1) is None
+    assert queue.take(0, deadline=time.time() + 60) == "a"
+    assert queue.take(0) == "b"
+    assert queue.take(0) is None
 
 
 @pytest.fixture(scope="module")
