@@ -17,7 +17,9 @@ from llmnav_local.bench.metrics import record_success, spl_term, wilson_ci
 
 SCENES = ("living_room", "kitchen", "bedroom")
 # starts from which none of 12 open-loop moves leaves without touching (scripts/start_clearance.py,
-# seed 0): every trial from them has at least one unavoidable collision
+# seed 0). The robust drive's start escape (sim.robust.MotionModel.plan_escape) leaves the bedroom
+# one without a touch; for the living room one (wedged between sofa and coffee table, 1.3 cm into
+# the table after the start settles) its search finds no touch-free way out, and leaves with two
 TRAPPED_STARTS = {("living_room", -0.675, -2.525), ("bedroom", 2.075, 1.925)}
 
 
@@ -30,6 +32,8 @@ def load(path):
 
 
 def event_kind(e: dict) -> str:
+    if e["kind"] == "escape":
+        return "escape" if e.get("ok") else "escape (none found)"
     if e["kind"] != "replan":
         return e["kind"]
     why = e["why"]
@@ -46,8 +50,8 @@ def event_kind(e: dict) -> str:
 
 def main(paths) -> None:
     print("| planner | scene | n | reachable | SR reachable [%] | collisions / trial | trials touching [%] "
-          "| collisions / trial, trapped start excluded | SPL reachable | SR all [%] |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "| collisions / trial, trapped start excluded | SPL reachable | SR all [%] | TL [m] | NE [m] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     events = {}
     for path in paths:
         recs = load(path)
@@ -67,9 +71,11 @@ def main(paths) -> None:
             coll_free = sum(r["collisions"] for r in free) / len(free)
             spl = sum(spl_term(record_success(r), r["shortest_m"], r["path_length_m"]) for r in reach) / len(reach)
             sr_all = 100 * sum(record_success(r) for r in rs) / len(rs)
+            tl = sum(r["path_length_m"] for r in rs) / len(rs)
+            ne = sum(r["final_dist_m"] for r in rs) / len(rs)
             print(f"| {planner} | {sc} | {len(rs)} | {len(reach)} | {100 * k / len(reach):.1f} "
                   f"({100 * lo:.1f}–{100 * hi:.1f}) | {coll:.3f} | {touch:.1f} | {coll_free:.3f} (n={len(free)}) "
-                  f"| {spl:.3f} | {sr_all:.1f} |")
+                  f"| {spl:.3f} | {sr_all:.1f} | {tl:.2f} | {ne:.3f} |")
             if "recoveries" in rs[0]:
                 c = Counter()
                 for r in rs:
