@@ -251,6 +251,32 @@ def records_path(source: str | Path) -> Path:
     return path
 
 
+def job_order(records: list[dict]) -> list[dict]:
+    """Records of a run without its manifest, put back in the runner's job order (`runner.plan_jobs`):
+    method, model, then scene-major trial order for the conventional method and rounds of
+    AGENT_ROUND per scene and family for the agent. Methods, models, scenes and families rank by
+    first appearance in the file; a trial's index is its id's number. Parallel workers write
+    records in the order they finish; this order is what the run reported in."""
+    from llmnav_local.bench.runner import AGENT_ROUND
+
+    ranks: dict = {}
+
+    def rank(kind, value):
+        table = ranks.setdefault(kind, {})
+        return table.setdefault(value, len(table))
+
+    def index(r):
+        tail = str(r.get("id", "")).rsplit("-", 1)[-1]
+        return int(tail) if tail.isdigit() else 0
+
+    keys = []
+    for r in records:
+        m, mo, sc, fam = rank("m", r["method"]), rank("mo", r.get("model")), rank("s", r["scene"]), rank("f", r.get("family"))
+        k = index(r)
+        keys.append((m, mo, k // AGENT_ROUND, sc, fam, k) if r["method"] == "agent" else (m, mo, 0, sc, 0, k))
+    return [r for _, r in sorted(zip(keys, records), key=lambda t: t[0])]
+
+
 def _saved_unreachable(folder: Path, records) -> dict[str, float] | None:
     """Without a manifest: the unreachable shares of the run's saved trial files (`trials/`), when
     every scene of the records has one; else None (counted over the records)."""
@@ -269,7 +295,7 @@ def rebuild_report(source: str | Path, out: str | Path | None = None) -> Rebuilt
 
     With the run's `bench.json` the records are those of the last command, in its job order, and
     the unreachable shares are over all its generated point targets: the report equals the run's.
-    Without it: every record in file order, and the unreachable shares of the run's `trials/` files
+    Without it: every record, in the job order `job_order` rebuilds, and the unreachable shares of the run's `trials/` files
     (over the point trials among the records when those are not there either).
     The records file is only read (a half-written last line is left out, not cut off)."""
     path = records_path(source)
@@ -279,7 +305,7 @@ def rebuild_report(source: str | Path, out: str | Path | None = None) -> Rebuilt
         records = [recs[k] for k in manifest["keys"] if k in recs]
         unreachable = {str(k): float(v) for k, v in manifest["unreachable_share"].items()}
     else:
-        records, unreachable = list(recs.values()), _saved_unreachable(path.parent, recs.values())
+        records, unreachable = job_order(list(recs.values())), _saved_unreachable(path.parent, recs.values())
     if not records:
         why = f"none of the trials its {MANIFEST_FILE} lists" if manifest is not None and recs else "no records"
         raise UserError(f"{path}: {why}; nothing to report")

@@ -133,7 +133,7 @@ def report(
     res = rebuild_report(records, target)
     planners = sorted({r.get("planner", "paper") for r in res.records})
     typer.echo(f"{len(res.records)} trials from {res.records_path}, planner {', '.join(planners)}"
-               + ("" if res.manifest else " (no bench.json there: every record, in file order)")
+               + ("" if res.manifest else " (no bench.json there: every record, in the job order rebuilt from their ids)")
                + (f"; {res.left_out} records of other commands left out" if res.left_out else ""))
     _print_report(res.report)
 

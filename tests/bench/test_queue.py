@@ -3,11 +3,14 @@ one worker; and `bench report`: the report rebuilt from the records alone equals
 from __future__ import annotations
 
 import multiprocessing as mp
+import tempfile
+from pathlib import Path
 import shutil
 import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, TIMING_FIELDS, read_manifest, read_records
@@ -150,15 +153,33 @@ def test_a_report_covers_the_last_commands_trials_in_its_order(one_worker, tmp_p
     assert res.manifest and res.left_out == 1
     assert [r["key"] for r in res.records] == [r["key"] for r in recs]  # the run's job order
     assert (tmp_path / RECORDS_FILE).read_bytes() == before  # only read: the partial line is not cut
-    (tmp_path / MANIFEST_FILE).unlink()  # without a manifest: every record, in file order
+    (tmp_path / MANIFEST_FILE).unlink()  # without a manifest: every record, in the job order rebuilt from the ids
     res = rebuild_report(tmp_path, tmp_path / "r2")
-    assert not res.manifest and [r["key"] for r in res.records] == [r["key"] for r in lines]
+    assert not res.manifest and [r["key"] for r in res.records] == [r["key"] for r in recs] + [other["key"]]
     assert len(read_records(tmp_path / RECORDS_FILE, repair=False)) == 5
     share = f"| bedroom | {100 * one_worker.unreachable_share['bedroom']:.1f} |"  # from the saved trials/
     assert "share of all generated point trials" in res.report.markdown.read_text() and share in \
         res.report.markdown.read_text()
     shutil.rmtree(tmp_path / "trials")  # nor those: counted over the records
     assert "share of the point trials run here" in rebuild_report(tmp_path, tmp_path / "r3").report.markdown.read_text()
+
+
+def test_without_a_manifest_the_job_order_is_rebuilt_from_the_records():
+    from llmnav_local.bench.report import job_order
+    from llmnav_local.bench.runner import AGENT_ROUND, plan_jobs, resolve_families
+
+    fams = resolve_families("object,alias")
+    jobs, _ = plan_jobs(Path(tempfile.mkdtemp()), ["bedroom", "kitchen"], ["conventional", "agent"], ["m1", "m2"],
+                        3, AGENT_ROUND + 2, fams, 0)
+    recs = [{"key": j.key, "id": j.task.id, "method": j.method, "model": j.model, "scene": j.task.scene,
+             "family": j.task.family} for j in jobs]
+    shuffled = [recs[i] for i in np.random.default_rng(1).permutation(len(recs))]
+    # the first record of each method, model, scene and family in their order (as workers write them)
+    firsts = [recs[0], next(r for r in recs if r["scene"] == "kitchen")]
+    firsts += [next(r for r in recs if r["method"] == "agent" and r["model"] == m and r["family"] == f)
+               for m in ("m1", "m2") for f in ("object", "alias")]
+    file = firsts + [r for r in shuffled if r not in firsts]
+    assert [r["key"] for r in job_order(file)] == [j.key for j in jobs]
 
 
 def test_bench_report_errors_are_one_line(tmp_path):
