@@ -26,6 +26,10 @@ class AgentConfig:
     temperature: float = _DEFAULTS.temperature
     seed: int = 0
     rank_goals: bool = True  # "goal" mode: pick the stated goal by full-sequence likelihood
+    # an instruction naming no object: rank the scene's uses by PMI against a content-free
+    # instruction rather than by likelihood alone (agent/goals.py, GoalChooser._by_need). Off: on
+    # the 1.5B model it won 1 of 30 benchmark needs and lost 4 of 13 paraphrases (README)
+    calibrate_needs: bool = False
     max_consecutive_errors: int = 4
     observation_chars: int = 1500  # longer tool results are cut
     # False: each instruction of a chat starts from the system prompt; what carries over is the
@@ -36,7 +40,7 @@ class AgentConfig:
     def __post_init__(self):
         if self.reasoning not in REASONING_MODES:
             raise UserError(f"reasoning must be one of {', '.join(REASONING_MODES)}, got {self.reasoning!r}")
-        for name in ("guard", "grammar", "rank_goals", "keep_history"):
+        for name in ("guard", "grammar", "rank_goals", "calibrate_needs", "keep_history"):
             if not isinstance(getattr(self, name), bool):
                 raise UserError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name, (lo, hi) in INT_RANGES.items():

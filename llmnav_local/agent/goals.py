@@ -36,13 +36,23 @@ RELATION_WORDS = {"between": r"\bbetween\b|\bmidway\b|\bhalfway\b", "left of": r
 
 FIRST_GOAL = "<thinking>First goal: the "  # ranked, for an instruction that names several goals
 NEXT_GOAL = "<thinking>Next goal: the "  # ranked, after an arrival
+# An instruction that names no object, point or relation (an implicit need, "I'm thirsty") is first
+# matched to one of the scene's uses, then the use's object is the goal:
+#   <thinking>The user said: "I'm thirsty." The need: drink. Goal: the fridge.</thinking>
+NEED_LEAD = '<thinking>The user said: "{instruction}" The need: '
+NEED_GOAL = " Goal: the "
+MAX_ECHO_CHARS = 300  # of the instruction repeated in the need lead
+NULL_NEED = "I need something."  # the content-free instruction of the calibration prompt
+NULL_CACHE_SIZE = 64
+_NULL_CACHE: dict[tuple, list[float]] = {}  # (model, prompt, options) -> null scores
 
 
 @dataclass
 class Decision:
     stated: str | None  # "fridge", "point 1.2, -0.5", "point left of the bed"; None: all goals reached
     completion: Completion
-    prefix: str = GOAL_PREFIX  # the thinking text before the stated goal
+    prefix: str = GOAL_PREFIX  # the thinking text before the stated goal, in this turn
+    later: str | None = None  # ... in the later turns toward the same goal (None: `prefix` again)
 
 
 def instruction_point(instruction: str) -> str | None:
@@ -52,6 +62,13 @@ def instruction_point(instruction: str) -> str | None:
     if len(nums) < 2 or not all(GRAMMAR_NUMBER.fullmatch(n) for n in nums):
         return None
     return f"{nums[0]}, {nums[1]}"
+
+
+def echo(instruction: str) -> str:
+    """The instruction as the need lead repeats it: one line, no markup, no quotes, at most
+    MAX_ECHO_CHARS (it sits inside <thinking>, so it must not open or close a tag)."""
+    text = " ".join(re.sub(r'[<>"]', " ", instruction).split())
+    return text if len(text) <= MAX_ECHO_CHARS else text[: MAX_ECHO_CHARS - 3].rstrip() + "..."
 
 
 def cued_relations(instruction: str) -> list[str]:
@@ -90,9 +107,10 @@ def involved_objects(reached: list[str], session: Session) -> set[str]:
 class GoalChooser:
     """Decides the stated goal of a "goal" turn with the model (ranked when it can score)."""
 
-    def __init__(self, model, session: Session, guard: bool, rank: bool = True):
+    def __init__(self, model, session: Session, guard: bool, rank: bool = True, calibrate: bool = False):
         self.model, self.session, self.guard = model, session, guard
         self.rank = rank and getattr(model, "supports_scoring", False)
+        self.calibrate = calibrate  # the need step ranks uses by PMI against a content-free instruction
 
     def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
         """Complete "<thinking>Goal: the " (the prompt ends before it). Ranked with the guard, an
@@ -102,9 +120,14 @@ class GoalChooser:
         prefix = GOAL_PREFIX
         if self.rank and self.guard:
             prefix = NEXT_GOAL if reached else FIRST_GOAL if self._says_several(instruction) else prefix
+        t0 = time.perf_counter()
+        if self.rank and self.guard and not reached and self._names_nothing(instruction):
+            need = self._by_need(prompt, instruction, self._candidates(reached, instruction), t0)
+            if need is not None:
+                emit(need.prefix + need.stated + GOAL_SUFFIX)
+                return need
         emit(prefix)
         head = prompt + prefix
-        t0 = time.perf_counter()
         if not self.rank:
             out = self.model.complete(head, goal_grammar(self.session), **dict(kw, on_text=None))
             stated = out.text[: -len(GOAL_SUFFIX)] if out.text.endswith(GOAL_SUFFIX) else out.text.strip()
@@ -126,6 +149,55 @@ class GoalChooser:
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra),
                         prefix)
 
+    def _by_need(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
+        """An instruction that names nothing: rank the candidates' uses (the scene's `uses` data)
+        as "The need: ...", then the object of the chosen use ("Goal: the ..."); ranked among the
+        owners when several objects serve it. None when no candidate has a use."""
+        find = self.session.scene.find
+        owners: dict[str, list[str]] = {}  # use -> candidate words of the objects that serve it
+        names: dict[str, str] = {}  # object name -> its first candidate word
+        for w in words:
+            names.setdefault(find(w).name, w)
+        for name, w in names.items():
+            for use in find(w).uses:
+                owners.setdefault(use, [])
+                if w not in owners[use]:
+                    owners[use].append(w)
+        if not owners:
+            return None
+        uses = list(owners)
+        lead = NEED_LEAD.format(instruction=echo(instruction))
+        options = [u + "." for u in uses]
+        null = self._null_scores(prompt, instruction, options) if self.calibrate else None
+        if null is None:
+            best, _ = self.model.best_option(prompt + lead, options)
+        else:  # pointwise mutual information: how much more likely the instruction makes each use
+            pmi = [s - n for s, n in zip(self.model.score_options(prompt + lead, options), null)]
+            best = max(range(len(pmi)), key=pmi.__getitem__)
+        need = lead + uses[best] + "." + NEED_GOAL
+        serve = owners[uses[best]]
+        pick = 0 if len(serve) == 1 else self.model.best_option(prompt + need, [w + GOAL_SUFFIX[0] for w in serve])[0]
+        stated = serve[pick]
+        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0), need, later=GOAL_PREFIX)
+
+    def _null_scores(self, prompt: str, instruction: str, options: list[str]) -> list[float] | None:
+        """The options' log-likelihoods after a content-free instruction in the same place (the
+        same prompt with NULL_NEED for the instruction): what the model expects of a need whatever
+        was said. Short, generic uses ("food.") are likely after any instruction; calibrating by
+        this prior (Holtzman et al. 2021, "Surface Form Competition") ranks what this instruction
+        adds. Cached per process: it depends on the scene and the model, not the instruction."""
+        at = prompt.rfind(instruction)
+        if at < 0 or not instruction:
+            return None  # the chat template rewrote the instruction: no clean counterfactual prompt
+        null_prompt = prompt[:at] + NULL_NEED + prompt[at + len(instruction):]
+        head = null_prompt + NEED_LEAD.format(instruction=NULL_NEED)
+        key = (getattr(self.model, "name", ""), id(self.model), head, tuple(options))
+        if key not in _NULL_CACHE:
+            if len(_NULL_CACHE) >= NULL_CACHE_SIZE:
+                _NULL_CACHE.pop(next(iter(_NULL_CACHE)))
+            _NULL_CACHE[key] = self.model.score_options(head, options)
+        return _NULL_CACHE[key]
+
     def _candidates(self, reached: list[str], instruction: str = "") -> list[str]:
         """Object words not reached yet for this instruction. With the guard, also:
         - not the object the robot already stands at (a person does not ask to be taken where
@@ -143,6 +215,11 @@ class GoalChooser:
             named = named_objects(instruction, self.session)
             words = [w for w in words if find(w).name in named] or words
         return words
+
+    def _names_nothing(self, instruction: str) -> bool:
+        """No object, no point (two numbers) and no relation word: what is wanted is a need."""
+        return not (named_objects(instruction, self.session) or instruction_point(instruction) is not None
+                    or cued_relations(instruction))
 
     def _says_several(self, instruction: str) -> bool:
         """Several goals, for the lead: a sequence word, or several objects named outside a

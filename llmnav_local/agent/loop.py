@@ -82,9 +82,11 @@ class Agent:
         self.state = TurnState()
         self.goal: str | None = None  # "goal" mode: the goal stated now (FINISHED: all goals reached)
         self.goal_prefix = GOAL_PREFIX  # and the thinking text before it ("<thinking>First goal: the ")
+        self.later_prefix: str | None = None  # the prefix from the next turn on, when it changes
         self.reached: list[str] = []  # goals of the current instruction the robot arrived at
         self.offered: list[str] | None = None  # the tools this turn's grammar offers
-        self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals)
+        self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals,
+                                  self.config.calibrate_needs)
         self.instruction = ""
         self.prime_info: dict | None = None
 
@@ -192,11 +194,14 @@ class Agent:
             decision = decide(prompt, self.instruction, self.reached, kw)
             first = decision.completion
             self.goal, self.goal_prefix = decision.stated or FINISHED, decision.prefix
+            self.later_prefix = decision.later
             self.state.new_goal(finished=decision.stated is None)
             if decision.stated is None:
                 first = Completion.empty().then(first, text="")
         finished = self.goal == FINISHED
         thinking = f"<thinking>{FINISHED}</thinking>\n" if finished else self.goal_prefix + self.goal + GOAL_SUFFIX
+        if self.later_prefix is not None:  # the need lead is said once; later turns state the goal only
+            self.goal_prefix, self.later_prefix = self.later_prefix, None
         if not first.text:
             emit("text", thinking)
         stated = None if finished else stated_goal_value(self.goal)

@@ -408,7 +408,7 @@ def test_guarded_point_goals_copy_the_instructions_numbers(kitchen, instruction,
     assert len(model.prompts) == 2  # no model call wrote the coordinates
 
 
-@pytest.mark.parametrize("instruction", ["go to the fridge", "go 3 metres forward", "x=1234 y=1"])
+@pytest.mark.parametrize("instruction", ["go to the fridge", "go 3 metres toward the fridge", "x=1234 y=1 by the fridge"])
 def test_guarded_ranking_offers_no_point_without_two_usable_numbers(kitchen, instruction):
     model = RankingModel("fridge.")
     res, model, _, _ = run([GRID], kitchen, AgentConfig(reasoning="goal", guard=True, max_steps=1),
