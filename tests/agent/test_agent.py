@@ -8,6 +8,7 @@ the replay test uses the real PyBullet World and a transcript recorded with the 
 real run is re-executed offline and must reach the same final pose.
 """
 import json
+import math
 from dataclasses import asdict
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from llmnav_local.agent.grammar import GOAL_PREFIX, GOAL_SUFFIX, TurnState, buil
 from llmnav_local.agent.prompt import system_prompt
 from llmnav_local.llm.fakes import QueuedModel
 from llmnav_local.robotics.scene import load_scene
-from llmnav_local.sim.world import World
+from llmnav_local.sim.world import SIM, World
 from llmnav_local.agent.navtools import registry
 from llmnav_local.agent.session import Session
 
@@ -292,6 +293,9 @@ def test_transcript_round_trip(kitchen, tmp_path):
     assert len(path.read_text().splitlines()) == 1 + 6 + 1
 
 
+FINAL_TOL_M = 0.05  # the fast simulator's final poses against the faithful one (tests/sim/test_sim_equivalence.py)
+
+
 def test_replay_of_a_real_transcript_reaches_the_same_pose(kitchen):
     header, steps, result = load_transcript(TRANSCRIPT)
     assert header["instruction"] == "go to the fridge" and header["scene"] == "kitchen"
@@ -306,14 +310,18 @@ def test_replay_of_a_real_transcript_reaches_the_same_pose(kitchen):
         "get_husky_position", "attempt_completion"]
     assert res.stop == result["stop"] == "completed"
     assert [s.error for s in res.steps] == [None] * len(steps)
-    # planning and driving are deterministic: the same plan, the same drive as when it was recorded
-    # (compared on the result fields both versions of the tools report)
+    # planning is deterministic: the same plan as when it was recorded (compared on the result
+    # fields both versions of the tool report). The drive was recorded in the faithful simulator
+    # (240 Hz); the default fast one ends within the equivalence tolerance of tests/sim
     for now, then in zip(res.steps, steps):
-        if now.call["tool"] in ("plan_global_path", "motion_control"):
-            a, b = result_of(now.observation), result_of(then["observation"])
-            assert shared(a, b) == shared(b, a) and len(shared(a, b)) >= 4, now.call["tool"]
+        a, b = result_of(now.observation), result_of(then["observation"])
+        if now.call["tool"] == "plan_global_path":
+            assert shared(a, b) == shared(b, a) and len(shared(a, b)) >= 4
+        if now.call["tool"] == "motion_control":
+            assert (a["arrived"], a["reason"], a["collisions"]) == (b["arrived"], b["reason"], b["collisions"])
     recorded = result["drives"][-1]["final_pose"]
-    assert (round(pose.x, 3), round(pose.y, 3)) == (recorded["x"], recorded["y"])
+    tol = 1e-3 if SIM.name == "faithful" else FINAL_TOL_M
+    assert math.dist((pose.x, pose.y), (recorded["x"], recorded["y"])) <= tol
     assert res.drives[-1]["arrived"] and res.drives[-1]["distance_to_goal_m"] <= 0.5
 
 
