@@ -37,6 +37,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from llmnav_local.robotics.polyline import hausdorff
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -90,24 +92,6 @@ def run_child(mode: str, out: Path, scenes: str, trials: int, planner: str) -> d
 
 
 # --- comparison -------------------------------------------------------------------------------
-
-def _seg_dist(p, a, b) -> float:
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    L2 = dx * dx + dy * dy
-    t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / L2))
-    return math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy)
-
-
-def _directed(A, B) -> float:
-    if len(B) == 1:
-        return max(math.dist(p, B[0]) for p in A)
-    return max(min(_seg_dist(p, a, b) for a, b in zip(B, B[1:])) for p in A)
-
-
-def hausdorff(A, B) -> float:
-    """Symmetric Hausdorff distance [m] between two polylines (vertices of one to segments of the other)."""
-    return max(_directed(A, B), _directed(B, A))
-
 
 def read(path) -> dict:
     out = {}

@@ -43,3 +43,22 @@ def fake_session(scene: Scene | str = "kitchen") -> Session:
 @pytest.fixture(scope="session", params=SCENES)
 def any_scene(request):
     return load_scene(request.param)
+
+
+def terminate_after_records(cmd: list[str], env: dict, records, n: int = 2, wait_s: float = 240, cwd=None) -> str:
+    """Start a bench command as a non-interactive shell starts a background job (SIGINT ignored),
+    wait until `records` holds n lines, send SIGTERM; assert it exits 130 with the resume hint,
+    and return its stderr."""
+    import signal
+    import subprocess
+    import time
+
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=cwd,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    deadline = time.time() + wait_s
+    while time.time() < deadline and not (records.exists() and records.read_text().count("\n") >= n):
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "rerun the same command to resume" in err, err[-3000:]
+    return err

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import typer
 from typer.testing import CliRunner
+from conftest import terminate_after_records
 
 from llmnav_local.agent.config import AgentConfig
 from llmnav_local.robotics.astar import reachable_mask
@@ -409,8 +410,6 @@ def test_time_limit_must_be_positive(tmp_path):
 @pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs /proc")
 def test_terminating_a_background_run_stops_its_workers_and_keeps_the_records(tmp_path):
     import os
-    import signal
-    import subprocess
     import sys
     import time
     import uuid
@@ -419,16 +418,8 @@ def test_terminating_a_background_run_stops_its_workers_and_keeps_the_records(tm
     env = dict(os.environ, LLMNAV_TEST_MARK=mark)
     cmd = [sys.executable, "-m", "llmnav_local.cli", "bench", "--scene", "bedroom", "--method", "conventional",
            "--trials", "200", "--workers", "2", "--out", str(tmp_path), "--no-progress"]
-    # SIGINT ignored, as for a job a non-interactive shell puts in the background
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     records = tmp_path / RECORDS_FILE
-    deadline = time.time() + 120
-    while time.time() < deadline and not (records.exists() and records.read_text().count("\n") >= 2):
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "rerun the same command to resume" in err
+    terminate_after_records(cmd, env, records, wait_s=120)
 
     def marked(pid: str) -> bool:
         try:

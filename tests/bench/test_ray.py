@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -13,6 +12,7 @@ import uuid
 from pathlib import Path
 
 import pytest
+from conftest import terminate_after_records
 
 from llmnav_local.bench.records import RECORDS_FILE, TIMING_FIELDS, read_records
 from llmnav_local.bench.runner import run_bench
@@ -85,16 +85,8 @@ def test_a_killed_ray_run_resumes_to_the_same_records(two_workers, tmp_path, mon
     cmd = [*CLI, "bench", "--method", "conventional", "--scene", SCENES, "--trials", "6", "--no-progress",
            "--backend", "ray", "--workers", "2", "--out", str(tmp_path)]
     shutil.copytree(two_workers.out / "trials", tmp_path / "trials")
-    # SIGINT ignored, as for a job a non-interactive shell puts in the background
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     records = tmp_path / RECORDS_FILE
-    deadline = time.time() + 240
-    while time.time() < deadline and not (records.exists() and records.read_text().count("\n") >= 2):
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130 and "rerun the same command to resume" in err, err[-3000:]
+    terminate_after_records(cmd, env, records, cwd=tmp_path)
     assert no_ray_left(mark) == []  # no orphaned raylet, GCS or actor
     done = read_records(records)
     assert 2 <= len(done) < 12 and len(done) == len(records.read_text().splitlines())

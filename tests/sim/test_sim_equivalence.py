@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+from llmnav_local.robotics.polyline import hausdorff
+
 DATA = Path(__file__).resolve().parents[1] / "data" / "sim_equivalence_faithful.json"
 SCENES = ("living_room", "kitchen", "bedroom")
 OBJECTS_PER_SCENE = 4
@@ -52,22 +54,6 @@ def drives() -> list[dict]:
                             "trajectory": [[round(px, 4), round(py, 4)] for px, py in d.trajectory],
                             "sim": SIM.spec()})
     return out
-
-
-def _seg_dist(p, a, b) -> float:
-    dx, dy = b[0] - a[0], b[1] - a[1]
-    L2 = dx * dx + dy * dy
-    t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / L2))
-    return math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy)
-
-
-def hausdorff(A, B) -> float:
-    """Symmetric Hausdorff distance [m] between polylines (vertices of one to segments of the other)."""
-    def directed(P, Q):
-        if len(Q) == 1:
-            return max(math.dist(p, Q[0]) for p in P)
-        return max(min(_seg_dist(p, a, b) for a, b in zip(Q, Q[1:])) for p in P)
-    return max(directed(A, B), directed(B, A))
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,31 @@
+"""Distances between polylines [m], for comparing driven trajectories.
+
+    >>> hausdorff([(0, 0), (1, 0)], [(0, 0.1), (1, 0.1)])
+    0.1
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+Point = Sequence[float]
+
+
+def point_to_segment(p: Point, a: Point, b: Point) -> float:
+    """Distance from p to the segment a-b."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    L2 = dx * dx + dy * dy
+    t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / L2))
+    return math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy)
+
+
+def directed_hausdorff(A: Sequence[Point], B: Sequence[Point]) -> float:
+    """The farthest any vertex of A lies from the polyline B."""
+    if len(B) == 1:
+        return max(math.dist(p, B[0]) for p in A)
+    return max(min(point_to_segment(p, a, b) for a, b in zip(B, B[1:])) for p in A)
+
+
+def hausdorff(A: Sequence[Point], B: Sequence[Point]) -> float:
+    """Symmetric Hausdorff distance between two polylines (vertices of one to segments of the other)."""
+    return max(directed_hausdorff(A, B), directed_hausdorff(B, A))
