@@ -3,7 +3,7 @@
     .venv/bin/python scripts/start_clearance.py [--out DIR]
 
 The trials' start poses are drawn for a 0.45 m disc; the Husky's box (chassis 1.01 m x 0.57 m,
-offset 0.09 m forward, wheels out to 0.346 m) can be much closer at some headings. Prints, per
+centred on the base, wheels out to 0.348 m) can be much closer at some headings. Prints, per
 scene and start, the least distance [m] from the footprint outline to any object or wall, and
 for starts closer than 2 cm how many of 12 open-loop 2-s moves (straight, arcs, pivots, spins,
 forward and back at 0.3-0.35 m/s) leave it without touching anything in PyBullet. A start with
@@ -16,9 +16,9 @@ import sys
 from pathlib import Path
 
 from llmnav_local.bench.trials import load_or_generate
+from llmnav_local.robotics import footprint
 from llmnav_local.robotics.scene import load_scene
-from llmnav_local.sim.robust import FOOTPRINT_PTS
-from llmnav_local.sim.world import World
+from llmnav_local.sim.world import PHYSICS_HZ, World
 
 MOVES = {"back": (-0.3, -0.3), "forward": (0.3, 0.3), "back-left": (-0.35, -0.1), "back-right": (-0.1, -0.35),
          "forward-left": (0.1, 0.35), "forward-right": (0.35, 0.1), "spin-left": (-0.3, 0.3),
@@ -34,21 +34,10 @@ def contact_free_moves(world: World, start) -> list[str]:
         c0 = world.collisions
         for _ in range(60):
             world.set_wheels(left, right)
-            world.step(8)
+            world.step(max(1, PHYSICS_HZ // 30))
         if world.collisions == c0:
             free.append(name)
     return free
-
-
-def footprint_clearance(scene, x, y, yaw) -> float:
-    xmin, ymin, xmax, ymax = scene.bounds
-    c, s = math.cos(yaw), math.sin(yaw)
-    best = math.inf
-    for fx, fy in FOOTPRINT_PTS:
-        px, py = x + c * fx - s * fy, y + s * fx + c * fy
-        best = min(best, px - xmin, xmax - px, py - ymin, ymax - py,
-                   *(o.distance_to(px, py) for o in scene.objects))
-    return best
 
 
 def main(out: Path) -> None:
@@ -57,7 +46,7 @@ def main(out: Path) -> None:
         st = load_or_generate(scene, 0, out / "trials")
         with World(scene, planner="paper") as world:
             for k, start in enumerate(st.starts):
-                d = footprint_clearance(scene, *start)
+                d = footprint.clearance(scene, *start)
                 extra = ""
                 if d < 0.02:
                     free = contact_free_moves(world, start)

@@ -106,6 +106,56 @@ def grid_search(occ: bytes, rows: int, cols: int, start: tuple[int, int], goal: 
     return []
 
 
+def search_tree(occ: bytes, rows: int, cols: int, start: tuple[int, int],
+                mult: list[float] | None = None) -> list[int]:
+    """Dijkstra from `start` over the whole grid, with `grid_search`'s moves and costs: the parent
+    of every reached flat index (-1: the start or unreached). One tree answers every goal from
+    that start with an optimal path (`tree_path`); the benchmark plans 60+ goals per start."""
+    n = rows * cols
+    s = start[0] * cols + start[1]
+    dist = [math.inf] * n
+    parent = [-1] * n
+    done = bytearray(n)
+    dist[s] = 0.0
+    heap = [(0.0, s)]
+    moves = [(di, dj, di * cols + dj, cost) for di, dj, cost in _MOVES]
+    pop, push = heapq.heappop, heapq.heappush
+    while heap:
+        du, u = pop(heap)
+        if done[u]:
+            continue
+        done[u] = 1
+        ui, uj = divmod(u, cols)
+        mu = 1.0 if mult is None else mult[u]
+        for di, dj, dv, cost in moves:
+            vi, vj = ui + di, uj + dj
+            if vi < 0 or vi >= rows or vj < 0 or vj >= cols:
+                continue
+            v = u + dv
+            if occ[v] or done[v]:
+                continue
+            if di and dj and (occ[u + di * cols] or occ[u + dj]):
+                continue
+            alt = du + (cost if mult is None else cost * 0.5 * (mu + mult[v]))
+            if alt < dist[v]:
+                dist[v] = alt
+                parent[v] = u
+                push(heap, (alt, v))
+    return parent
+
+
+def tree_path(parent: list[int], cols: int, start: tuple[int, int], goal: tuple[int, int]) -> list[tuple[int, int]]:
+    """The cell path start -> goal in a `search_tree`, or [] when the goal was not reached."""
+    s, u = start[0] * cols + start[1], goal[0] * cols + goal[1]
+    path = [u]
+    while u != s:
+        u = parent[u]
+        if u < 0:
+            return []
+        path.append(u)
+    return [(p // cols, p % cols) for p in reversed(path)]
+
+
 def path_cost(path) -> float:
     """Cost of a cell path in cells (1 per orthogonal, sqrt(2) per diagonal step)."""
     return sum(SQRT2 if (a[0] != b[0] and a[1] != b[1]) else 1.0 for a, b in zip(path, path[1:]))

@@ -39,13 +39,14 @@ MEASURED = {
     # in-place turn at wheel speeds (-s, +s): achieved yaw rate / ideal 2 s / track
     "turn_ratio": 0.36,  # at s = 0.7 m/s: 0.87 rad/s of an ideal 2.45 rad/s (0.34 at 0.4, 0.40 at 1.0)
     "turn_rate_rad_s": 0.87,  # at s = 0.7 m/s
-    # collision footprint (chassis box offset 0.087 m forward, wheels): farthest corner 0.657 m
+    # collision footprint (chassis box and wheels, robotics.footprint): farthest corner 0.58 m
     # from the base origin at rest; while it spins the turning centre drifts (0.53-0.74 m over a
-    # full turn), so the footprint sweeps ~1.0 m (quarter turn) to ~1.2 m (half turn) from where
-    # the turn began
-    "footprint_radius_m": 0.657,
-    "swing_quarter_turn_m": 1.04,
-    "swing_half_turn_m": 1.19,
+    # full turn), so the footprint sweeps ~1.0 m (quarter turn) to ~1.1 m (half turn) from where
+    # the turn began. (Until issue #12's second round the chassis box was read 0.087 m too far
+    # forward: 0.657 m, 1.04 m and 1.19 m.)
+    "footprint_radius_m": 0.584,
+    "swing_quarter_turn_m": 0.96,
+    "swing_half_turn_m": 1.08,
     "straight_speed_ratio": 0.82,  # at 1.0 m/s commanded (1.08 at 0.5 m/s)
 }
 

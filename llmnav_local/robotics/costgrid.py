@@ -22,11 +22,12 @@ in place ~48, so paths hold about a turning radius off furniture when there is r
 from __future__ import annotations
 
 import math
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
 
-from llmnav_local.robotics.astar import Plan, grid_search, plan
+from llmnav_local.robotics.astar import Plan, plan, search_tree, tree_path
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid
 from llmnav_local.robotics.shortcut import segment_cells
 
@@ -136,22 +137,59 @@ class CostGrid:
         return new
 
 
+class _SearchCache:
+    """What the cost-aware search reuses while a cost map does not change: its blocked bytes and
+    step multipliers, and the shortest-path tree (Dijkstra) of each start it was asked from.
+
+    Keyed by the cost array's bytes (a CRC), so a trial's copy of the map shares the trees of the
+    map it was copied from until the range scan marks something on it. Every answer comes from a
+    tree, cached or new, so it never depends on what was asked before (the bench's records stay
+    the same for any worker count and order). A tree costs 50-270 ms on the bundled scenes, an
+    A* 20-35 ms; the bench asks 60+ goals from each start. Paths equal A*'s in cost (both
+    optimal); among equal-cost paths the tree's may be another."""
+
+    TREES = 24  # trees kept (a 32k-cell grid: ~0.3 MB each)
+
+    def __init__(self):
+        self.inputs: dict = {}
+        self.trees: dict = {}
+
+    def search(self, cg: "CostGrid", start, goal, cost_penalty: float) -> list[tuple[int, int]]:
+        rows, cols = cg.shape
+        key = (cg.shape, zlib.crc32(cg.cost.tobytes()), cost_penalty)
+        inputs = self.inputs.get(key)
+        if inputs is None:
+            if len(self.inputs) >= 4:
+                self.inputs.pop(next(iter(self.inputs)))
+            flat = cg.cost.ravel()
+            mult = (1.0 + cost_penalty * flat.astype(float) / (INSCRIBED - 1)).tolist()
+            inputs = self.inputs[key] = ((flat >= INSCRIBED).tobytes(), mult)
+        occ, mult = inputs
+        tkey = (key, start)
+        tree = self.trees.get(tkey)
+        if tree is None:
+            if len(self.trees) >= self.TREES:
+                self.trees.pop(next(iter(self.trees)))
+            tree = self.trees[tkey] = search_tree(occ, rows, cols, start, mult)
+        return tree_path(tree, cols, start, goal)
+
+
+_CACHE = _SearchCache()
+
+
 def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float = COST_PENALTY) -> list[tuple[int, int]]:
-    """A* minimising length x (1 + penalty * cost / 252) over cells of cost < INSCRIBED.
+    """An optimal path minimising length x (1 + penalty * cost / 252) over cells of cost < INSCRIBED
+    (A*, or the cached shortest-path tree of a start planned from before: _SearchCache).
 
     `start` may be blocked (the robot brushed furniture); the goal must not be. No corner cutting:
     a diagonal move needs both orthogonal neighbours traversable.
     """
-    rows, cols = cg.shape
     start, goal = (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1]))
     if not cg.in_bounds(goal) or cg.cost[goal] >= INSCRIBED:
         return []
     if start == goal:
         return [start]
-    flat = cg.cost.ravel()
-    mult = (1.0 + cost_penalty * flat.astype(float) / (INSCRIBED - 1)).tolist()
-    occ = (flat >= INSCRIBED).tobytes()
-    return grid_search(occ, rows, cols, start, goal, mult)
+    return _CACHE.search(cg, start, goal, cost_penalty)
 
 
 def shorten_on_cost(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,

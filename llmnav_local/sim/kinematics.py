@@ -40,19 +40,15 @@ def _empty_world() -> World:
 def footprint_corners(w: World) -> list[tuple[float, float]]:
     """Corners of the robot's collision footprint in the base frame [m], from the simulator.
 
-    The chassis box comes from its collision shape (offset forward of the base origin); each
-    wheel (a mesh) from its axis-aligned box at rest, which is exact for a wheel whose axle lies
-    along y. Measured with the robot at rest at the origin, facing +x.
+    Each link's axis-aligned box with the robot at rest at the origin facing +x: exact for the
+    chassis box and for a wheel whose axle lies along y. (The chassis' collision shape is offset
+    forward of its link's inertial frame, and that frame sits behind the base origin by the
+    same amount; the box in the world is what counts.) robotics.footprint holds these numbers.
     """
     c = w.client
     pts = []
-    (_, _, geom, dims, _, pos, orn), = pb.getCollisionShapeData(w.robot, 0, physicsClientId=c)
-    assert geom == pb.GEOM_BOX
     base = w.get_husky_position()
-    for sx in (-1, 1):
-        for sy in (-1, 1):
-            pts.append((pos[0] + sx * dims[0] / 2, pos[1] + sy * dims[1] / 2))
-    for link in (2, 3, 4, 5):
+    for link in (0, 2, 3, 4, 5):  # chassis, then the four wheels
         lo, hi = pb.getAABB(w.robot, link, physicsClientId=c)
         for x in (lo[0], hi[0]):
             for y in (lo[1], hi[1]):

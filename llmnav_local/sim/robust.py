@@ -35,6 +35,7 @@ with quiet_fds():
 
 from llmnav_local.robotics.control import (HUSKY_TRACK_M, MEASURED, ControllerParams, PathFollower, robust_params,
                                            wrap_angle)
+from llmnav_local.robotics import footprint
 from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid, plan_on_cost, shorten_on_cost
 from llmnav_local.robotics.shortcut import segment_cells
 from llmnav_local.robotics.state import DriveResult
@@ -61,12 +62,9 @@ MAKE_ROOM_STEPS = (0.1, 0.2, 0.3, 0.45)  # [m] straight moves tried on the motio
 MAKE_ROOM_SPEED = 0.3  # [m/s]
 MAKE_ROOM_BRAKE_TICKS = 4
 PRUNE_M = 0.3  # [m] first waypoints closer than this to the robot are skipped
-# the collision footprint in the base frame (sim.kinematics.footprint_corners): the chassis box
-# x in [-0.416, 0.591], |y| <= 0.286, and the wheels x in +-[0.075, 0.437], |y| <= 0.346; sampled
-# along the outline every ~0.1 m
-FOOTPRINT_PTS = ([(x, y) for x in (-0.416, -0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.591) for y in (-0.286, 0.286)]
-                 + [(x, y) for x in (-0.416, 0.591) for y in (-0.2, -0.1, 0.0, 0.1, 0.2)]
-                 + [(x, y) for x in (-0.438, -0.256, -0.075, 0.075, 0.256, 0.437) for y in (-0.346, 0.346)])
+# the collision footprint in the base frame (robotics.footprint: the chassis box and the wheels'
+# outer sides), sampled along the outline every ~0.1 m
+FOOTPRINT_PTS = footprint.outline(0.1)
 CAREFUL_TURNS_PER_DRIVE = 6
 # the drive tries its manoeuvres in tight spots on a motion model first (MotionModel); off: the
 # geometric checks alone (footprint swept about the base origin, map clearance), as in the first version

@@ -117,8 +117,9 @@ def test_robust_path_keeps_more_clearance_than_the_paper_path(any_scene):
             assert not b.ok
             continue
         assert b.ok and b.cells[-1] == a.cells[-1]
-        ca = np.mean([cg.dist[c] for c in a.cells])
-        cb = np.mean([cg.dist[c] for c in b.cells])
+        # clearance as the cost map sees it: beyond its inflation radius every cell is equally free
+        ca = np.mean([min(cg.dist[c], cg.inflation_m) for c in a.cells])
+        cb = np.mean([min(cg.dist[c], cg.inflation_m) for c in b.cells])
         better += cb >= ca - 1e-9
         assert b.length_m <= 1.6 * a.length_m + 0.5  # a detour for clearance, not a tour of the room
     assert better >= 8
@@ -157,3 +158,43 @@ def test_plan_and_shorten_paper_is_the_paper_pipeline(any_scene):
     p, cells = plan_and_shorten(g, any_scene.robot_start[:2], goal, planner="paper")
     ref = plan(g, any_scene.robot_start[:2], goal)
     assert p.cells == ref.cells and cells == shorten_path(ref.cells, g.cells)
+
+
+def test_cached_trees_answer_as_a_fresh_search_would(any_scene):
+    """The search keeps a shortest-path tree per start (costgrid._SearchCache): its paths cost what
+    A*'s cost, and no answer depends on which goals were asked before (bench records do not
+    depend on the worker count or the job order)."""
+    from llmnav_local.robotics import costgrid
+    from llmnav_local.robotics.astar import grid_search
+
+    cg = CostGrid.from_grid(build_occupancy(any_scene))
+    rows, cols = cg.shape
+    flat = cg.cost.ravel()
+    mult = (1.0 + costgrid.COST_PENALTY * flat.astype(float) / (INSCRIBED - 1)).tolist()
+    occ = (flat >= INSCRIBED).tobytes()
+    free = [tuple(int(v) for v in c) for c in np.argwhere(cg.cost < INSCRIBED)]
+    rng = np.random.default_rng(1)
+    start = free[rng.integers(len(free))]
+    goals = [free[k] for k in rng.integers(len(free), size=12)]
+
+    def cost(p):
+        return sum(math.hypot(a[0] - b[0], a[1] - b[1]) * 0.5 * (mult[a[0] * cols + a[1]] + mult[b[0] * cols + b[1]])
+                   for a, b in zip(p, p[1:]))
+
+    costgrid._CACHE = costgrid._SearchCache()
+    forward = [cost_a_star(cg, start, g) for g in goals]
+    costgrid._CACHE = costgrid._SearchCache()
+    backward = [cost_a_star(cg, start, g) for g in reversed(goals)][::-1]
+    assert forward == backward
+    for g, p in zip(goals, forward):
+        a = grid_search(occ, rows, cols, start, g, mult)
+        assert bool(p) == bool(a)
+        if p:
+            assert p[0] == start and p[-1] == g
+            assert cost(p) == pytest.approx(cost(a), rel=1e-9)
+    # a changed map is another key: marking an obstacle on the path gives a path around it
+    mid = forward[0][len(forward[0]) // 2] if len(forward[0]) > 4 else None
+    if mid is not None:
+        cg.mark_lethal([cg.to_world(mid)])
+        again = cost_a_star(cg, start, goals[0])
+        assert mid not in again
