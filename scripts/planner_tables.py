@@ -14,17 +14,19 @@ import sys
 from collections import Counter
 
 from llmnav_local.bench.metrics import record_success, spl_term, wilson_ci
+from llmnav_local.bench.trials import START_MARGIN_M
+from llmnav_local.robotics import footprint
+from llmnav_local.robotics.scene import load_scene
 
 SCENES = ("living_room", "kitchen", "bedroom")
-# starts from which none of 12 open-loop moves leaves without touching (scripts/start_clearance.py,
-# seed 0). The robust drive's start escape (sim.robust.MotionModel.plan_escape) leaves the bedroom
-# one without a touch; for the living room one (wedged between sofa and coffee table, 1.3 cm into
-# the table after the start settles) its search finds no touch-free way out, and leaves with two
-TRAPPED_STARTS = {("living_room", -0.675, -2.525), ("bedroom", 2.075, 1.925)}
+_SCENES: dict = {}
 
 
 def trapped(r: dict) -> bool:
-    return (r["scene"], round(r["start"][0], 3), round(r["start"][1], 3)) in TRAPPED_STARTS
+    """A start whose footprint overlaps furniture or a wall (or keeps less than the trial
+    generator's margin): trial format 1 drew 9 of 30 such starts; format 2 draws none."""
+    sc = _SCENES.get(r["scene"]) or _SCENES.setdefault(r["scene"], load_scene(r["scene"]))
+    return footprint.clearance(sc, *r["start"]) < START_MARGIN_M
 
 
 def load(path):
@@ -50,7 +52,7 @@ def event_kind(e: dict) -> str:
 
 def main(paths) -> None:
     print("| planner | scene | n | reachable | SR reachable [%] | collisions / trial | trials touching [%] "
-          "| collisions / trial, trapped start excluded | SPL reachable | SR all [%] | TL [m] | NE [m] |")
+          "| collisions / trial, starts overlapping furniture excluded | SPL reachable | SR all [%] | TL [m] | NE [m] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     events = {}
     for path in paths:
@@ -68,7 +70,7 @@ def main(paths) -> None:
             coll = sum(r["collisions"] for r in rs) / len(rs)
             touch = 100 * sum(r["collisions"] > 0 for r in rs) / len(rs)
             free = [r for r in rs if not trapped(r)]
-            coll_free = sum(r["collisions"] for r in free) / len(free)
+            coll_free = sum(r["collisions"] for r in free) / len(free) if free else float("nan")
             spl = sum(spl_term(record_success(r), r["shortest_m"], r["path_length_m"]) for r in reach) / len(reach)
             sr_all = 100 * sum(record_success(r) for r in rs) / len(rs)
             tl = sum(r["path_length_m"] for r in rs) / len(rs)

@@ -4,13 +4,13 @@ The paper's protocol (Results, Implementation Details): per scene 10 start poses
 target positions, every start with every target, 600 trials. Here:
 
 * Starts: farthest-point sampling over the free cells the robot can reach (the planner's
-  inflated grid, connected to the scene's `robot_start`), keeping an extra 0.1 m of clearance
-  so a start is never wedged against the inflation; each start gets a random yaw. A pose whose
-  footprint (robotics.footprint: the Husky's chassis and wheels) comes closer than
-  START_FOOTPRINT_MARGIN_M to furniture or a wall is not a pose a robot can stand in: its yaw is
-  drawn again from a stream of its own (trial format 2; format 1 kept such poses, and the
-  simulator then started the robot inside a table or wall). Starts that were valid keep their
-  pose, so their trials are the same as in format 1.
+  inflated grid, connected to the scene's `robot_start`) where it can also turn in place: the
+  centre keeps the Husky's circumscribed radius (robotics.footprint.RADIUS_M, 0.58 m) plus
+  START_MARGIN_M off every object and wall (exact geometry). Each start gets a random yaw, and
+  every yaw is a pose the robot can stand in and leave. (Trial format 1 used a 0.55 m disc on
+  the grid: 9 of its 30 starts put the footprint partly inside a table or a wall, and one, facing
+  along a 1.1 m gap between sofa and coffee table, could not be left at any heading it could
+  turn to without touching.)
 * Targets: uniform random points in the room interior, i.e. the floor the robot's centre can
   occupy with respect to the walls (the room shrunk by the robot radius). Some land inside or
   against furniture, as in the paper (18.3 % in its living room; 19 % in ours). They are kept
@@ -44,9 +44,7 @@ from llmnav_local.bench.reference import ReferencePlanner
 
 N_STARTS = 10
 N_TARGETS = 60
-START_CLEARANCE_M = 0.10  # extra free space around a start beyond the inflation [m]
-START_FOOTPRINT_MARGIN_M = 0.02  # least clearance of a start's footprint [m] (the base settles ~1 cm)
-START_YAW_TRIES = 64
+START_MARGIN_M = 0.02  # clearance of a start's turning circle [m] (the base settles ~1 cm)
 FORMAT = 2  # version of the saved JSON layout and of the start rule
 
 
@@ -127,7 +125,7 @@ def scene_rng(seed: int, scene: str, *parts: str | int) -> np.random.Generator:
 
 
 def start_region(scene: Scene, grid: OccupancyGrid) -> np.ndarray:
-    """Boolean mask of the cells a start may use: reachable, free, with extra clearance."""
+    """Boolean mask of the cells a start may use: reachable, and room to turn in place."""
     start_cell = grid.to_cell(scene.robot_start[:2])
     reach = reachable_mask(grid.cells, start_cell)
     if not reach.any():  # robot_start inside the inflation: take the largest free component
@@ -135,13 +133,14 @@ def start_region(scene: Scene, grid: OccupancyGrid) -> np.ndarray:
         best = max((reachable_mask(grid.cells, tuple(c)) for c in free[:: max(1, len(free) // 50)]),
                    key=lambda m: int(m.sum()))
         reach = best
-    roomy = build_occupancy(scene, grid.resolution, grid.inflation_m + START_CLEARANCE_M).cells == 0
+    X, Y = cell_centres(grid)
+    roomy = footprint.point_clearance(scene, X, Y) >= footprint.RADIUS_M + START_MARGIN_M
     region = reach & roomy
-    return region if region.sum() >= N_STARTS else reach
+    return region if region.sum() >= N_STARTS else reach  # a room too small to turn in: any free cell
 
 
 def farthest_point_starts(scene: Scene, grid: OccupancyGrid, ref: ReferencePlanner, n: int,
-                          rng: np.random.Generator, seed: int = 0) -> list[tuple[float, float, float]]:
+                          rng: np.random.Generator) -> list[tuple[float, float, float]]:
     """`n` start poses spread over the reachable free space (farthest-point sampling)."""
     cells = np.argwhere(start_region(scene, grid))
     xy = np.array([grid.to_world(c) for c in cells])
@@ -155,26 +154,8 @@ def farthest_point_starts(scene: Scene, grid: OccupancyGrid, ref: ReferencePlann
         chosen.append(k)
         d = np.minimum(d, np.linalg.norm(xy - xy[k], axis=1))
     yaws = rng.uniform(-math.pi, math.pi, size=n)
-    starts = [(round(float(xy[k, 0]), 3), round(float(xy[k, 1]), 3), round(float(yaw), 4))
-              for k, yaw in zip(chosen, yaws)]
-    return [standing_pose(scene, s, scene_rng(seed, scene.name, "start-yaw", i)) for i, s in enumerate(starts)]
-
-
-def standing_pose(scene: Scene, start, rng: np.random.Generator, margin: float = START_FOOTPRINT_MARGIN_M):
-    """`start` when the footprint there keeps `margin` off every obstacle; else the same point
-    with the first of START_YAW_TRIES random yaws that does (the clearest one when none does)."""
-    points = footprint.outline(0.02)
-    x, y, yaw = start
-    if footprint.clearance(scene, x, y, yaw, points) >= margin:
-        return start
-    best = (-math.inf, yaw)
-    for yaw in rng.uniform(-math.pi, math.pi, size=START_YAW_TRIES):
-        yaw = round(float(yaw), 4)
-        d = footprint.clearance(scene, x, y, yaw, points)
-        if d >= margin:
-            return (x, y, yaw)
-        best = max(best, (d, yaw))
-    return (x, y, best[1])
+    return [(round(float(xy[k, 0]), 3), round(float(xy[k, 1]), 3), round(float(yaw), 4))
+            for k, yaw in zip(chosen, yaws)]
 
 
 def random_targets(scene: Scene, n: int, rng: np.random.Generator,
@@ -230,7 +211,7 @@ def generate_trials(scene: Scene, seed: int = 0, n_starts: int = N_STARTS, n_tar
     """Start poses, point trials (every start x every target) and object trials for one scene."""
     grid = grid or build_occupancy(scene)
     ref = ref or ReferencePlanner(scene, radius_m=DEFAULT_INFLATION_M)
-    starts = farthest_point_starts(scene, grid, ref, n_starts, scene_rng(seed, scene.name, "starts"), seed)
+    starts = farthest_point_starts(scene, grid, ref, n_starts, scene_rng(seed, scene.name, "starts"))
     targets = random_targets(scene, n_targets, scene_rng(seed, scene.name, "targets"), wall_margin_m)
     point = []
     for k in range(n_starts * n_targets):
@@ -253,7 +234,7 @@ def generate_trials(scene: Scene, seed: int = 0, n_starts: int = N_STARTS, n_tar
                                 goal is not None and length is not None, length, obj.name))
     return SceneTrials(scene.name, seed, starts, point, obj_trials, wall_margin_m,
                        {"n_starts": n_starts, "n_targets": n_targets, "inflation_m": grid.inflation_m,
-                        "resolution_m": grid.resolution, "start_footprint_margin_m": START_FOOTPRINT_MARGIN_M})
+                        "resolution_m": grid.resolution, "start_clearance_m": round(footprint.RADIUS_M + START_MARGIN_M, 4)})
 
 
 def load_or_generate(scene: Scene, seed: int, folder: str | Path, **kw) -> SceneTrials:

@@ -46,12 +46,18 @@ def place(points, x: float, y: float, yaw: float) -> tuple[np.ndarray, np.ndarra
     return x + c * p[:, 0] - s * p[:, 1], y + s * p[:, 0] + c * p[:, 1]
 
 
+def point_clearance(scene, X, Y) -> np.ndarray:
+    """Least distance [m] from each point (arrays X, Y) to any object or wall of `scene`
+    (exact geometry; 0 or less: on or inside one)."""
+    X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
+    xmin, ymin, xmax, ymax = scene.bounds
+    best = np.minimum(np.minimum(X - xmin, xmax - X), np.minimum(Y - ymin, ymax - Y))
+    for o in scene.objects:
+        best = np.minimum(best, o.distance_array(X, Y))
+    return best
+
+
 def clearance(scene, x: float, y: float, yaw: float, points=None) -> float:
     """Least distance [m] from the footprint outline at (x, y, yaw) to any object or wall of
     `scene` (exact geometry; 0 or less: the footprint touches or overlaps one)."""
-    X, Y = place(outline(0.02) if points is None else points, x, y, yaw)
-    xmin, ymin, xmax, ymax = scene.bounds
-    best = float(min((X - xmin).min(), (xmax - X).min(), (Y - ymin).min(), (ymax - Y).min()))
-    for o in scene.objects:
-        best = min(best, float(o.distance_array(X, Y).min()))
-    return best
+    return float(point_clearance(scene, *place(outline(0.02) if points is None else points, x, y, yaw)).min())

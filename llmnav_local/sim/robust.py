@@ -28,17 +28,14 @@ from __future__ import annotations
 import math
 import time
 
-from llmnav_local.sim.quiet import quiet_fds
-
-with quiet_fds():
-    import pybullet as pb
-
 from llmnav_local.robotics.control import (HUSKY_TRACK_M, MEASURED, ControllerParams, PathFollower, robust_params,
                                            wrap_angle)
 from llmnav_local.robotics import footprint
 from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid, plan_on_cost, shorten_on_cost
 from llmnav_local.robotics.shortcut import segment_cells
 from llmnav_local.robotics.state import DriveResult
+from llmnav_local.sim.motion_model import (ESCAPE_TO_M, MAKE_ROOM_BRAKE_TICKS, PRIMITIVE_BRAKE_S, PRIMITIVE_S,
+                                           PRIMITIVES, TURN_SAFE_M, MotionModel)
 
 PROGRESS_M = 0.05  # [m] remaining path length must drop by this ...
 PROGRESS_WINDOW_S = 5.0  # [s] ... within this
@@ -60,7 +57,6 @@ MAKE_ROOM_M = 0.5  # [m] longest such straight move
 MAKE_ROOM_PER_DRIVE = 4
 MAKE_ROOM_STEPS = (0.1, 0.2, 0.3, 0.45)  # [m] straight moves tried on the motion model, shortest first
 MAKE_ROOM_SPEED = 0.3  # [m/s]
-MAKE_ROOM_BRAKE_TICKS = 4
 PRUNE_M = 0.3  # [m] first waypoints closer than this to the robot are skipped
 # the collision footprint in the base frame (robotics.footprint: the chassis box and the wheels'
 # outer sides), sampled along the outline every ~0.1 m
@@ -71,30 +67,14 @@ CAREFUL_TURNS_PER_DRIVE = 6
 USE_MOTION_MODEL = True
 # before a sharp turn near furniture, the follower's turn is tried on the motion model: kept when
 # the footprint keeps TURN_SAFE_M of clearance, else a careful turn or making room first
-TURN_SAFE_M = 0.03  # [m]
 TURN_CHECK_S = 6.0  # [s] longest turn tried ...
 TURN_CHECK_AFTER_S = 0.5  # [s] ... and how long after it the rollout goes on
 # start escape: a start pose whose footprint is closer than ESCAPE_BELOW_M to furniture (a trapped
 # start) first leaves along the most clearance, searched on the motion model (MotionModel)
-ESCAPE_BELOW_M = 0.05  # [m] footprint clearance that triggers the escape ...
-ESCAPE_TO_M = 0.12  # [m] ... and the clearance it searches for
+ESCAPE_BELOW_M = 0.05  # [m] footprint clearance that triggers the escape (to motion_model.ESCAPE_TO_M)
 ESCAPE_FAR_M = 0.25  # [m] a second escape, where the follower would still touch something from the first
 ESCAPE_CHECK_S = 4.0  # [s] unless the follower's own first seconds, tried on the model, touch nothing
-ESCAPE_DEPTH = 10  # primitives per escape at most
-ESCAPE_BEAM = 4  # states kept per depth
 ESCAPE_ATTEMPTS = 2  # searches per drive
-ESCAPE_TOUCH_DEPTH = 16  # ... searched deeper and wider (a boxed-in start needs a long wriggle)
-ESCAPE_TOUCH_BEAM = 6
-ESCAPE_EXPLORE = 0.2  # rank bonus per metre moved from the start (up to 0.5 m): where the map's
-# clearance is flat (a gap between two pieces of furniture) the search still moves along
-ESCAPE_MAX_TOUCHES = 1  # a start with no contact-free way out: the way out with the fewest touches, up to this
-PRIMITIVE_S = 0.3  # [s] wheels on ...
-PRIMITIVE_BRAKE_S = 0.15  # [s] ... then stopped: every primitive ends at rest
-# (left, right) wheel speeds [m/s]: straight, in-place spins, pivots on one wheel, gentle arcs
-PRIMITIVES = {"forward": (0.25, 0.25), "back": (-0.25, -0.25), "spin left": (-0.3, 0.3), "spin right": (0.3, -0.3),
-              "pivot left": (0.0, 0.3), "pivot right": (0.3, 0.0), "back pivot left": (-0.3, 0.0),
-              "back pivot right": (0.0, -0.3), "arc left": (0.1, 0.3), "arc right": (0.3, 0.1),
-              "back arc left": (-0.3, -0.1), "back arc right": (-0.1, -0.3)}
 
 
 def _polyline_distance(p, pts) -> float:
@@ -108,305 +88,6 @@ def _polyline_distance(p, pts) -> float:
         t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / L2))
         best = min(best, math.hypot(p[0] - ax - t * dx, p[1] - ay - t * dy))
     return best
-
-
-class MotionModel:
-    """The robot's model of itself in the mapped room: a second PyBullet world built from the
-    map (the scene the planner uses), holding the same Husky. The drive copies its measured state
-    into it (pose, velocities, wheel joints) and tries short motions there before making them.
-
-    Why a physics model and not a kinematic one: a skid-steered Husky's in-place turn in PyBullet
-    depends on its heading in the world (friction acts along the world's axes): from rest at
-    yaw 0 a quarter turn at 0.39 m/s per wheel slides the base ~0.3 m backward, at yaw 0.7 it
-    drifts sideways instead (sim.kinematics.measure_turn_by_heading). No body-frame model of the
-    turn predicts the swept footprint to the few centimetres a trapped start needs.
-    """
-
-    def __init__(self, scene):
-        from llmnav_local.sim.world import World
-
-        self.w = World(scene, planner="paper")
-        self.client, self.robot = self.w.client, self.w.robot
-        self._near = None  # obstacles a search checks (those near its start)
-        self._cache: dict = {}
-        import os
-        import tempfile
-
-        fd, self._file = tempfile.mkstemp(prefix="llmnav-model-", suffix=".bullet")
-        os.close(fd)
-        self._syncs = 0
-
-    @classmethod
-    def of(cls, world) -> "MotionModel | None":
-        """The model of `world` (built once per world); None for a world without a map or physics,
-        or with USE_MOTION_MODEL off (then the drive falls back on its geometric checks)."""
-        if not USE_MOTION_MODEL or not hasattr(world, "client") or not hasattr(world, "scene"):
-            return None
-        m = world.__dict__.get("_motion_model")
-        if m is None:
-            import weakref
-
-            m = cls(world.scene)
-            world.__dict__["_motion_model"] = m
-            weakref.finalize(world, m.close)
-        return m
-
-    def sync(self, real) -> None:
-        """Copy the world's state into the model. The whole dynamics state goes through a .bullet
-        file (saveBullet / restoreState), contact and solver caches included, so the model
-        replays the world exactly (a hand copy of pose, velocities and joints does not: near a
-        contact the first steps then differ by millimetres, and so does the outcome). A world
-        with bodies the map does not have (tests add obstacles) gets the hand copy."""
-        from llmnav_local.sim.world import WHEEL_JOINTS
-
-        c, rc = self.client, real.client
-        if pb.getNumBodies(physicsClientId=rc) == pb.getNumBodies(physicsClientId=c):
-            # a new name every time: PyBullet keeps what it read from a file name and would
-            # restore the first state again
-            import os
-
-            self._syncs += 1
-            path = f"{self._file}.{self._syncs}"
-            pb.saveBullet(path, physicsClientId=rc)
-            pb.restoreState(fileName=path, physicsClientId=c)
-            os.unlink(path)
-            return
-        pos, orn = pb.getBasePositionAndOrientation(real.robot, physicsClientId=rc)
-        lin, ang = pb.getBaseVelocity(real.robot, physicsClientId=rc)
-        pb.restoreState(stateId=self.w._initial_state, physicsClientId=c)
-        pb.resetBasePositionAndOrientation(self.robot, pos, orn, physicsClientId=c)
-        pb.resetBaseVelocity(self.robot, lin, ang, physicsClientId=c)
-        for j in WHEEL_JOINTS:
-            q, dq = pb.getJointState(real.robot, j, physicsClientId=rc)[:2]
-            pb.resetJointState(self.robot, j, q, dq, physicsClientId=c)
-
-    def clearance(self, limit: float = 0.3) -> float:
-        """Least distance [m] between the robot's collision shapes and any wall or furniture
-        (negative: overlapping), capped at `limit`."""
-        best = limit
-        for b in self._near if self._near is not None else self.w.obstacles:
-            for pt in pb.getClosestPoints(self.robot, b, limit, physicsClientId=self.client):
-                best = min(best, pt[8])
-        return best
-
-    def touching(self) -> frozenset:
-        """The walls and furniture the robot touches now (as World counts contacts)."""
-        return frozenset(pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
-                         if pt[2] in self.w.obstacles)
-
-    def rollout(self, left: float, right: float, touching: frozenset = frozenset(), on_s: float = PRIMITIVE_S,
-                brake_s: float = PRIMITIVE_BRAKE_S) -> tuple[float, float, int, frozenset]:
-        """Apply (left, right) for on_s, then stop for brake_s. Returns the least and the final
-        clearance on the way, the new touches (counted as World counts them, from `touching`,
-        what was touched before) and what is touched at the end."""
-        from llmnav_local.sim.world import CONTROL_HZ, PHYSICS_HZ
-
-        ticks = PHYSICS_HZ // CONTROL_HZ
-        worst, new = math.inf, 0
-        n_on = int(round(on_s * CONTROL_HZ))
-        for k in range(int(round((on_s + brake_s) * CONTROL_HZ))):
-            if k == 0 or k == n_on:
-                self.w.set_wheels(*((left, right) if k == 0 else (0.0, 0.0)))
-            for _ in range(ticks):
-                pb.stepSimulation(physicsClientId=self.client)
-            now = self.touching()
-            new += len(now - touching)
-            touching = now
-            worst = min(worst, self.clearance())
-        return worst, self.clearance(), new, touching
-
-    def _pose(self):
-        (x, y, _), orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
-        return x, y, pb.getEulerFromQuaternion(orn)[2]
-
-    def _state_key(self):
-        c = self.client
-        pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=c)
-        vel = pb.getBaseVelocity(self.robot, physicsClientId=c)
-        return tuple(round(v, 9) for v in (*pos, *orn, *vel[0], *vel[1]))
-
-    def plan_escape(self, openness=None, target_m: float = ESCAPE_TO_M, depth: int = ESCAPE_DEPTH,
-                    beam: int = ESCAPE_BEAM, touching: frozenset = frozenset()) -> tuple[list[str], float, int]:
-        """Beam search over PRIMITIVES from the synced state for a sequence that ends with at
-        least target_m clearance. First without touching anything and without coming closer to
-        anything than the start did (nor closer than 2 cm, where the start had that much); when
-        no such sequence exists (a start boxed in tighter than the robot can turn), with as few
-        touches as it takes (up to ESCAPE_MAX_TOUCHES, counted as World counts collisions).
-        States rank by clearance plus half of `openness(x, y)` (the map's free distance around
-        the centre, capped at 1 m): the search leaves along the direction of most clearance.
-        Returns (names, final clearance, touches): the best sequence found when none reaches
-        target_m, [] when no primitive helps.
-
-        The search is deterministic in the synced state, so its answer is kept per state (the
-        bench starts many trials from one pose: a trapped start is searched once per process)."""
-        c = self.client
-        self._near = None
-        c0 = self.clearance()
-        key = (self._state_key(), target_m, depth, beam, touching)
-        if key in self._cache:
-            return self._cache[key]
-        self._near = [b for b in self.w.obstacles if pb.getClosestPoints(self.robot, b, 1.5, physicsClientId=c)]
-        # search states as .bullet files: an in-memory saveState restored later does not replay
-        # a contact exactly as the uninterrupted motion does (the world makes the latter)
-        import os
-        import tempfile
-
-        folder = tempfile.mkdtemp(prefix="llmnav-escape-")
-        states = []
-
-        def save() -> str:
-            path = os.path.join(folder, f"{len(states)}.bullet")
-            pb.saveBullet(path, physicsClientId=c)
-            states.append(path)
-            return path
-
-        root = save()
-
-        x0, y0, _ = self._pose()
-
-        def rank(end):
-            x, y, _ = self._pose()
-            return (end + 0.5 * min(1.0, openness(x, y) if openness else 0.0)
-                    + ESCAPE_EXPLORE * min(0.5, math.hypot(x - x0, y - y0)))
-
-        def search(allowed: int, floor: float, depth: int = depth, beam: int = beam):
-            frontier = [(0, rank(c0), c0, [], root, touching)]
-            best = (0, rank(c0) + 1e-3, c0, [])
-            x, y, yaw = self._pose()
-            seen = {(round(x / 0.02), round(y / 0.02), round(yaw / math.radians(4)) % 90)}
-            for _ in range(depth):
-                cand = []
-                for n0, _r, _cl, seq, st, tch in frontier:
-                    for name, (left, right) in PRIMITIVES.items():
-                        pb.restoreState(fileName=st, physicsClientId=c)
-                        worst, end, new, tch_end = self.rollout(left, right, tch)
-                        n = n0 + new
-                        if n > allowed or (allowed == 0 and worst < floor):
-                            continue  # touched, or came closer to something than the start did
-                        x, y, yaw = self._pose()
-                        k = (round(x / 0.02), round(y / 0.02), round(yaw / math.radians(4)) % 90, n)
-                        if k in seen:
-                            continue
-                        seen.add(k)
-                        if end >= target_m and not tch_end:
-                            return seq + [name], end, n
-                        cand.append((n, rank(end), end, seq + [name], save(), tch_end))
-                if not cand:
-                    break
-                cand.sort(key=lambda t: (t[0], -t[1]))
-                frontier = cand[:beam]
-                for n, r, end, seq, _st, tch in cand:
-                    # the best way out that ends touching nothing; with touches allowed, one
-                    # that touches counts only when it gains at least 2 cm more
-                    gain = 0.0 if n <= best[0] else 0.02 * (n - best[0])
-                    if not tch and r > best[1] + gain:
-                        best = (n, r, end, seq)
-            return best[3], best[2], best[0]
-
-        try:
-            result = search(0, min(c0, 0.02) - 0.002)
-            for allowed in range(1, ESCAPE_MAX_TOUCHES + 1):
-                if result[1] >= target_m:
-                    break
-                other = search(allowed, -math.inf, ESCAPE_TOUCH_DEPTH, ESCAPE_TOUCH_BEAM)
-                if other[1] > result[1] + 0.02 * (other[2] - result[2]):
-                    result = other
-        finally:
-            import shutil
-
-            shutil.rmtree(folder, ignore_errors=True)
-            self._near = None
-        self._cache[key] = result
-        return result
-
-    def follow(self, follower, first, max_s: float, done) -> float:
-        """Run `follower` (a copy: its PID state changes) in the model from the synced state,
-        starting with the wheel speeds `first`, until `done(command)` or max_s; the least
-        clearance [m] on the way."""
-        from llmnav_local.sim.world import CONTROL_HZ, PHYSICS_HZ
-
-        ticks, dt = PHYSICS_HZ // CONTROL_HZ, 1.0 / CONTROL_HZ
-        self._near = [b for b in self.w.obstacles if pb.getClosestPoints(self.robot, b, 1.5, physicsClientId=self.client)]
-        worst = self.clearance()
-        left, right = first
-        try:
-            for _ in range(int(max_s * CONTROL_HZ)):
-                self.w.set_wheels(left, right)
-                for _ in range(ticks):
-                    pb.stepSimulation(physicsClientId=self.client)
-                worst = min(worst, self.clearance())
-                x, y, yaw = self._pose()
-                lin, _ = pb.getBaseVelocity(self.robot, physicsClientId=self.client)
-                cmd = follower.step(x, y, yaw, math.hypot(lin[0], lin[1]), dt)
-                if cmd.done or done(cmd):
-                    break
-                left, right = cmd.left, cmd.right
-        finally:
-            self._near = None
-        return worst
-
-    def straight(self, v: float, d: float) -> tuple[float, int]:
-        """Wheels at (v, v) until d [m] driven (at most 2 d / |v| + 1 s), then MAKE_ROOM_BRAKE_TICKS
-        stopped, from the synced state: (least clearance, control ticks with the wheels on)."""
-        from llmnav_local.sim.world import CONTROL_HZ, PHYSICS_HZ
-
-        ticks = PHYSICS_HZ // CONTROL_HZ
-        self._near = [b for b in self.w.obstacles if pb.getClosestPoints(self.robot, b, 1.5, physicsClientId=self.client)]
-        x0, y0, _ = self._pose()
-        worst, n_on = self.clearance(), 0
-        try:
-            self.w.set_wheels(v, v)
-            while n_on < (2 * d / abs(v) + 1.0) * CONTROL_HZ:
-                for _ in range(ticks):
-                    pb.stepSimulation(physicsClientId=self.client)
-                n_on += 1
-                worst = min(worst, self.clearance())
-                x, y, _ = self._pose()
-                if math.hypot(x - x0, y - y0) >= d or worst < TURN_SAFE_M:
-                    break
-            self.w.set_wheels(0.0, 0.0)
-            for _ in range(MAKE_ROOM_BRAKE_TICKS * ticks):
-                pb.stepSimulation(physicsClientId=self.client)
-            worst = min(worst, self.clearance())
-        finally:
-            self._near = None
-        return worst, n_on
-
-    def spin(self, angle: float, s: float, max_s: float) -> float:
-        """In-place turn by `angle` [rad] at wheel speeds (-s, +s) (as RobustDrive.careful_turn
-        makes it: until 0.3 rad short of it, then one stopped tick) from the synced state; the
-        least clearance [m] on the way."""
-        from llmnav_local.sim.world import CONTROL_HZ, PHYSICS_HZ
-
-        ticks = PHYSICS_HZ // CONTROL_HZ
-        sgn = 1.0 if angle > 0 else -1.0
-        self._near = [b for b in self.w.obstacles if pb.getClosestPoints(self.robot, b, 1.5, physicsClientId=self.client)]
-        worst = self.clearance()
-        turned, prev = 0.0, self._pose()[2]
-        try:
-            for k in range(int(max_s * CONTROL_HZ) + 1):
-                stop = abs(turned) >= abs(angle) - 0.3 or k == int(max_s * CONTROL_HZ)
-                self.w.set_wheels(*((0.0, 0.0) if stop else (-sgn * s, sgn * s)))
-                for _ in range(ticks):
-                    pb.stepSimulation(physicsClientId=self.client)
-                worst = min(worst, self.clearance())
-                yaw = self._pose()[2]
-                turned += wrap_angle(yaw - prev)
-                prev = yaw
-                if stop:
-                    break
-        finally:
-            self._near = None
-        return worst
-
-    def close(self) -> None:
-        import os
-
-        self.w.close()
-        try:
-            os.unlink(self._file)
-        except OSError:
-            pass
 
 
 class RobustDrive:
@@ -437,6 +118,10 @@ class RobustDrive:
         self._set_path(list(waypoints))
 
     # --- helpers --------------------------------------------------------------------------
+    def _model(self) -> MotionModel | None:
+        """The world's motion model, or None with USE_MOTION_MODEL off or no model for this world."""
+        return MotionModel.of(self.w) if USE_MOTION_MODEL else None
+
     def _t(self) -> float:
         return self.w.sim_time - self.t0
 
@@ -644,7 +329,7 @@ class RobustDrive:
         key = (self.path_no, self.follower.index, cmd.reverse)
         if key in self._turn_checked:
             return self._turn_checked[key]
-        model = MotionModel.of(self.w)
+        model = self._model()
         if model is None:
             return False  # no model: the drive's geometric checks decide
         import copy
@@ -664,7 +349,7 @@ class RobustDrive:
         if self.careful_turns >= CAREFUL_TURNS_PER_DRIVE:
             return False
         s = self.params.turn_speed
-        model = MotionModel.of(self.w)
+        model = self._model()
         options = []
         for mode, e in (("forward", e_theta), ("reverse", wrap_angle(e_theta - math.pi))):
             for angle in (e, e - 2 * math.pi if e > 0 else e + 2 * math.pi):
@@ -711,7 +396,7 @@ class RobustDrive:
         here = self._clearance(x, y)
         if here >= TURN_CLEARANCE_M:
             return False
-        model = MotionModel.of(self.w)
+        model = self._model()
         if model is not None:
             return self._make_room_on_model(model, here)
         move = self._escape_move()
@@ -783,7 +468,7 @@ class RobustDrive:
 
         if self.escapes >= ESCAPE_ATTEMPTS:
             return False
-        model = MotionModel.of(self.w)
+        model = self._model()
         if model is None:
             return False
         model.sync(self.w)

@@ -23,8 +23,7 @@ from llmnav_local.bench.metrics import record_goals_reached, record_success, und
 from llmnav_local.bench.trial import TRAJECTORY_EVERY, Job, _record
 from llmnav_local.bench.records import RECORDS_FILE, TIMING_FIELDS, read_records
 from llmnav_local.bench.runner import run_bench
-from llmnav_local.bench.trials import (N_STARTS, N_TARGETS, START_FOOTPRINT_MARGIN_M, SceneTrials, generate_trials,
-                                       standing_pose)
+from llmnav_local.bench.trials import N_STARTS, N_TARGETS, START_MARGIN_M, SceneTrials, generate_trials
 from llmnav_local.robotics import footprint
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
@@ -98,31 +97,17 @@ def test_starts_lie_in_reachable_free_space_and_are_spread(planners, trials):
         assert nearest > 1.0, f"{name}: two starts only {nearest:.2f} m apart"
 
 
-def test_every_start_is_a_pose_the_robot_can_stand_in(planners, trials):
-    """Trial format 2: the Husky's footprint at each start's yaw keeps the margin off furniture and
-    walls (format 1 put 9 of the 30 bundled starts partly inside a table or a wall)."""
+def test_every_start_is_a_pose_the_robot_can_stand_in_and_turn_in(planners, trials):
+    """Trial format 2: the Husky's footprint keeps the margin off furniture and walls at every
+    heading it can turn to at each start (format 1 put 9 of the 30 bundled starts partly inside
+    a table or a wall, and one could not be left without touching)."""
     for name, st in trials.items():
         scene = planners[name][0]
         for x, y, yaw in st.starts:
-            assert footprint.clearance(scene, x, y, yaw) >= START_FOOTPRINT_MARGIN_M, (name, x, y, yaw)
-        assert st.meta["start_footprint_margin_m"] == START_FOOTPRINT_MARGIN_M
-
-
-def test_a_valid_start_keeps_its_pose_and_an_overlapping_one_only_turns(planners):
-    scene = planners["living_room"][0]
-    sofa = next(o for o in scene.objects if o.shape == "box")
-    free = next((x, y, 0.0) for x in np.arange(-4, 4, 0.25) for y in np.arange(-3, 3, 0.25)
-                if footprint.clearance(scene, x, y, 0.0) > 0.3)
-    assert standing_pose(scene, free, np.random.default_rng(0)) == free
-    # against the sofa's long side, facing it: the front overlaps; turned along the side it fits
-    c, s = math.cos(math.radians(sofa.yaw_deg)), math.sin(math.radians(sofa.yaw_deg))
-    d = sofa.size[1] / 2 + 0.40
-    x, y = sofa.centre[0] - s * d, sofa.centre[1] + c * d
-    facing = math.atan2(sofa.centre[1] - y, sofa.centre[0] - x)
-    assert footprint.clearance(scene, x, y, facing) <= 0
-    moved = standing_pose(scene, (x, y, facing), np.random.default_rng(0))
-    assert moved[:2] == (x, y) and moved[2] != facing
-    assert footprint.clearance(scene, *moved) >= START_FOOTPRINT_MARGIN_M
+            assert footprint.clearance(scene, x, y, yaw) >= START_MARGIN_M, (name, x, y, yaw)
+            turning = min(footprint.clearance(scene, x, y, yaw + a) for a in np.linspace(0, 2 * math.pi, 24))
+            assert turning >= START_MARGIN_M, (name, x, y)
+        assert st.meta["start_clearance_m"] == pytest.approx(footprint.RADIUS_M + START_MARGIN_M, abs=1e-4)
 
 
 def test_an_old_format_trial_file_is_refused_with_a_clear_error(trials, tmp_path):
