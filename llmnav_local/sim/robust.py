@@ -28,6 +28,8 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
+
 from llmnav_local.robotics.control import (HUSKY_TRACK_M, MEASURED, ControllerParams, PathFollower, robust_params,
                                            wrap_angle)
 from llmnav_local.robotics import footprint
@@ -185,8 +187,18 @@ class RobustDrive:
         """Range scan; hits far from every mapped obstacle are marked lethal. Returns new cells."""
         if not self.scan or not hasattr(self.w, "scan"):
             return 0
-        new = [p for p in self.w.scan() if self.cg.in_bounds(self.cg.to_cell(p))
-               and self.cg.dist[self.cg.to_cell(p)] > NEW_OBSTACLE_M]
+        pts = self.w.scan()
+        if not pts:
+            return 0
+        # grid.to_cell over all hits at once (the same float operations, so the same cells)
+        P = np.asarray(pts, dtype=float)
+        res, (ox, oy) = self.cg.base.resolution, self.cg.base.origin
+        i = np.floor((P[:, 1] - oy) / res + 1e-9).astype(np.int64)
+        j = np.floor((P[:, 0] - ox) / res + 1e-9).astype(np.int64)
+        rows, cols = self.cg.shape
+        ok = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
+        ok[ok] = self.cg.dist[i[ok], j[ok]] > NEW_OBSTACLE_M
+        new = [pts[k] for k in np.flatnonzero(ok)]
         return self.cg.mark_lethal(new) if new else 0
 
     def replan(self, why: str) -> bool:

@@ -109,7 +109,7 @@ CHASSIS_LINK = -1 if SIM.lumped else 0  # the link holding the chassis collision
 SCAN_RAYS = 48  # simulated 2-D range finder of the robust drive
 SCAN_RANGE_M = 3.0
 SCAN_HEIGHT_M = 0.15
-SCAN_FROM_M = 0.7  # rays start outside the robot's footprint (0.657 m, control.MEASURED)
+SCAN_FROM_M = 0.7  # rays start outside the robot's footprint (0.58 m, robotics.footprint.RADIUS_M)
 
 
 class World:
