@@ -5,7 +5,7 @@
 Per scene: trials, reachable trials, SR on reachable targets (Wilson 95 %), mean collisions per
 trial (all trials), share of trials touching anything, SPL on reachable targets (mean of
 S·ℓ/max(p, ℓ) over them), SR on all targets; then, for the robust records, the share of trials in
-which each recovery or drive event ran.
+which each recovery or drive event ran; with two files, the paired SPL difference.
 """
 from __future__ import annotations
 
@@ -92,5 +92,30 @@ def main(paths) -> None:
             print(f"| {planner} | {sc} | " + " | ".join(f"{100 * c[k] / n:.1f} %" for k in kinds) + " |")
 
 
+def paired_spl(paths) -> None:
+    """With two records files of the same trials: the SPL difference (second minus first) over the
+    targets reachable in both, with a 95 % paired bootstrap interval (2,000 resamples, seed 0)."""
+    import numpy as np
+
+    a, b = ({r["id"]: r for r in load(p)} for p in paths[:2])
+    pa, pb = next(iter(a.values())).get("planner", "paper"), next(iter(b.values())).get("planner", "paper")
+    print()
+    print(f"| scene | trials | SPL {pa} | SPL {pb} | {pb} − {pa} (95 % paired bootstrap) |")
+    print("|---|---|---|---|---|")
+    rng = np.random.default_rng(0)
+    for sc in SCENES:
+        ids = [i for i, r in a.items() if r["scene"] == sc and r["reachable"] and i in b]
+        if not ids:
+            continue
+        ta = np.array([spl_term(record_success(a[i]), a[i]["shortest_m"], a[i]["path_length_m"]) for i in ids])
+        tb = np.array([spl_term(record_success(b[i]), b[i]["shortest_m"], b[i]["path_length_m"]) for i in ids])
+        d = tb - ta
+        boot = d[rng.integers(len(d), size=(2000, len(d)))].mean(axis=1)
+        lo, hi = np.percentile(boot, [2.5, 97.5])
+        print(f"| {sc} | {len(ids)} | {ta.mean():.3f} | {tb.mean():.3f} | {d.mean():+.3f} ({lo:+.3f} to {hi:+.3f}) |")
+
+
 if __name__ == "__main__":
     main(sys.argv[1:])
+    if len(sys.argv) == 3:
+        paired_spl(sys.argv[1:])

@@ -1,0 +1,38 @@
+"""The paper's pipeline is unchanged: re-driving committed `--planner paper` records (trial format
+1, commit f67a264, results/bench-conventional/paper/) from their start to their target ends where
+they ended, with as many collisions. The trial set changed since (format 2: starts where the
+robot can turn in place); the pipeline did not."""
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from llmnav_local.robotics.goals import Target
+from llmnav_local.robotics.scene import load_scene
+from llmnav_local.sim.navigate import Navigator
+
+RECORDS = Path(__file__).resolve().parents[2] / "results" / "bench-conventional" / "paper" / "records.jsonl"
+
+
+def _picked():
+    recs = [json.loads(line) for line in RECORDS.read_text().splitlines() if line.strip()]
+    out = []
+    for scene in ("living_room", "kitchen", "bedroom"):
+        rs = [r for r in recs if r["scene"] == scene and r["kind"] == "coordinates"]
+        # one clean arrival and one drive that touched furniture, per scene
+        out.append(next(r for r in rs if r["success"] and r["collisions"] == 0))
+        out.append(next(r for r in rs if r["collisions"] > 0))
+    return out
+
+
+@pytest.mark.parametrize("rec", _picked(), ids=lambda r: r["id"])
+def test_a_committed_paper_record_drives_the_same(rec):
+    nav = Navigator(load_scene(rec["scene"]), planner="paper")
+    try:
+        res = nav.go(Target(xy=tuple(rec["target"])), start=tuple(rec["start"]))
+        end = nav.world.get_husky_position()
+    finally:
+        nav.world.close()
+    assert math.dist((end.x, end.y), rec["final"][:2]) < 1e-3
+    assert res.drive.collisions == rec["collisions"]
