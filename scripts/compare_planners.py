@@ -1,7 +1,7 @@
 """Drive one trial with both planners and draw both trajectories in one picture.
 
     .venv/bin/python scripts/compare_planners.py living_room -4.225 -3.425 -0.4595 0.35 2.46 \
-        --zoom -5 -4 -1.5 -0.5 --out results/planners/compare_living_room.png
+        --zoom -5 -1.5 -4 -0.5 --out results/planners/compare_living_room.png
 
 START is x y yaw[rad] (a bench trial's `start`), then the goal x y.
 """

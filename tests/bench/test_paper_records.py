@@ -1,5 +1,5 @@
 """The paper's pipeline is unchanged: re-driving committed `--planner paper` records (trial format
-1, commit f67a264, results/bench-conventional/paper/) from their start to their target ends where
+1, commit f67a264, results/bench-conventional/format1/paper/) from their start to their target ends where
 they ended, with as many collisions. The trial set changed since (format 2: starts where the
 robot can turn in place); the pipeline did not."""
 import json
@@ -12,7 +12,7 @@ from llmnav_local.robotics.goals import Target
 from llmnav_local.robotics.scene import load_scene
 from llmnav_local.sim.navigate import Navigator
 
-RECORDS = Path(__file__).resolve().parents[2] / "results" / "bench-conventional" / "paper" / "records.jsonl"
+RECORDS = Path(__file__).resolve().parents[2] / "results" / "bench-conventional" / "format1" / "paper" / "records.jsonl"
 
 
 def _picked():
