@@ -12,6 +12,7 @@ Circumscribed radius (the farthest corner from the base origin): 0.580 m, the ch
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -60,4 +61,9 @@ def point_clearance(scene, X, Y) -> np.ndarray:
 def clearance(scene, x: float, y: float, yaw: float, points=None) -> float:
     """Least distance [m] from the footprint outline at (x, y, yaw) to any object or wall of
     `scene` (exact geometry; 0 or less: the footprint touches or overlaps one)."""
-    return float(point_clearance(scene, *place(outline(0.02) if points is None else points, x, y, yaw)).min())
+    return float(point_clearance(scene, *place(_fine_outline() if points is None else points, x, y, yaw)).min())
+
+
+@functools.lru_cache(maxsize=1)
+def _fine_outline() -> tuple[tuple[float, float], ...]:
+    return tuple(outline(0.02))

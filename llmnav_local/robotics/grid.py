@@ -61,6 +61,14 @@ class OccupancyGrid:
         res, (ox, oy) = self.resolution, self.origin  # world_to_grid, inlined
         return (math.floor((float(pos[1]) - oy) / res + 1e-9), math.floor((float(pos[0]) - ox) / res + 1e-9))
 
+    def to_cells(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """`to_cell` of an (n, 2) array of world points [m] at once (the same float operations,
+        so the same cells): row and column index arrays."""
+        P = np.asarray(points, dtype=float).reshape(-1, 2)
+        res, (ox, oy) = self.resolution, self.origin
+        return (np.floor((P[:, 1] - oy) / res + 1e-9).astype(np.int64),
+                np.floor((P[:, 0] - ox) / res + 1e-9).astype(np.int64))
+
     def to_world(self, cell) -> tuple[float, float]:
         return grid_to_world(cell, self.resolution, self.origin)
 

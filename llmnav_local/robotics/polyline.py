@@ -1,4 +1,4 @@
-"""Distances between polylines [m], for comparing driven trajectories.
+"""Distances to and between polylines [m]: the robust drive's off-path check, trajectory comparisons.
 
     >>> hausdorff([(0, 0), (1, 0)], [(0, 0.1), (1, 0.1)])
     0.1
@@ -19,11 +19,16 @@ def point_to_segment(p: Point, a: Point, b: Point) -> float:
     return math.hypot(p[0] - a[0] - t * dx, p[1] - a[1] - t * dy)
 
 
+def point_to_polyline(p: Point, B: Sequence[Point]) -> float:
+    """Distance from p to the polyline B (to its one point when it has one)."""
+    if len(B) == 1:
+        return math.dist(p, B[0])
+    return min(point_to_segment(p, a, b) for a, b in zip(B, B[1:]))
+
+
 def directed_hausdorff(A: Sequence[Point], B: Sequence[Point]) -> float:
     """The farthest any vertex of A lies from the polyline B."""
-    if len(B) == 1:
-        return max(math.dist(p, B[0]) for p in A)
-    return max(min(point_to_segment(p, a, b) for a, b in zip(B, B[1:])) for p in A)
+    return max(point_to_polyline(p, B) for p in A)
 
 
 def hausdorff(A: Sequence[Point], B: Sequence[Point]) -> float:
