@@ -18,6 +18,12 @@ reference planner and "reachable" use); the decay reaches out to 1.0 m with a sc
 of 3.0, chosen from the measured turning swing of the Husky (control.MEASURED): at the 0.65 m
 half-width-plus-bumper radius the cost is still ~138, at the ~1.0 m swept by a quarter turn
 in place ~48, so paths hold about a turning radius off furniture when there is room.
+
+Shortening (`shorten_on_cost`): any-angle string pulling (`shorten_any_angle`) that keeps a
+straight shortcut only when it enters no cell above SHORTCUT_MAX_COST (or above the worst cell
+of the path it replaces) and, beyond ROBUST_LOOKAHEAD cells, when it is no worse than the
+replaced path in the search's own objective. The earlier rule, a 10-cell look-ahead, is
+`shorten_lookahead` (SHORTENING = "lookahead" brings it back).
 """
 from __future__ import annotations
 
@@ -39,6 +45,7 @@ INFLATION_RADIUS_M = 1.0  # [m] cost is 0 beyond this distance
 COST_PENALTY = 2.0  # Smac 2-D's cost_penalty
 SHORTCUT_MAX_COST = 128  # a shortcut may not enter cells above this (or above the path's own worst)
 ROBUST_LOOKAHEAD = 10  # waypoints looked ahead when shortening
+SHORTENING = "any-angle"  # or "lookahead": the rule of the results of code b6b7696 (README)
 
 
 def inflation_cost(distance_m, inscribed_radius_m: float = DEFAULT_INFLATION_M,
@@ -194,6 +201,91 @@ def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float = COST_PENALTY) -
 
 def shorten_on_cost(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
                     max_cost: int = SHORTCUT_MAX_COST) -> list[tuple[int, int]]:
+    """The robust planner's shortening (SHORTENING picks which): "any-angle" (default) or the
+    look-ahead one ("lookahead", `shorten_lookahead`)."""
+    if SHORTENING == "lookahead":
+        return shorten_lookahead(path, cg, lookahead, max_cost)
+    return shorten_any_angle(path, cg, lookahead, max_cost)
+
+
+def _segment(a, b):
+    """Sample points of the straight segment between cell centres a and b (quarter-cell steps),
+    as integer cell indices: (cells under the samples, extra cells touched at exact boundary
+    crossings). Together they are `shortcut.segment_cells(a, b)` (tested)."""
+    (i0, j0), (i1, j1) = a, b
+    di, dj = i1 - i0, j1 - j0
+    steps = 4 * max(abs(di), abs(dj), 1)
+    t = np.arange(steps + 1) / steps
+    fi, fj = i0 + 0.5 + di * t, j0 + 0.5 + dj * t
+    ci, cj = np.floor(fi).astype(np.int64), np.floor(fj).astype(np.int64)
+    ri, rj = np.round(fi), np.round(fj)
+    on_i, on_j = np.abs(fi - ri) < 1e-9, np.abs(fj - rj) < 1e-9
+    ei = np.concatenate([ri[on_i].astype(np.int64) - 1, ci[on_j]])
+    ej = np.concatenate([cj[on_i], rj[on_j].astype(np.int64) - 1])
+    return (ci, cj), (ei, ej)
+
+
+def shorten_any_angle(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
+                      max_cost: int = SHORTCUT_MAX_COST,
+                      cost_penalty: float = COST_PENALTY) -> list[tuple[int, int]]:
+    """Any-angle shortening on the cost map (string pulling, in the spirit of Theta*).
+
+    An 8-direction grid path is up to 8 % longer than the straight line it stands for, and a
+    look-ahead of a few cells only straightens it piece by piece. Here, from each kept cell, the
+    farthest later path cell is taken to which the straight segment
+      - crosses only traversable cells, none costing more than max(max_cost, the worst cell of
+        the path it replaces) (the look-ahead rule), and
+      - is no worse in the planner's own objective: its integral of (1 + penalty * cost / 252)
+        along its length is at most that of the path it replaces (as A* summed it).
+    So a shortcut is kept where it is shorter without coming closer to furniture than the
+    optimal path found worth it; within `lookahead` cells the look-ahead rule alone suffices
+    (as before). The scan stops 2 x lookahead cells after the last shortcut kept.
+    """
+    if len(path) <= 2:
+        return list(path)
+    cost = cg.cost
+    rows, cols = cost.shape
+    P = np.asarray(path, dtype=np.int64)
+    pc = cost[P[:, 0], P[:, 1]].astype(np.int64)
+    mult = 1.0 + cost_penalty * pc / (INSCRIBED - 1)
+    step = np.hypot(*np.diff(P, axis=0).T)
+    objective = np.concatenate([[0.0], np.cumsum(step * 0.5 * (mult[:-1] + mult[1:]))])
+
+    def ok(k: int, m: int, limit: int) -> bool:
+        (ci, cj), (ei, ej) = _segment(path[k], path[m])
+        ii, jj = np.concatenate([ci[1:], ei]), np.concatenate([cj[1:], ej])
+        keep = (ii != path[k][0]) | (jj != path[k][1])
+        ii, jj = ii[keep], jj[keep]
+        if ii.size and (ii.min() < 0 or jj.min() < 0 or ii.max() >= rows or jj.max() >= cols):
+            return False
+        c = cost[ii, jj]
+        if c.size and (c.max() >= INSCRIBED or c.max() > limit):
+            return False
+        if m - k <= lookahead:
+            return True
+        f = 1.0 + cost_penalty * cost[ci, cj] / (INSCRIBED - 1)
+        seg = math.hypot(path[m][0] - path[k][0], path[m][1] - path[k][1]) * (f.sum() - 0.5 * (f[0] + f[-1])) / (f.size - 1)
+        return seg <= objective[m] - objective[k] + 1e-9
+
+    out = [tuple(path[0])]
+    k, last = 0, len(path) - 1
+    while k < last:
+        nxt, m = k + 1, k + 1
+        w = int(pc[m])  # the worst cell of path[k+1..m]
+        while m < last:
+            m += 1
+            w = max(w, int(pc[m]))
+            if ok(k, m, max(max_cost, w)):
+                nxt = m
+            elif m - nxt > 2 * lookahead:
+                break
+        out.append(tuple(path[nxt]))
+        k = nxt
+    return out
+
+
+def shorten_lookahead(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
+                      max_cost: int = SHORTCUT_MAX_COST) -> list[tuple[int, int]]:
     """Look-ahead shortening that keeps a shortcut only when it stays out of high-cost cells:
     every cell it crosses must cost at most max(max_cost, the worst cell of the path it replaces)."""
     if len(path) <= 2:

@@ -33,6 +33,53 @@ PRIMITIVES = {"forward": (0.25, 0.25), "back": (-0.25, -0.25), "spin left": (-0.
               "back arc left": (-0.3, -0.1), "back arc right": (-0.1, -0.3)}
 
 
+SCRATCH_PREFIX = "llmnav-local-scratch-"
+
+
+def scratch_dir() -> str:
+    """This process's folder for the model's .bullet state files, `<tmp>/llmnav-local-scratch-<pid>`
+    (files in it are removed as soon as they are read, the folder when the process exits).
+
+    A process killed by a signal leaves its folder behind, so making the folder also removes
+    those of processes that no longer run (the bench's workers are stopped that way)."""
+    import atexit
+    import os
+    import shutil
+    import tempfile
+
+    global _SCRATCH
+    if _SCRATCH is not None and _SCRATCH[0] == os.getpid() and os.path.isdir(_SCRATCH[1]):
+        return _SCRATCH[1]
+    tmp = tempfile.gettempdir()
+    for name in os.listdir(tmp):
+        if name.startswith(SCRATCH_PREFIX) and name[len(SCRATCH_PREFIX):].isdigit():
+            pid = int(name[len(SCRATCH_PREFIX):])
+            if pid != os.getpid() and not _alive(pid):
+                shutil.rmtree(os.path.join(tmp, name), ignore_errors=True)
+    path = os.path.join(tmp, f"{SCRATCH_PREFIX}{os.getpid()}")
+    os.makedirs(path, mode=0o700, exist_ok=True)
+    if os.stat(path).st_uid != os.getuid():  # another user's (the same pid on a shared /tmp)
+        path = tempfile.mkdtemp(prefix=SCRATCH_PREFIX)
+    _SCRATCH = (os.getpid(), path)
+    atexit.register(shutil.rmtree, path, True)
+    return path
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # someone else's process: alive
+        return True
+    return True
+
+
+_SCRATCH: tuple[int, str] | None = None
+
+
 class MotionModel:
     """The robot's model of itself in the mapped room: a second PyBullet world built from the
     map (the scene the planner uses), holding the same Husky. The drive copies its measured state
@@ -52,11 +99,7 @@ class MotionModel:
         self.client, self.robot = self.w.client, self.w.robot
         self._near = None  # obstacles a search checks (those near its start)
         self._cache: dict = {}
-        import os
-        import tempfile
-
-        fd, self._file = tempfile.mkstemp(prefix="llmnav-model-", suffix=".bullet")
-        os.close(fd)
+        self._dir = scratch_dir()
         self._syncs = 0
 
     @classmethod
@@ -89,7 +132,7 @@ class MotionModel:
             import os
 
             self._syncs += 1
-            path = f"{self._file}.{self._syncs}"
+            path = os.path.join(self._dir, f"sync-{id(self)}-{self._syncs}.bullet")
             pb.saveBullet(path, physicsClientId=rc)
             pb.restoreState(fileName=path, physicsClientId=c)
             os.unlink(path)
@@ -174,7 +217,7 @@ class MotionModel:
         import os
         import tempfile
 
-        folder = tempfile.mkdtemp(prefix="llmnav-escape-")
+        folder = tempfile.mkdtemp(prefix="escape-", dir=scratch_dir())
         states = []
 
         def save() -> str:
@@ -323,10 +366,4 @@ class MotionModel:
         return worst
 
     def close(self) -> None:
-        import os
-
         self.w.close()
-        try:
-            os.unlink(self._file)
-        except OSError:
-            pass

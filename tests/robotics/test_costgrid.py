@@ -7,7 +7,8 @@ import pytest
 
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.astar import plan
-from llmnav_local.robotics.costgrid import (INSCRIBED, LETHAL, CostGrid, cost_a_star, inflation_cost, plan_on_cost,
+from llmnav_local.robotics.costgrid import (COST_PENALTY, INSCRIBED, LETHAL, CostGrid, _segment, cost_a_star,
+                                            inflation_cost, plan_on_cost, shorten_any_angle, shorten_lookahead,
                                             shorten_on_cost)
 from llmnav_local.robotics.grid import OccupancyGrid, build_occupancy
 from llmnav_local.robotics.planners import check_planner, plan_and_shorten
@@ -142,6 +143,72 @@ def test_shortcuts_stay_out_of_high_cost_cells(any_scene):
             for q in segment_cells(a, b):
                 if q != a:
                     assert cg.cost[q] < INSCRIBED and cg.cost[q] <= max(128, worst_path)
+
+
+def test_segment_samples_touch_exactly_the_supercover_cells():
+    rng = np.random.default_rng(5)
+    for _ in range(500):
+        a, b = tuple(int(v) for v in rng.integers(0, 30, 2)), tuple(int(v) for v in rng.integers(0, 30, 2))
+        (ci, cj), (ei, ej) = _segment(a, b)
+        got = set(zip(ci.tolist(), cj.tolist())) | set(zip(ei.tolist(), ej.tolist()))
+        assert got == set(segment_cells(a, b)), (a, b)
+
+
+def _objective(cells, cg, samples=None):
+    """length x (1 + penalty * cost / 252) of a polyline through cell centres, in cells: grid
+    steps as A* sums them, or a straight segment integrated on fine samples."""
+    total = 0.0
+    for a, b in zip(cells, cells[1:]):
+        n = samples or 1
+        for k in range(n):
+            t0, t1 = k / n, (k + 1) / n
+            p0 = (a[0] + (b[0] - a[0]) * t0 + 0.5, a[1] + (b[1] - a[1]) * t0 + 0.5)
+            p1 = (a[0] + (b[0] - a[0]) * t1 + 0.5, a[1] + (b[1] - a[1]) * t1 + 0.5)
+            f0, f1 = (1 + COST_PENALTY * cg.cost[int(p[0]), int(p[1])] / 252 for p in (p0, p1))
+            total += math.dist(p0, p1) * 0.5 * (f0 + f1)
+    return total
+
+
+def test_any_angle_shortening_straightens_a_grid_path_in_open_space():
+    z = np.zeros((60, 60), np.uint8)
+    g = OccupancyGrid(z, z, 0.05, (0.0, 0.0), 0.45)
+    cg = CostGrid.from_grid(g)
+    path = cost_a_star(cg, (5, 5), (50, 30))  # 45 x 25 cells: 25 diagonal and 20 straight steps
+    assert len(path) == 46
+    assert shorten_any_angle(path, cg) == [(5, 5), (50, 30)]
+    # the look-ahead rule keeps the grid path's bend: longer than the straight line
+    la = shorten_lookahead(path, cg)
+    length = lambda cells: sum(math.dist(a, b) for a, b in zip(cells, cells[1:]))
+    assert length(la) > 1.02 * math.dist((5, 5), (50, 30))
+
+
+def test_any_angle_shortcuts_keep_out_of_high_cost_cells_and_never_cost_more(any_scene):
+    g = build_occupancy(any_scene)
+    cg = CostGrid.from_grid(g)
+    rng = np.random.default_rng(3)
+    free = np.argwhere(cg.cost < 100)
+    shorter = 0
+    for c in free[rng.choice(len(free), 10, replace=False)]:
+        p = plan_on_cost(cg, any_scene.robot_start[:2], g.to_world(tuple(int(v) for v in c)))
+        if not p.ok or len(p.cells) < 3:
+            continue
+        short = shorten_any_angle(p.cells, cg)
+        assert short[0] == p.cells[0] and short[-1] == p.cells[-1]
+        idx = [p.cells.index(s) for s in short]
+        assert idx == sorted(idx)
+        for (ka, a), (kb, b) in zip(zip(idx, short), zip(idx[1:], short[1:])):
+            replaced = p.cells[ka:kb + 1]
+            worst_path = max(int(cg.cost[q]) for q in replaced[1:])
+            for q in segment_cells(a, b):
+                if q != a:
+                    assert cg.cost[q] < INSCRIBED and cg.cost[q] <= max(128, worst_path)
+            if kb - ka > 10:  # beyond the look-ahead window: no worse in the planner's objective
+                assert _objective([a, b], cg, samples=4 * max(abs(b[0] - a[0]), abs(b[1] - a[1]))) \
+                    <= _objective(replaced, cg) + 1e-6
+        la = shorten_lookahead(p.cells, cg)
+        length = lambda cells: sum(math.dist(u, v) for u, v in zip(cells, cells[1:]))
+        shorter += length(short) < length(la) - 1e-9
+    assert shorter >= 3
 
 
 def test_planner_names():

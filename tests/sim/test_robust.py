@@ -223,3 +223,36 @@ def test_an_in_place_turn_depends_on_the_world_heading():
 
     a, b = measure_turn_by_heading((0.0, 0.7))
     assert math.dist((a["forward_m"], a["left_m"]), (b["forward_m"], b["left_m"])) > 0.05, (a, b)
+
+
+def test_motion_model_scratch_files_are_removed_and_dead_processes_folders_swept(tmp_path, monkeypatch):
+    # the model's .bullet state files go to one folder per process; a folder left by a process
+    # that was killed (the bench stops its workers with a signal) goes when the next one starts
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    from llmnav_local.sim import motion_model
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(motion_model, "_SCRATCH", None)
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True).stdout.strip()
+    stale = tmp_path / f"{motion_model.SCRATCH_PREFIX}{dead}"
+    (stale / "escape-x").mkdir(parents=True)
+    (stale / "escape-x" / "0.bullet").write_bytes(b"x")
+    alive = tmp_path / f"{motion_model.SCRATCH_PREFIX}{os.getppid()}"  # a running process's folder
+    alive.mkdir()
+    other = tmp_path / f"{motion_model.SCRATCH_PREFIX}notapid"
+    other.mkdir()
+    with World(pocket(), start=(0.0, 0.0, 0.0), planner="robust") as w:
+        w.reset_pose(0.0, 0.0, 0.0)  # the trapped start: the escape search saves and reads states
+        m = robust.MotionModel.of(w)
+        m.sync(w)
+        seq, _, _ = m.plan_escape(target_m=0.05, depth=2)
+        assert seq
+        mine = tmp_path / f"{motion_model.SCRATCH_PREFIX}{os.getpid()}"
+        assert mine.is_dir() and list(mine.iterdir()) == []  # every state file read and removed
+    assert not stale.exists() and alive.is_dir() and other.is_dir()
+
