@@ -43,6 +43,7 @@ def scratch_dir() -> str:
     A process killed by a signal leaves its folder behind, so making the folder also removes
     those of processes that no longer run (the bench's workers are stopped that way)."""
     import atexit
+    import multiprocessing.util
     import os
     import shutil
     import tempfile
@@ -62,6 +63,8 @@ def scratch_dir() -> str:
         path = tempfile.mkdtemp(prefix=SCRATCH_PREFIX)
     _SCRATCH = (os.getpid(), path)
     atexit.register(shutil.rmtree, path, True)
+    # a multiprocessing worker ends with os._exit, which skips atexit: its own finalizers run
+    multiprocessing.util.Finalize(None, shutil.rmtree, args=(path, True), exitpriority=0)
     return path
 
 
