@@ -27,7 +27,8 @@ CAREFUL_TURNS_PER_DRIVE = 6
 # before a sharp turn near furniture, the follower's turn is tried on the motion model: kept when
 # the footprint keeps TURN_SAFE_M of clearance, else a careful turn or making room first
 TURN_CHECK_S = 6.0  # [s] longest turn tried ...
-TURN_CHECK_AFTER_S = 0.5  # [s] ... and how long after it the rollout goes on
+TURN_CHECK_AFTER_S = 2.0  # [s] ... and how long the follower's drive after a turn is tried on
+# (0.5 s until 2026-12: contacts came seconds after a turn that had slid the base toward furniture)
 # start escape: a start pose whose footprint is closer than ESCAPE_BELOW_M to furniture (a trapped
 # start) first leaves along the most clearance, searched on the motion model (MotionModel)
 ESCAPE_BELOW_M = 0.05  # [m] footprint clearance that triggers the escape (to motion_model.ESCAPE_TO_M)
@@ -112,11 +113,25 @@ class TightSpots:
         self.turn_checks.append(round(worst, 3))
         return ok
 
+    def _follow_after(self, model) -> float:
+        """The least clearance [m] while the follower (PID reset, as after a careful turn) drives
+        on from the model's present state for TURN_CHECK_AFTER_S."""
+        import copy
+
+        f = copy.deepcopy(self.follower)
+        f.pid.reset()
+        mx, my, myaw = model._pose()
+        c = f.step(mx, my, myaw, 0.0, 1.0 / 30)
+        if c.done:
+            return math.inf
+        return model.follow(f, (c.left, c.right), TURN_CHECK_AFTER_S, lambda cmd: False)
+
     def careful_turn(self, e_theta: float) -> bool:
         """Near furniture, turn in place the way whose swept footprint keeps the most clearance:
         face the waypoint (forward) or put the rear to it (reverse), turning left or right. With a
-        motion model each way is tried there first (and none is taken that comes within
-        TURN_SAFE_M of anything); without one, the footprint is swept about the base origin."""
+        motion model each way is tried there first, with the follower's drive for
+        TURN_CHECK_AFTER_S after it (and none is taken that comes within TURN_SAFE_M of
+        anything); without one, the footprint is swept about the base origin."""
         if self.careful_turns >= CAREFUL_TURNS_PER_DRIVE:
             return False
         s = self.params.turn_speed
@@ -127,6 +142,7 @@ class TightSpots:
                 if model is not None:
                     model.sync(self.w)
                     worst = model.spin(angle, s, abs(angle) / MEASURED["turn_rate_rad_s"] + 2.0)
+                    worst = min(worst, self._follow_after(model))
                     options.append(((-round(worst, 2), abs(angle)), angle, mode, worst))
                 else:
                     hits, worst = self._sweep_clearance(angle)
