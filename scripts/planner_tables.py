@@ -30,7 +30,11 @@ def trapped(r: dict) -> bool:
 
 
 def load(path):
-    return [json.loads(line) for line in open(path, encoding="utf-8") if line.strip()]
+    """Records from a records.jsonl (or a gzipped one: results/dev-seeds/*.jsonl.gz)."""
+    import gzip
+
+    with (gzip.open if str(path).endswith(".gz") else open)(path, "rt", encoding="utf-8") as f:
+        return [json.loads(line) for line in f if line.strip()]
 
 
 def event_kind(e: dict) -> str:

@@ -184,7 +184,7 @@ class _SearchCache:
 _CACHE = _SearchCache()
 
 
-def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float = COST_PENALTY) -> list[tuple[int, int]]:
+def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float | None = None) -> list[tuple[int, int]]:
     """An optimal path minimising length x (1 + penalty * cost / 252) over cells of cost < INSCRIBED
     (A*, or the cached shortest-path tree of a start planned from before: _SearchCache).
 
@@ -196,13 +196,14 @@ def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float = COST_PENALTY) -
         return []
     if start == goal:
         return [start]
-    return _CACHE.search(cg, start, goal, cost_penalty)
+    return _CACHE.search(cg, start, goal, COST_PENALTY if cost_penalty is None else cost_penalty)
 
 
-def shorten_on_cost(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
-                    max_cost: int = SHORTCUT_MAX_COST) -> list[tuple[int, int]]:
+def shorten_on_cost(path, cg: CostGrid, lookahead: int | None = None,
+                    max_cost: int | None = None) -> list[tuple[int, int]]:
     """The robust planner's shortening (SHORTENING picks which): "any-angle" (default) or the
-    look-ahead one ("lookahead", `shorten_lookahead`)."""
+    look-ahead one ("lookahead", `shorten_lookahead`). Unset arguments take the module's
+    constants when called (scripts/bench_variant.py overrides them)."""
     if SHORTENING == "lookahead":
         return shorten_lookahead(path, cg, lookahead, max_cost)
     return shorten_any_angle(path, cg, lookahead, max_cost)
@@ -225,9 +226,8 @@ def _segment(a, b):
     return (ci, cj), (ei, ej)
 
 
-def shorten_any_angle(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
-                      max_cost: int = SHORTCUT_MAX_COST,
-                      cost_penalty: float = COST_PENALTY) -> list[tuple[int, int]]:
+def shorten_any_angle(path, cg: CostGrid, lookahead: int | None = None, max_cost: int | None = None,
+                      cost_penalty: float | None = None) -> list[tuple[int, int]]:
     """Any-angle shortening on the cost map (string pulling, in the spirit of Theta*).
 
     An 8-direction grid path is up to 8 % longer than the straight line it stands for, and a
@@ -243,6 +243,7 @@ def shorten_any_angle(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
     """
     if len(path) <= 2:
         return list(path)
+    lookahead, max_cost, cost_penalty = _settings(lookahead, max_cost, cost_penalty)
     cost = cg.cost
     rows, cols = cost.shape
     P = np.asarray(path, dtype=np.int64)
@@ -284,12 +285,18 @@ def shorten_any_angle(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
     return out
 
 
-def shorten_lookahead(path, cg: CostGrid, lookahead: int = ROBUST_LOOKAHEAD,
-                      max_cost: int = SHORTCUT_MAX_COST) -> list[tuple[int, int]]:
+def _settings(lookahead, max_cost, cost_penalty):
+    return (ROBUST_LOOKAHEAD if lookahead is None else lookahead, SHORTCUT_MAX_COST if max_cost is None else max_cost,
+            COST_PENALTY if cost_penalty is None else cost_penalty)
+
+
+def shorten_lookahead(path, cg: CostGrid, lookahead: int | None = None,
+                      max_cost: int | None = None) -> list[tuple[int, int]]:
     """Look-ahead shortening that keeps a shortcut only when it stays out of high-cost cells:
     every cell it crosses must cost at most max(max_cost, the worst cell of the path it replaces)."""
     if len(path) <= 2:
         return list(path)
+    lookahead, max_cost, _ = _settings(lookahead, max_cost, None)
     out = [path[0]]
     k, last = 0, len(path) - 1
     cost = cg.cost
