@@ -256,3 +256,24 @@ def test_motion_model_scratch_files_are_removed_and_dead_processes_folders_swept
         assert mine.is_dir() and list(mine.iterdir()) == []  # every state file read and removed
     assert not stale.exists() and alive.is_dir() and other.is_dir()
 
+
+
+def test_a_turn_is_checked_with_the_drive_after_it(monkeypatch):
+    # the check of a turn near furniture runs the follower on for TURN_CHECK_AFTER_S (2 s) on the
+    # motion model: a drive that reaches a crate within 2 s shows up, one cut off after 0.5 s
+    # does not (contacts came seconds after turns that had slid the base toward furniture)
+    from llmnav_local.sim import tight_spots
+
+    scene = room(6.0, 4.0, [{"name": "crate", "category": "x", "centre_m": [1.2, 0.0], "size_m": [0.4, 1.0, 0.5]}])
+    with World(scene, start=(-0.6, 0.0, 0.0), planner="robust") as w:
+        w.reset_pose(-0.6, 0.0, 0.0)  # its front 1.1 m from the crate
+        d = RobustDrive(w, CostGrid.from_grid(build_occupancy(scene)), [(-0.6, 0.0), (2.5, 0.0)], (2.5, 0.0), scan=False)
+        d.pose = w.get_husky_position()
+        model = robust.MotionModel.of(w)
+        got = {}
+        for after in (0.5, tight_spots.TURN_CHECK_AFTER_S):
+            monkeypatch.setattr(tight_spots, "TURN_CHECK_AFTER_S", after)
+            model.sync(w)
+            got[after] = d._follow_after(model)
+        assert tight_spots.TURN_CHECK_AFTER_S == 2.0
+        assert got[0.5] >= 0.2 and got[2.0] < 0.0, got  # 2 s on, the robot is in the crate
