@@ -28,7 +28,7 @@ CAREFUL_TURNS_PER_DRIVE = 6
 # the footprint keeps TURN_SAFE_M of clearance, else a careful turn or making room first
 TURN_CHECK_S = 6.0  # [s] longest turn tried ...
 TURN_CHECK_AFTER_S = 2.0  # [s] ... and how long the follower's drive after a turn is tried on
-# (0.5 s until 2026-12: contacts came seconds after a turn that had slid the base toward furniture)
+# (0.5 s before commit 20427bc: contacts came seconds after a turn that had slid the base toward furniture)
 # start escape: a start pose whose footprint is closer than ESCAPE_BELOW_M to furniture (a trapped
 # start) first leaves along the most clearance, searched on the motion model (MotionModel)
 ESCAPE_BELOW_M = 0.05  # [m] footprint clearance that triggers the escape (to motion_model.ESCAPE_TO_M)
