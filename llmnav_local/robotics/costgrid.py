@@ -35,7 +35,7 @@ import numpy as np
 
 from llmnav_local.robotics.astar import Plan, plan, search_tree, tree_path
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid
-from llmnav_local.robotics.shortcut import segment_cells
+from llmnav_local.robotics.shortcut import segment_cells, segment_samples
 
 LETHAL = 254
 INSCRIBED = 253
@@ -209,21 +209,9 @@ def shorten_on_cost(path, cg: CostGrid, lookahead: int | None = None,
     return shorten_any_angle(path, cg, lookahead, max_cost)
 
 
-def _segment(a, b):
-    """Sample points of the straight segment between cell centres a and b (quarter-cell steps),
-    as integer cell indices: (cells under the samples, extra cells touched at exact boundary
-    crossings). Together they are `shortcut.segment_cells(a, b)` (tested)."""
-    (i0, j0), (i1, j1) = a, b
-    di, dj = i1 - i0, j1 - j0
-    steps = 4 * max(abs(di), abs(dj), 1)
-    t = np.arange(steps + 1) / steps
-    fi, fj = i0 + 0.5 + di * t, j0 + 0.5 + dj * t
-    ci, cj = np.floor(fi).astype(np.int64), np.floor(fj).astype(np.int64)
-    ri, rj = np.round(fi), np.round(fj)
-    on_i, on_j = np.abs(fi - ri) < 1e-9, np.abs(fj - rj) < 1e-9
-    ei = np.concatenate([ri[on_i].astype(np.int64) - 1, ci[on_j]])
-    ej = np.concatenate([cj[on_i], rj[on_j].astype(np.int64) - 1])
-    return (ci, cj), (ei, ej)
+def _settings(lookahead, max_cost, cost_penalty):
+    return (ROBUST_LOOKAHEAD if lookahead is None else lookahead, SHORTCUT_MAX_COST if max_cost is None else max_cost,
+            COST_PENALTY if cost_penalty is None else cost_penalty)
 
 
 def shorten_any_angle(path, cg: CostGrid, lookahead: int | None = None, max_cost: int | None = None,
@@ -253,7 +241,7 @@ def shorten_any_angle(path, cg: CostGrid, lookahead: int | None = None, max_cost
     objective = np.concatenate([[0.0], np.cumsum(step * 0.5 * (mult[:-1] + mult[1:]))])
 
     def ok(k: int, m: int, limit: int) -> bool:
-        (ci, cj), (ei, ej) = _segment(path[k], path[m])
+        (ci, cj), (ei, ej) = segment_samples(path[k], path[m])
         ii, jj = np.concatenate([ci[1:], ei]), np.concatenate([cj[1:], ej])
         keep = (ii != path[k][0]) | (jj != path[k][1])
         ii, jj = ii[keep], jj[keep]
@@ -283,11 +271,6 @@ def shorten_any_angle(path, cg: CostGrid, lookahead: int | None = None, max_cost
         out.append(tuple(path[nxt]))
         k = nxt
     return out
-
-
-def _settings(lookahead, max_cost, cost_penalty):
-    return (ROBUST_LOOKAHEAD if lookahead is None else lookahead, SHORTCUT_MAX_COST if max_cost is None else max_cost,
-            COST_PENALTY if cost_penalty is None else cost_penalty)
 
 
 def shorten_lookahead(path, cg: CostGrid, lookahead: int | None = None,

@@ -6,33 +6,34 @@ every cell the segment passes through (a supercover line), so a jump never clips
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
 LOOKAHEAD = 5
 
 
-def segment_cells(a, b) -> list[tuple[int, int]]:
-    """Every cell a straight segment between cell centres `a` and `b` touches (supercover)."""
+def segment_samples(a, b):
+    """The straight segment between cell centres `a` and `b`, sampled at quarter-cell steps, as
+    integer cell indices: ((rows, cols) under the samples, from a to b; (rows, cols) of the extra
+    cells it touches where it crosses a cell boundary exactly). numpy arrays."""
     (i0, j0), (i1, j1) = a, b
     di, dj = i1 - i0, j1 - j0
-    n = max(abs(di), abs(dj))
-    if n == 0:
-        return [(i0, j0)]
-    cells = set()
-    steps = 4 * n  # sample at a quarter cell and also include both cells at exact corner crossings
-    for k in range(steps + 1):
-        t = k / steps
-        fi, fj = i0 + 0.5 + di * t, j0 + 0.5 + dj * t
-        ci, cj = math.floor(fi), math.floor(fj)
-        cells.add((ci, cj))
-        # on a cell boundary the segment touches both neighbours
-        if abs(fi - round(fi)) < 1e-9:
-            cells.add((round(fi) - 1, cj))
-        if abs(fj - round(fj)) < 1e-9:
-            cells.add((ci, round(fj) - 1))
-    return sorted(cells)
+    steps = 4 * max(abs(di), abs(dj), 1)  # a quarter cell: no cell is stepped over
+    t = np.arange(steps + 1) / steps
+    fi, fj = i0 + 0.5 + di * t, j0 + 0.5 + dj * t
+    ci, cj = np.floor(fi).astype(np.int64), np.floor(fj).astype(np.int64)
+    ri, rj = np.round(fi), np.round(fj)
+    # on a cell boundary the segment touches both neighbours
+    on_i, on_j = np.abs(fi - ri) < 1e-9, np.abs(fj - rj) < 1e-9
+    ei = np.concatenate([ri[on_i].astype(np.int64) - 1, ci[on_j]])
+    ej = np.concatenate([cj[on_i], rj[on_j].astype(np.int64) - 1])
+    return (ci, cj), (ei, ej)
+
+
+def segment_cells(a, b) -> list[tuple[int, int]]:
+    """Every cell a straight segment between cell centres `a` and `b` touches (supercover), sorted."""
+    (ci, cj), (ei, ej) = segment_samples(a, b)
+    return sorted(set(zip(ci.tolist(), cj.tolist())) | set(zip(ei.tolist(), ej.tolist())))
 
 
 def line_is_free(cells: np.ndarray, a, b) -> bool:

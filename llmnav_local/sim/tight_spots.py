@@ -113,9 +113,10 @@ class TightSpots:
         self.turn_checks.append(round(worst, 3))
         return ok
 
-    def _follow_after(self, model) -> float:
-        """The least clearance [m] while the follower (PID reset, as after a careful turn) drives
-        on from the model's present state for TURN_CHECK_AFTER_S."""
+    def _follow_on(self, model, max_s: float, done) -> float | None:
+        """The least clearance [m] while the follower (a copy, PID reset: as after a careful turn
+        or a make-room move) drives on from the model's present state, until `done(command)` or
+        max_s; None when the follower has nothing left to drive."""
         import copy
 
         f = copy.deepcopy(self.follower)
@@ -123,8 +124,13 @@ class TightSpots:
         mx, my, myaw = model._pose()
         c = f.step(mx, my, myaw, 0.0, 1.0 / 30)
         if c.done:
-            return math.inf
-        return model.follow(f, (c.left, c.right), TURN_CHECK_AFTER_S, lambda cmd: False)
+            return None
+        return model.follow(f, (c.left, c.right), max_s, done)
+
+    def _follow_after(self, model) -> float:
+        """The least clearance [m] in the TURN_CHECK_AFTER_S the follower drives after a turn."""
+        worst = self._follow_on(model, TURN_CHECK_AFTER_S, lambda cmd: False)
+        return math.inf if worst is None else worst
 
     def careful_turn(self, e_theta: float) -> bool:
         """Near furniture, turn in place the way whose swept footprint keeps the most clearance:
@@ -198,21 +204,14 @@ class TightSpots:
         return True
 
     def _make_room_on_model(self, model, here: float) -> bool:
-        import copy
-
         for d in MAKE_ROOM_STEPS:
             for v in (MAKE_ROOM_SPEED, -MAKE_ROOM_SPEED):
                 model.sync(self.w)
                 worst, n_on = model.straight(v, d)
                 if worst < TURN_SAFE_M:
                     continue
-                f = copy.deepcopy(self.follower)
-                f.pid.reset()
-                mx, my, myaw = model._pose()
-                c = f.step(mx, my, myaw, 0.0, 1.0 / 30)
-                if c.done:
-                    continue
-                if model.follow(f, (c.left, c.right), TURN_CHECK_S, self._turn_done()) < TURN_SAFE_M:
+                after = self._follow_on(model, TURN_CHECK_S, self._turn_done())
+                if after is None or after < TURN_SAFE_M:
                     continue
                 self.made_room += 1
                 start, c0 = (self.pose.x, self.pose.y), self.w.collisions

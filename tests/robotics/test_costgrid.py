@@ -7,13 +7,12 @@ import pytest
 
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.astar import plan
-from llmnav_local.robotics.costgrid import (COST_PENALTY, INSCRIBED, LETHAL, CostGrid, _segment, cost_a_star,
-                                            inflation_cost, plan_on_cost, shorten_any_angle, shorten_lookahead,
-                                            shorten_on_cost)
+from llmnav_local.robotics.costgrid import (COST_PENALTY, INSCRIBED, LETHAL, CostGrid, cost_a_star, inflation_cost,
+                                            plan_on_cost, shorten_any_angle, shorten_lookahead, shorten_on_cost)
 from llmnav_local.robotics.grid import OccupancyGrid, build_occupancy
 from llmnav_local.robotics.planners import check_planner, plan_and_shorten
 from llmnav_local.robotics.scene import parse_scene
-from llmnav_local.robotics.shortcut import segment_cells
+from llmnav_local.robotics.shortcut import segment_cells, segment_samples
 
 
 def nav2_cost(d: float, inscribed: float, factor: float, inflation: float) -> int:
@@ -145,13 +144,35 @@ def test_shortcuts_stay_out_of_high_cost_cells(any_scene):
                     assert cg.cost[q] < INSCRIBED and cg.cost[q] <= max(128, worst_path)
 
 
+def supercover(a, b) -> set:
+    """The cells a segment between cell centres touches, written out independently (a scalar
+    walk at quarter-cell steps, both neighbours at exact boundary crossings)."""
+    (i0, j0), (i1, j1) = a, b
+    di, dj = i1 - i0, j1 - j0
+    n = max(abs(di), abs(dj))
+    if n == 0:
+        return {(i0, j0)}
+    cells = set()
+    for k in range(4 * n + 1):
+        t = k / (4 * n)
+        fi, fj = i0 + 0.5 + di * t, j0 + 0.5 + dj * t
+        ci, cj = math.floor(fi), math.floor(fj)
+        cells.add((ci, cj))
+        if abs(fi - round(fi)) < 1e-9:
+            cells.add((round(fi) - 1, cj))
+        if abs(fj - round(fj)) < 1e-9:
+            cells.add((ci, round(fj) - 1))
+    return cells
+
+
 def test_segment_samples_touch_exactly_the_supercover_cells():
     rng = np.random.default_rng(5)
     for _ in range(500):
         a, b = tuple(int(v) for v in rng.integers(0, 30, 2)), tuple(int(v) for v in rng.integers(0, 30, 2))
-        (ci, cj), (ei, ej) = _segment(a, b)
+        (ci, cj), (ei, ej) = segment_samples(a, b)
         got = set(zip(ci.tolist(), cj.tolist())) | set(zip(ei.tolist(), ej.tolist()))
-        assert got == set(segment_cells(a, b)), (a, b)
+        assert got == supercover(a, b), (a, b)
+        assert segment_cells(a, b) == sorted(got)
 
 
 def _objective(cells, cg, samples=None):
