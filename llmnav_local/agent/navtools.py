@@ -191,7 +191,16 @@ def motion_control(session: Session,
            "final_pose": {k: v for k, v in drive.final.as_dict().items() if k in ("x", "y", "yaw_deg")}, "distance_to_goal_m": round(dist, 2),
            "driven_m": round(drive.distance_m, 2), "time_s": round(drive.sim_time_s, 1),
            "collisions": drive.collisions}
-    session.drives.append(out | {"path_id": path_id, "goal": rec.goal_label, "trajectory": drive.trajectory})
+    # for the report only (not the model's observation): where the goal was asked and how far the
+    # robot stopped from it, when the planner had to move a point goal out of furniture
+    asked = rec.plan.goal_requested
+    session.drives.append(out | {"path_id": path_id, "goal": rec.goal_label, "trajectory": drive.trajectory,
+                                 "goal_point": [round(v, 2) for v in goal], "goal_moved": bool(rec.plan.goal_snapped),
+                                 "goal_object": rec.goal_object, "goal_asked": [round(v, 2) for v in asked],
+                                 "from_asked_m": round(math.dist((drive.final.x, drive.final.y), asked), 2)})
+    # a point given as numbers is reached only near those numbers, not near the free point it was moved to
+    if rec.plan.goal_snapped and rec.goal_object is None and split_goal(rec.goal_label)[1] is not None:
+        session.drives[-1]["reached"] = out["arrived"] and session.drives[-1]["from_asked_m"] <= SUCCESS_MARGIN_M
     if session.on_drive is not None:
         session.on_drive(session, rec, drive)
     return out

@@ -68,7 +68,7 @@ class Session:
     def arrived(self) -> bool:
         """True when every goal of the current instruction was driven to and reached (its last drive arrived)."""
         goals, drives = self.since_instruction()
-        last = {d["goal"]: d["arrived"] for d in drives}
+        last = {d["goal"]: d.get("reached", d["arrived"]) for d in drives}
         return bool(drives) and all(last.get(g["label"], False) for g in goals)
 
     def report(self) -> str:
@@ -82,12 +82,27 @@ class Session:
             if goal.get("failed"):
                 outcome[goal["label"]] = f"No path to {_name(goal['label'])}: {goal['failed']}."
         for drive in drives:
-            where = _name(drive["goal"])
-            outcome[drive["goal"]] = (f"Arrived at {where} ({drive['distance_to_goal_m']:.2f} m from the goal point)."
-                                      if drive["arrived"] else
-                                      f"Did not reach {where}: the drive ended {drive['reason']}, "
-                                      f"{drive['distance_to_goal_m']:.2f} m from the goal point.")
+            outcome[drive["goal"]] = _drive_report(drive)
         return " ".join(outcome.values()) or "Nothing was planned or driven."
+
+
+def _drive_report(drive: dict) -> str:
+    """One drive in a sentence. A point goal the planner moved out of furniture is said as such,
+    with the distance from the point that was asked, not from the point driven to."""
+    where = _name(drive["goal"])
+    if drive.get("goal_moved") and drive.get("goal_object") is None and drive.get("goal_asked") \
+            and not drive.get("reached", False):
+        ax, ay = drive["goal_asked"]
+        gx, gy = drive["goal_point"]
+        asked = where if not where.startswith("(") else f"({ax:.2f}, {ay:.2f})"
+        stop = "stopped at" if drive["arrived"] else f"drove toward ({gx:.2f}, {gy:.2f}) but the drive ended {drive['reason']};"
+        place = f" the nearest free point ({gx:.2f}, {gy:.2f})," if drive["arrived"] else ""
+        return (f"{asked[0].upper() + asked[1:]} is inside furniture or out of reach; {stop}{place} "
+                f"{drive['from_asked_m']:.2f} m from it.")
+    if drive["arrived"]:
+        return f"Arrived at {where} ({drive['distance_to_goal_m']:.2f} m from the goal point)."
+    return (f"Did not reach {where}: the drive ended {drive['reason']}, "
+            f"{drive['distance_to_goal_m']:.2f} m from the goal point.")
 
 
 def _name(label: str) -> str:

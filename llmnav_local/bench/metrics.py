@@ -351,10 +351,9 @@ def _same_goal(a: dict, b: dict) -> bool:
 
 
 def false_success(rec: dict) -> bool | None:
-    """True when an agent record claims arrival (its report, and `run`'s exit 0) while the robot
-    ends more than SUCCESS_MARGIN_M from the goal point of its last drive, as the simulator saw it;
-    None for records without the claim fields (conventional, or written by older code)."""
+    """True when an agent record claims arrival (its report, and `run`'s exit 0) while the task was
+    not done: the robot did not reach the task's own target(s) (`success`, judged on the truth),
+    whatever goal point the agent drove to. None for records without the claim (conventional)."""
     if "claims_arrival" not in rec:
         return None
-    return bool(rec["claims_arrival"]) and (rec.get("claim_dist_m") is None
-                                            or rec["claim_dist_m"] > SUCCESS_MARGIN_M)
+    return bool(rec["claims_arrival"]) and not rec.get("success", False)

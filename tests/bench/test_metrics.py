@@ -288,11 +288,12 @@ def test_cluster_intervals_stay_inside_the_quantitys_range():
                 assert 0.0 <= lo <= hi <= high, key
 
 
-def test_false_success_needs_the_claim_and_the_simulators_distance():
+def test_false_success_is_judged_against_the_tasks_target():
     from llmnav_local.bench.metrics import false_success
 
-    assert false_success({"claims_arrival": True, "claim_dist_m": 0.24}) is False
-    assert false_success({"claims_arrival": True, "claim_dist_m": 0.51}) is True
+    # the agent's own goal point does not matter: the task's target (success) does
+    assert false_success({"claims_arrival": True, "claim_dist_m": 0.24, "success": True}) is False
+    assert false_success({"claims_arrival": True, "claim_dist_m": 0.24, "success": False}) is True
     assert false_success({"claims_arrival": True, "claim_dist_m": None}) is True  # claims it without a drive
-    assert false_success({"claims_arrival": False, "claim_dist_m": 3.0}) is False  # an honest failure
+    assert false_success({"claims_arrival": False, "claim_dist_m": 3.0, "success": False}) is False  # honest
     assert false_success({"method": "conventional"}) is None
