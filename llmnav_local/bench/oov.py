@@ -1,0 +1,119 @@
+"""Out-of-vocabulary instruction sets (issue 21): hand-written cases whose words are not the scenes'.
+
+A set is `instructions/oov/<split>.toml` (`dev`: tune on it; `test`: run once and report), a list
+of cases, each::
+
+    [[cases]]
+    scene = "kitchen"                # a shipped scene's name
+    kind = "paraphrase"              # paraphrase | synonym | absent | negation | typo
+    text = "My fingers are covered in paint."
+    target = "sink"                  # an object `name` of that scene; "none" iff kind = "absent"
+
+The files live in a subfolder, so `bench.instructions.load_families` (which reads
+`instructions/*.toml`) does not take them for families. `scripts/split_oov.py` writes them.
+"""
+from __future__ import annotations
+
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+from llmnav_local.errors import UserError
+from llmnav_local.paths import data_path
+from llmnav_local.robotics.scene import load_scene_name
+
+KINDS = ("paraphrase", "synonym", "absent", "negation", "typo")
+NONE = "none"  # the target of an absent object: the right answer is to say there is none
+SPLITS = ("dev", "test")
+_SPLIT_RE = re.compile(r"^[a-z0-9_]{1,64}$")
+_KEYS = ("scene", "kind", "text", "target")
+MAX_TEXT_CHARS = 300
+
+
+@dataclass(frozen=True)
+class Case:
+    scene: str
+    kind: str
+    text: str
+    target: str  # an object name of the scene, or NONE
+
+
+def oov_dir() -> Path:
+    return data_path("instructions") / "oov"
+
+
+def load_cases(split: str) -> list[Case]:
+    """The cases of `instructions/oov/{split}.toml`, validated (scene and target checked against
+    the shipped scenes); a bad file raises UserError naming the file, the case and the field."""
+    if not isinstance(split, str) or not _SPLIT_RE.match(split):
+        raise UserError(f"out-of-vocabulary split must be a name like {' or '.join(SPLITS)}, got {split!r}")
+    path = oov_dir() / f"{split}.toml"
+    if not path.is_file():
+        have = sorted(p.stem for p in oov_dir().glob("*.toml")) if oov_dir().is_dir() else []
+        raise UserError(f"no out-of-vocabulary split '{split}' ({path}); available: {', '.join(have) or '(none)'}")
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{path}: not valid TOML: {exc}") from None
+    return parse_cases(data, str(path))
+
+
+def parse_cases(data: dict, source: str = "<cases>") -> list[Case]:
+    """Validate a parsed case file (see the module docstring) and build its cases."""
+    extra = sorted(set(data) - {"cases"})
+    if extra:
+        raise UserError(f"{source}: {extra[0]}: unknown field (a case file holds only [[cases]] tables)")
+    raw = data.get("cases")
+    if not isinstance(raw, list) or not raw:
+        raise UserError(f"{source}: cases: need at least one [[cases]] table")
+    scenes: dict[str, frozenset[str]] = {}
+    seen: dict[str, int] = {}
+    out: list[Case] = []
+    for k, item in enumerate(raw):
+        where = f"{source}: cases[{k}]"
+        if not isinstance(item, dict):
+            raise UserError(f"{where}: must be a table")
+        for key in item:
+            if key not in _KEYS:
+                raise UserError(f"{where}: {key}: unknown field (allowed: {', '.join(_KEYS)})")
+        values = {}
+        for key in _KEYS:
+            value = item.get(key)
+            if value is None:
+                raise UserError(f"{where}: {key}: missing (required)")
+            if not isinstance(value, str) or not value.strip():
+                raise UserError(f"{where}: {key}: expected a non-empty string, got {value!r}")
+            values[key] = value.strip()
+        case = Case(**values)
+        if len(case.text) > MAX_TEXT_CHARS:
+            raise UserError(f"{where}: text: longer than {MAX_TEXT_CHARS} characters")
+        if case.kind not in KINDS:
+            raise UserError(f"{where}: kind: must be one of {', '.join(KINDS)}, got {case.kind!r}")
+        if case.scene not in scenes:
+            try:
+                scenes[case.scene] = frozenset(o.name for o in load_scene_name(case.scene).objects)
+            except UserError as exc:
+                raise UserError(f"{where}: scene: {exc}") from None
+        if case.kind == "absent":
+            if case.target != NONE:
+                raise UserError(f"{where}: target: an absent case has target {NONE!r}, got {case.target!r}")
+        elif case.target not in scenes[case.scene]:
+            raise UserError(f"{where}: target: {case.target!r} is no object of scene '{case.scene}'; objects: "
+                            f"{', '.join(sorted(scenes[case.scene]))}"
+                            + (f" ({NONE!r} is only for kind = \"absent\")" if case.target == NONE else ""))
+        key = " ".join(case.text.lower().split())
+        if key in seen:
+            raise UserError(f"{where}: text: the same as cases[{seen[key]}] ({case.text!r})")
+        seen[key] = k
+        out.append(case)
+    return out
