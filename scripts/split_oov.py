@@ -208,7 +208,7 @@ CASES: dict[str, dict[str, list[tuple[str, str]]]] = {
             ("I want to stand under a hot spray and get this mud off.", "shower"),
             ("These muddy football shirts need a spin at forty degrees.", "washing machine"),
             ("Can you put my bedsheets on a hot cycle?", "washing machine"),
-            ("We're out of loo paper; fetch a fresh pack.", "linen cupboard"),
+            ("I need a fresh flannel from wherever the ironed stuff is kept.", "linen cupboard"),
             ("Where do we keep the fresh pillowcases and duvet covers?", "linen cupboard"),
             ("I've got a splitting headache, where's the paracetamol?", "medicine cabinet"),
             ("I cut my finger and need a bandage.", "medicine cabinet"),
