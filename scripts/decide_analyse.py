@@ -52,8 +52,7 @@ def norm(d):
 
 def decide(row, rule, agg, bias):
     """(object or 'none', margin) for a row that names nothing."""
-    lead = "means"
-    how = rule.split("+")[0]
+    lead, how = rule.split("+")[0].split(":")
     vals, none = per_object(row, lead, how)
     objs = {o: (max(v) if agg == "max" else lse(v)) for o, v in vals.items()}
     top = max(objs.values())
@@ -86,8 +85,10 @@ def main():
         line[r["kind"]][0] += ok
         line[r["kind"]][1] += 1
     print("today".ljust(24), "  ".join(f"{k}:{v[0]}/{v[1]}" for k, v in line.items()))
-    for rule in ("sum", "mean", "pmi", "pmi_half", "sum+need", "pmi+need"):
-        for agg in ("max", "lse"):
+    rules = [f"{l}:{h}" for l in ("means", "needs") for h in ("sum", "mean", "pmi", "pmi_half")]
+    rules += [r + "+need" for r in rules if "pmi" in r or "sum" in r]
+    for rule in rules:
+        for agg in ("max",):
             for bias in a.bias:
                 line = {k: [0, 0] for k in kinds}
                 for r in rows:

@@ -25,6 +25,11 @@ from llmnav_local.agent.language import load_language
 LANG = load_language("en")
 
 NULL = "I need something."
+FAMS = ("implicit",)  # named object/alias instructions keep their decision (grounding by name)
+VARIANTS = {
+    "means": ('<thinking>The user said: "{i}" Of the objects in this room, that means:', " the {w}.", " none of them."),
+    "needs": ('<thinking>The user said: "{i}" In this room, the user needs the', " {w}.", " nothing: it is not in this room."),
+}
 LEADS = {
     # candidate text follows the lead; "{none}" is the no-such-object option
     "means": ('<thinking>The user said: "{i}" Of the objects in this room, that means: ', "the {w}.", "none of them."),
@@ -32,16 +37,16 @@ LEADS = {
 }
 
 
-def in_vocab_cases(records: Path, per: int) -> list[dict]:
+def in_vocab_cases(records: Path, per: int, offset: int = 0) -> list[dict]:
     out, seen = [], {}
     for line in records.read_text().splitlines():
         r = json.loads(line)
-        if r["family"] not in ("object", "alias", "implicit"):
+        if r["family"] not in FAMS:
             continue
         k = (r["scene"], r["family"])
-        if seen.get(k, 0) >= per:
-            continue
         seen[k] = seen.get(k, 0) + 1
+        if not offset < seen[k] <= offset + per:
+            continue
         out.append({"scene": r["scene"], "kind": "iv-" + r["family"], "text": r["instruction"],
                     "target": r["truth"][0]["object"], "v8": (r.get("goals") or [{}])[0].get("object")})
     return out
@@ -59,14 +64,16 @@ def main() -> int:
     ap.add_argument("--oov", type=Path, help="instructions/oov/<split>.toml")
     ap.add_argument("--in-vocab", type=Path, help="an agent records.jsonl (object/alias/implicit taken)")
     ap.add_argument("--per", type=int, default=4, help="in-vocabulary cases per scene and family")
+    ap.add_argument("--offset", type=int, default=0, help="skip this many in-vocabulary cases per scene and family")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--limit", type=int, default=0)
     a = ap.parse_args()
     cases = []
     if a.oov:
         cases += oov_cases(a.oov)
+    cases.sort(key=lambda c: c["scene"])  # one scene's prompt at a time
     if a.in_vocab:
-        cases += in_vocab_cases(a.in_vocab, a.per)
+        cases += in_vocab_cases(a.in_vocab, a.per, a.offset)
     if a.limit:
         cases = cases[: a.limit]
     spec = resolve_model(a.model)
@@ -102,16 +109,18 @@ def main() -> int:
             else:
                 names = [o.name for o in scene.objects]
                 row["words"] = [(n_, n_) for n_ in names]
-                options = [LANG.lead("meaning_option", object=n_) for n_ in names] + [LANG.lead("meaning_none")]
-                head = prompt + LANG.lead("meaning", instruction=echo(c["text"]))
-                row["scores"] = {"means": model.score_options(head, options)}
-                key = (c["scene"], "means")
-                if key not in null_cache:
-                    at = prompt.rfind(c["text"])
-                    nprompt = prompt[:at] + NULL + prompt[at + len(c["text"]):]
-                    null_cache[key] = model.score_options(nprompt + LANG.lead("meaning", instruction=NULL), options)
-                row["scores"]["means_null"] = null_cache[key]
-                row["ntok_means"] = [len(model.vocab.tokenize(o)) for o in options]
+                row["scores"] = {}
+                for lname, (lead, opt, none) in VARIANTS.items():
+                    options = [opt.format(w=n_) for n_ in names] + [none]
+                    head = prompt + lead.format(i=echo(c["text"]))
+                    row["scores"][lname] = model.score_options(head, options)
+                    key = (c["scene"], lname)
+                    if key not in null_cache:
+                        at = prompt.rfind(c["text"])
+                        nprompt = prompt[:at] + NULL + prompt[at + len(c["text"]):]
+                        null_cache[key] = model.score_options(nprompt + lead.format(i=NULL), options)
+                    row["scores"][lname + "_null"] = null_cache[key]
+                    row["ntok_" + lname] = [len(model.vocab.tokenize(o)) for o in options]
                 row["uses"] = [(o.name, u) for o in scene.objects for u in o.uses]
                 need_head = prompt + '<thinking>The user said: "{}" The need: '.format(echo(c["text"]))
                 need = model.score_options(need_head, [u + "." for _, u in row["uses"]])

@@ -15,12 +15,14 @@ than the one object the person named.
 """
 from __future__ import annotations
 
+import math
 import re
 import time
 from dataclasses import dataclass
 
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
+from llmnav_local.agent.language import Language, load_language
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
 from llmnav_local.llm.base import Completion
@@ -29,9 +31,6 @@ from llmnav_local.robotics.scene import normalize_word
 
 NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
 GRAMMAR_NUMBER = re.compile(r"-?[0-9]{1,3}(?:\.[0-9]{1,3})?")  # grammars/common.gbnf: number
-SEQUENCE_WORDS = re.compile(r"\b(then|after|afterwards|finally|before|also)\b")
-RELATION_WORDS = {"between": r"\bbetween\b|\bmidway\b|\bhalfway\b", "left of": r"\bleft\b", "right of": r"\bright\b",
-                  "in front of": r"\bfront\b", "behind": r"\bbehind\b", "next to": r"\bnext to\b|\bbeside\b"}
 
 
 FIRST_GOAL = "<thinking>First goal: the "  # ranked, for an instruction that names several goals
@@ -42,7 +41,6 @@ NEXT_GOAL = "<thinking>Next goal: the "  # ranked, after an arrival
 NEED_LEAD = '<thinking>The user said: "{instruction}" The need: '
 NEED_GOAL = " Goal: the "
 MAX_ECHO_CHARS = 300  # of the instruction repeated in the need lead
-NULL_NEED = "I need something."  # the content-free instruction of the calibration prompt
 NULL_CACHE_SIZE = 64
 _NULL_CACHE: dict[tuple, list[float]] = {}  # (model, prompt, options) -> null scores
 
@@ -53,6 +51,25 @@ class Decision:
     completion: Completion
     prefix: str = GOAL_PREFIX  # the thinking text before the stated goal, in this turn
     later: str | None = None  # ... in the later turns toward the same goal (None: `prefix` again)
+    absent: bool = False  # the instruction's object is not in the room: nothing to drive to
+    candidates: list | None = None  # [(candidate, score), ...] best first, when the model ranked a meaning
+    unsure: tuple[str, str] | None = None  # the two best were close: (first, second)
+
+
+@dataclass(frozen=True)
+class MeaningRule:
+    """How the meaning step scores an instruction that names nothing of the room (chosen on the
+    out-of-vocabulary dev set; see README, "Understanding what people say").
+
+    score = log P(option | instruction) - prior * log P(option | content-free instruction)
+            (+ need_weight * the object's best use, as a share of every use's probability)
+    "none of them" wins when its score + none_bias beats every object's; two objects closer than
+    unsure_margin are said to be close (chat asks which one)."""
+
+    prior: float = 1.0  # 1: PMI against the content-free instruction; 0: likelihood alone
+    need_weight: float = 0.0
+    none_bias: float = 0.0
+    unsure_margin: float = 1.0
 
 
 def instruction_point(instruction: str) -> str | None:
@@ -71,10 +88,15 @@ def echo(instruction: str) -> str:
     return text if len(text) <= MAX_ECHO_CHARS else text[: MAX_ECHO_CHARS - 3].rstrip() + "..."
 
 
-def cued_relations(instruction: str) -> list[str]:
-    """Relations whose words the instruction uses: "stop between the bed and the desk" -> ["between"]."""
-    text = instruction.lower()
-    return [rel for rel in RELATIONS if re.search(RELATION_WORDS[rel], text)]
+def cued_relations(instruction: str, lang: Language | None = None) -> list[str]:
+    """Relations whose cue phrase (the language file's) the instruction holds: "stop between the
+    bed and the desk" -> ["between"]; "watch the front door" -> [] ("in front of" is said in full)."""
+    return (lang or load_language()).cued_relations(instruction)
+
+
+def says_sequence(instruction: str, lang: Language | None = None) -> bool:
+    """A sequence cue ("then", "after that"): another goal may follow."""
+    return (lang or load_language()).has_sequence(_plain(instruction))
 
 
 def _plain(text: str) -> str:
@@ -95,7 +117,7 @@ def names_several_goals(instruction: str, session: Session, reached: list[str] =
     named = named_objects(instruction, session)
     if len(reached) >= max(2, len(named)):
         return False
-    return bool(SEQUENCE_WORDS.search(text)) or (len(named) >= 2 and bool(named - involved_objects(reached, session)))
+    return says_sequence(instruction) or (len(named) >= 2 and bool(named - involved_objects(reached, session)))
 
 
 def involved_objects(reached: list[str], session: Session) -> set[str]:
@@ -107,10 +129,13 @@ def involved_objects(reached: list[str], session: Session) -> set[str]:
 class GoalChooser:
     """Decides the stated goal of a "goal" turn with the model (ranked when it can score)."""
 
-    def __init__(self, model, session: Session, guard: bool, rank: bool = True, calibrate: bool = False):
+    def __init__(self, model, session: Session, guard: bool, rank: bool = True, calibrate: bool = False,
+                 rule: MeaningRule | None = None, lang: Language | None = None):
         self.model, self.session, self.guard = model, session, guard
         self.rank = rank and getattr(model, "supports_scoring", False)
         self.calibrate = calibrate  # the need step ranks uses by PMI against a content-free instruction
+        self.rule = rule or MeaningRule()
+        self.lang = lang or load_language()
 
     def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
         """Complete "<thinking>Goal: the " (the prompt ends before it). Ranked with the guard, an
@@ -122,10 +147,10 @@ class GoalChooser:
             prefix = NEXT_GOAL if reached else FIRST_GOAL if self._says_several(instruction) else prefix
         t0 = time.perf_counter()
         if self.rank and self.guard and not reached and self._names_nothing(instruction):
-            need = self._by_need(prompt, instruction, self._candidates(reached, instruction), t0)
-            if need is not None:
-                emit(need.prefix + need.stated + GOAL_SUFFIX)
-                return need
+            meaning = self._by_meaning(prompt, instruction, self._candidates(reached, instruction), t0)
+            if meaning is not None:
+                emit(meaning.prefix + (meaning.stated + GOAL_SUFFIX if meaning.stated else "</thinking>\n"))
+                return meaning
         emit(prefix)
         head = prompt + prefix
         if not self.rank:
@@ -148,6 +173,66 @@ class GoalChooser:
         emit(stated + GOAL_SUFFIX)
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra),
                         prefix)
+
+    def _by_meaning(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
+        """An instruction that names nothing of the room (a need, a synonym, a misspelling, or an
+        object that is not here): the model says what it means among the room's objects, or
+        "none of them". Scored per object name (one option per object, so an object with many
+        aliases does not split its mass), calibrated by the content-free instruction (PMI, so a
+        short or generic name is not likelier after every instruction), see MeaningRule."""
+        find, lang, rule = self.session.scene.find, self.lang, self.rule
+        names: dict[str, str] = {}  # object name -> its first candidate word
+        for w in words:
+            names.setdefault(find(w).name, w)
+        if not names:
+            return None
+        objects = list(names)
+        options = [lang.lead("meaning_option", object=n) for n in objects] + [lang.lead("meaning_none")]
+        lead = lang.lead("meaning", instruction=echo(instruction))
+        raw = self.model.score_options(prompt + lead, options)
+        prior = self._null_scores(prompt, instruction, options, "meaning") if rule.prior else None
+        scores = [r - rule.prior * n for r, n in zip(raw, prior)] if prior is not None else list(raw)
+        obj_scores = scores[:-1]
+        if rule.need_weight:
+            obj_scores = _combine(obj_scores, self._need_shares(prompt, instruction, objects), rule.need_weight)
+        none_score = scores[-1] + rule.none_bias
+        order = sorted(range(len(objects)), key=lambda i: -obj_scores[i])
+        ranked = [(objects[i], round(obj_scores[i], 3)) for i in order] + [("none", round(none_score, 3))]
+        ranked.sort(key=lambda kv: -kv[1])
+        spent = Completion(text="", seconds=time.perf_counter() - t0)
+        if none_score > obj_scores[order[0]]:
+            return Decision(None, spent, lead + options[-1], absent=True, candidates=ranked)
+        best = order[0]
+        unsure = None
+        if len(order) > 1 and obj_scores[best] - obj_scores[order[1]] < rule.unsure_margin:
+            unsure = (objects[best], objects[order[1]])
+        stated = names[objects[best]]
+        return Decision(stated, Completion(text=stated, seconds=spent.seconds), lead + options[best] + NEED_GOAL,
+                        later=GOAL_PREFIX, candidates=ranked, unsure=unsure)
+
+    def restate(self, decision: Decision, name: str) -> Decision:
+        """The meaning decision with `name` (one of its close two) as the goal: a person's answer."""
+        find, option = self.session.scene.find, (lambda n: self.lang.lead("meaning_option", object=n))
+        if not decision.unsure or name not in decision.unsure or decision.stated is None:
+            return decision
+        tail = option(find(decision.stated).name) + NEED_GOAL
+        lead = decision.prefix[: -len(tail)] if decision.prefix.endswith(tail) else decision.prefix
+        return Decision(name, decision.completion, lead + option(name) + NEED_GOAL, later=decision.later,
+                        candidates=decision.candidates, unsure=decision.unsure)
+
+    def _need_shares(self, prompt: str, instruction: str, objects: list[str]) -> list[float]:
+        """Per object, the log of the share of the need lead's probability that its uses take."""
+        find = self.session.scene.find
+        uses = [(i, u) for i, n in enumerate(objects) for u in find(n).uses]
+        if not uses:
+            return [0.0] * len(objects)
+        lead = NEED_LEAD.format(instruction=echo(instruction))
+        got = self.model.score_options(prompt + lead, [u + "." for _, u in uses])
+        per: list[list[float]] = [[] for _ in objects]
+        for (i, _), v in zip(uses, got):
+            per[i].append(v)
+        total = _logsumexp(got)
+        return [(_logsumexp(v) - total) if v else -30.0 for v in per]
 
     def _by_need(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
         """An instruction that names nothing: rank the candidates' uses (the scene's `uses` data)
@@ -180,17 +265,19 @@ class GoalChooser:
         stated = serve[pick]
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0), need, later=GOAL_PREFIX)
 
-    def _null_scores(self, prompt: str, instruction: str, options: list[str]) -> list[float] | None:
+    def _null_scores(self, prompt: str, instruction: str, options: list[str], lead: str = "need") -> list[float] | None:
         """The options' log-likelihoods after a content-free instruction in the same place (the
-        same prompt with NULL_NEED for the instruction): what the model expects of a need whatever
-        was said. Short, generic uses ("food.") are likely after any instruction; calibrating by
-        this prior (Holtzman et al. 2021, "Surface Form Competition") ranks what this instruction
-        adds. Cached per process: it depends on the scene and the model, not the instruction."""
+        same prompt with the language's null instruction): what the model expects whatever was
+        said. Short, generic options ("food.", "the tv.") are likely after any instruction;
+        calibrating by this prior (Holtzman et al. 2021, "Surface Form Competition") ranks what
+        this instruction adds. Cached per process: it depends on the scene and the model only."""
         at = prompt.rfind(instruction)
         if at < 0 or not instruction:
             return None  # the chat template rewrote the instruction: no clean counterfactual prompt
-        null_prompt = prompt[:at] + NULL_NEED + prompt[at + len(instruction):]
-        head = null_prompt + NEED_LEAD.format(instruction=NULL_NEED)
+        null = self.lang.lead("null_instruction")
+        null_prompt = prompt[:at] + null + prompt[at + len(instruction):]
+        head = null_prompt + (NEED_LEAD.format(instruction=null) if lead == "need"
+                              else self.lang.lead("meaning", instruction=null))
         key = (getattr(self.model, "name", ""), id(self.model), head, tuple(options))
         if key not in _NULL_CACHE:
             if len(_NULL_CACHE) >= NULL_CACHE_SIZE:
@@ -224,14 +311,14 @@ class GoalChooser:
     def _says_several(self, instruction: str) -> bool:
         """Several goals, for the lead: a sequence word, or several objects named outside a
         two-object relation ("between the A and the B" is one goal)."""
-        if SEQUENCE_WORDS.search(_plain(instruction)):
+        if says_sequence(instruction):
             return True
         return names_several_goals(instruction, self.session) and not set(cued_relations(instruction)) & set(TWO_OBJECTS)
 
     def _named_goal_left(self, instruction: str, reached: list[str]) -> bool:
         """A sequence word ("then", "after that") and an object the instruction names that no goal
         reached so far involves: the instruction itself says another goal follows."""
-        if not SEQUENCE_WORDS.search(_plain(instruction)):
+        if not says_sequence(instruction):
             return False
         return bool(named_objects(instruction, self.session) - involved_objects(reached, self.session))
 
@@ -282,3 +369,14 @@ class GoalChooser:
         second, _ = self.model.best_option(head + stated + " and the ", [w + GOAL_SUFFIX[0] for w in others])
         return f"{stated} and the {others[second]}"
 
+
+
+def _logsumexp(xs) -> float:
+    top = max(xs)
+    return top + math.log(sum(math.exp(x - top) for x in xs))
+
+
+def _combine(a: list[float], b: list[float], weight: float) -> list[float]:
+    """Two per-object log scores as shares of their own totals, added (b weighted)."""
+    za, zb = _logsumexp(a), _logsumexp(b)
+    return [(x - za) + weight * (y - zb) for x, y in zip(a, b)]

@@ -53,6 +53,21 @@ class RunResult:
     drives: list[dict] = field(default_factory=list)
     arrived: bool = False  # every goal of the instruction was driven to and reached
     prime: dict | None = None  # the model's shared-prefix warm-up in this run (see LlamaModel.prime)
+    # every ranked goal decision: {"stated", "candidates": [[candidate, score], ...], "unsure", "absent"}
+    decisions: list[dict] = field(default_factory=list)
+
+    @property
+    def absent(self) -> bool:
+        """The instruction's object is not in the room: the agent said so and drove nowhere."""
+        return self.stop == "absent"
+
+    @property
+    def unsure(self) -> tuple[str, str] | None:
+        """The two goals the model found close, when its first decision was close."""
+        for d in self.decisions:
+            if d.get("unsure"):
+                return tuple(d["unsure"])
+        return None
 
     @property
     def completed(self) -> bool:
@@ -72,7 +87,7 @@ Event = Callable[[str, object], None]  # ("text", str) ("call", dict) ("observat
 
 class Agent:
     def __init__(self, model, session: Session, config: AgentConfig | None = None,
-                 reg: Registry | None = None):
+                 reg: Registry | None = None, ask: Callable[[str, tuple[str, str]], str | None] | None = None):
         self.model = model
         self.session = session
         self.config = config or AgentConfig()
@@ -89,6 +104,9 @@ class Agent:
                                   self.config.calibrate_needs)
         self.instruction = ""
         self.prime_info: dict | None = None
+        self.decisions: list[dict] = []
+        self.ask = ask  # chat: asks the person which of two close goals was meant ("The sofa or the armchair?")
+        self.refused: str | None = None  # the absent-object message of this instruction
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
         """Carry out one instruction. In a chat the world carries over from the previous ones; their
@@ -101,6 +119,7 @@ class Agent:
             self.messages, self.state = self.messages[:1], TurnState()  # the system prompt's KV state is kept
         self.state.new_goal()
         self.goal, self.reached = None, []
+        self.decisions, self.refused = [], None
         self.instruction = instruction
         self.messages.append({"role": "user", "content": instruction})
         steps: list[Step] = []
@@ -120,6 +139,12 @@ class Agent:
             out = self._generate(prompt, index, emit)
             model_s = time.perf_counter() - t0
             raw = out.text
+            if self.refused is not None:  # nothing here is what the user named: say so, drive nowhere
+                emit("observation", self.refused)
+                steps.append(Step(index, raw, None, self.refused, None, out.prompt_tokens, out.completion_tokens,
+                                  out.cached_tokens, model_s, 0.0, out.forced_tokens))
+                session.result, stop = self.refused, "absent"
+                break
             self.messages.append({"role": "assistant", "content": raw})
             call, error, ended, t1 = None, None, False, time.perf_counter()
             try:
@@ -155,14 +180,14 @@ class Agent:
             if errors_in_a_row >= cfg.max_consecutive_errors:
                 stop = "errors"
                 break
-        if stop != "completed":
+        if stop not in ("completed", "absent"):
             session.result = f"Stopped ({stop.replace('_', ' ')}) before completing. {session.report()}"
         goals, drives = session.since_instruction()
         if primed is not None and steps:  # the warm-up is model time of the first turn
             steps[0].model_s += primed["seconds"]
         return RunResult(instruction, steps, stop, session.result, goals,
                          [{k: v for k, v in d.items() if k != "trajectory"} for d in drives], session.arrived(),
-                         primed)
+                         primed, list(self.decisions))
 
     def _prime(self) -> dict | None:
         """Once per agent: a model that can (`prime`) puts the system prompt's KV state in place,
@@ -193,6 +218,19 @@ class Agent:
             decide = self.chooser.next_or_finish if self.reached else self.chooser.first
             decision = decide(prompt, self.instruction, self.reached, kw)
             first = decision.completion
+            if decision.unsure and self.ask is not None and not self.reached:
+                answer = self.ask(self.chooser.lang.lead("ask", first=decision.unsure[0], second=decision.unsure[1]),
+                                  decision.unsure)
+                if answer:
+                    decision = self.chooser.restate(decision, answer)
+            if decision.candidates is not None:
+                self.decisions.append({"stated": decision.stated, "absent": decision.absent,
+                                       "unsure": list(decision.unsure) if decision.unsure else None,
+                                       "candidates": [[c, v] for c, v in decision.candidates]})
+            if decision.absent:
+                objects = ", ".join(o.name for o in session.scene.objects)
+                self.refused = self.chooser.lang.lead("absent", instruction=self.instruction, objects=objects)
+                return first.then(Completion.empty(), text=decision.prefix + "</thinking>")
             self.goal, self.goal_prefix = decision.stated or FINISHED, decision.prefix
             self.later_prefix = decision.later
             self.state.new_goal(finished=decision.stated is None)

@@ -22,7 +22,8 @@ def save_transcript(path: str | Path, result: RunResult, *, scene: str, model: s
         for st in result.steps:
             f.write(json.dumps({"type": "step", **asdict(st)}, ensure_ascii=False) + "\n")
         f.write(json.dumps({"type": "result", "stop": result.stop, "result": result.result,
-                            "goals": result.goals, "drives": result.drives}) + "\n")
+                            "goals": result.goals, "drives": result.drives,
+                            "decisions": result.decisions}) + "\n")
     return path
 
 

@@ -190,10 +190,27 @@ def _printer():
     return on_event
 
 
+def _ask_which(question: str, options: tuple[str, str]) -> str | None:
+    """chat: two goals were close; the person says which ("2", "the armchair"); anything else keeps the first."""
+    typer.echo()
+    try:
+        answer = input(f"robot> {question} (1 = {options[0]}, 2 = {options[1]}) ").strip().lower()
+    except EOFError:
+        return None
+    if answer in ("1", "2"):
+        return options[int(answer) - 1]
+    said = [o for o in options if o.lower() in answer]
+    return said[0] if len(said) == 1 else None
+
+
 def _report(res) -> None:
     ok = res.completed and res.arrived
     colour = typer.colors.GREEN if ok else typer.colors.YELLOW
     typer.secho(f"\n{res.stop}: {res.result or '(no result message)'}", fg=colour, bold=True)
+    if res.unsure and not res.absent:
+        first, second = res.unsure
+        typer.secho(f"  unsure: the {first} and the {second} were close; it went with the goal above "
+                    "(`chat` asks which one was meant)", fg=typer.colors.YELLOW)
     m = res.model_s
     typer.secho(f"  {len(res.steps)} steps, {res.tokens} tokens evaluated, {m:.1f} s in the model", dim=True)
     if res.drives:
@@ -266,11 +283,16 @@ def chat(
     cache_dir: CacheDirOpt = None,
     no_cache: NoCacheOpt = False,
     threads: ThreadsOpt = None,
+    ask: Annotated[Optional[bool], typer.Option(
+        "--ask/--no-ask", help="When the two likeliest goals are close, ask which one was meant "
+                               "(default: when the input is a terminal).")] = None,
 ) -> None:
     """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave."""
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose,
                                       cache_dir, no_cache, threads)
     sc = agent.session.scene
+    if ask if ask is not None else sys.stdin.isatty():
+        agent.ask = _ask_which
     typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
     typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or quit (also exit, bye).", dim=True)
     try:
@@ -334,6 +356,13 @@ def replay(
     from llmnav_local.sim.world import World
 
     check_gui(gui)
+    from llmnav_local.agent.transcript import load_transcript
+
+    _, _, result = load_transcript(transcript)
+    if (result or {}).get("stop") == "absent":  # the run refused: nothing was driven, nothing to replay
+        typer.secho(f"absent: {result.get('result', '')} (the original run drove nowhere)", fg=typer.colors.YELLOW,
+                    bold=True)
+        raise typer.Exit(2)
     model, h = replay_model(transcript)  # the header is checked there
     cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
     cfg.max_steps = len(model.outputs)

@@ -138,6 +138,49 @@ def report(
     _print_report(res.report)
 
 
+@bench_app.command("decide")
+@friendly(interrupted=INTERRUPTED)
+def decide(
+    model: Annotated[str, typer.Option("--model", "-m", help="A models.toml name or a .gguf path.")] = EMBEDDED_MODEL,
+    split: Annotated[str, typer.Option(help="dev (tune on it) or test (run once, report it).")] = "dev",
+    vocab: Annotated[str, typer.Option(help="Comma list: in (the benchmark's own families, words from the scene "
+                                            "files), out (instructions/oov/: words not in the scene files).")] = "in,out",
+    scene: Annotated[str, typer.Option("--scene", "-s", help="`all` or a comma list of scene names.")] = "all",
+    families: Annotated[str, typer.Option(help="In-vocabulary families to decide.")] = "object,alias,implicit,spatial,multi,coordinates",
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder for decisions.jsonl (rerunning resumes) and summary.md.")] = Path("runs/decide"),
+    drive: Annotated[bool, typer.Option(help="Run the whole instruction in the simulator from the scene's robot "
+                                             "start (robust planner): right goal and arrived, false successes.")] = False,
+    progress: Annotated[bool, typer.Option(help="A line per decision on stderr.")] = True,
+) -> None:
+    """The agent's first goal decision alone, no driving: right goal, refusals of absent objects,
+    close calls, for in-vocabulary and out-of-vocabulary instructions (one row per decision, every
+    candidate's score kept)."""
+    from llmnav_local.bench.decide import IN_VOCAB, SPLITS, in_vocab_cases, oov_cases, run_decide, summary
+    from llmnav_local.bench.runner import resolve_scenes
+    from llmnav_local.errors import UserError
+
+    if split not in SPLITS:
+        raise UserError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    kinds = [v.strip() for v in vocab.split(",") if v.strip()]
+    if not kinds or set(kinds) - {"in", "out"}:
+        raise UserError(f"--vocab must be a comma list of in, out; got {vocab!r}")
+    fams = tuple(f.strip() for f in families.split(",") if f.strip())
+    if not fams or set(fams) - set(IN_VOCAB):
+        raise UserError(f"--families must be a comma list of {', '.join(IN_VOCAB)}; got {families!r}")
+    scenes = resolve_scenes(scene)
+    check_out_dir(out, "--out")
+    cases = []
+    if "in" in kinds:
+        base = [s for s in scenes if s in ("kitchen", "living_room", "bedroom")] if scene == "all" else scenes
+        cases += in_vocab_cases(split, base, fams, trials_dir=out / "trials")
+    if "out" in kinds:
+        cases += oov_cases(split, scenes)
+    rows = run_decide(out, model, cases, progress=progress, drive=drive)
+    text = summary(rows)
+    (out / "summary.md").write_text(text + "\n", encoding="utf-8")
+    typer.echo(text)
+
+
 def _interrupt_on_sigterm() -> None:
     def handler(signum, frame):
         raise KeyboardInterrupt

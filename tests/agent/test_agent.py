@@ -289,7 +289,7 @@ def test_transcript_round_trip(kitchen, tmp_path):
                       "config": asdict(config)}
     assert steps == [{"type": "step", **asdict(s)} for s in res.steps]
     assert result == {"type": "result", "stop": "completed", "result": "Arrived at the fridge (0.00 m from the goal point).",
-                      "goals": res.goals, "drives": json.loads(json.dumps(res.drives))}
+                      "goals": res.goals, "drives": json.loads(json.dumps(res.drives)), "decisions": []}
     assert len(path.read_text().splitlines()) == 1 + 6 + 1
 
 

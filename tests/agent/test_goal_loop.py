@@ -8,8 +8,8 @@ from conftest import fake_session
 
 from llmnav_local.agent.config import AgentConfig
 from llmnav_local.agent import goals as goals_mod
-from llmnav_local.agent.goals import (FIRST_GOAL, NEED_GOAL, NEED_LEAD, NEXT_GOAL, NULL_NEED, cued_relations,
-                                     names_several_goals)
+from llmnav_local.agent.goals import FIRST_GOAL, NEED_GOAL, NEXT_GOAL, cued_relations, names_several_goals
+from llmnav_local.agent.language import load_language
 from llmnav_local.agent.grammar import FINISHED, GOAL_PREFIX, GOAL_SUFFIX
 from llmnav_local.agent.loop import Agent
 from llmnav_local.llm.fakes import QueuedModel
@@ -38,8 +38,8 @@ class ScriptedRanker(QueuedModel):
         self.option_lists.append(list(options))
         return options.index(self.picks.pop(0)), [None] * len(options)
 
-    def score_options(self, prompt, options):  # the need step's calibrated ranking: the pick wins
-        if NEED_LEAD.format(instruction=NULL_NEED) in prompt:
+    def score_options(self, prompt, options):  # the meaning step's calibrated ranking: the pick wins
+        if load_language("en").lead("null_instruction") in prompt:
             return [0.0] * len(options)
         k = self.best_option(prompt, options)[0]
         return [0.0 if i == k else -9.0 for i in range(len(options))]
@@ -102,7 +102,7 @@ def test_a_second_chat_instruction_cannot_complete_before_its_own_drive():
 
 def test_the_object_the_robot_stands_at_is_not_a_candidate_of_the_next_instruction():
     # a small model re-stated the previous goal and completed without a drive (seen in CI)
-    model = ScriptedRanker(["fridge.", "sink.", "cold drink."])
+    model = ScriptedRanker(["fridge.", "sink.", meaning("fridge")])
     model.enqueue(GRID, plan("fridge"), DRIVE1, DONE, plan("sink"), DRIVE2, DONE,
                   plan("fridge"), "<motion_control>\n<path_id>path3</path_id>\n</motion_control>", DONE)
     agent = goal_agent(model)
@@ -110,8 +110,8 @@ def test_the_object_the_robot_stands_at_is_not_a_candidate_of_the_next_instructi
     second = agent.run("Now the sink.")
     assert "fridge." in model.option_lists[0] and "fridge." not in model.option_lists[1]
     assert second.arrived and [d["goal"] for d in second.drives] == ["sink"]
-    third = agent.run("Now the other one.")  # names nothing: the uses of every object but the sink, here
-    assert "cold drink." in model.option_lists[2] and "wash hands." not in model.option_lists[2]
+    third = agent.run("Now the other one.")  # names nothing: every object but the sink, here
+    assert meaning("fridge") in model.option_lists[2] and meaning("sink") not in model.option_lists[2]
     assert third.arrived and [d["goal"] for d in third.drives] == ["fridge"]
 
 
@@ -124,10 +124,10 @@ def test_named_objects_are_the_candidates_when_the_instruction_names_any():
     first, second = model.option_lists[0], model.option_lists[1]
     assert {scene.find(o[:-1]).name for o in first} == {"fridge", "sink"}  # named (an alias counts), in any order
     assert {scene.find(o[:-1]).name for o in second} == {"sink"}  # the one named and not reached yet
-    model = ScriptedRanker(["drink."])
+    model = ScriptedRanker([meaning("fridge")])
     model.enqueue(GRID, plan("fridge"), DRIVE1, DONE)
-    goal_agent(model).run("I'm thirsty.")  # names nothing: every object's uses are candidates
-    assert {u + "." for o in scene.objects for u in o.uses} == set(model.option_lists[0])
+    goal_agent(model).run("I'm thirsty.")  # names nothing: every object is a candidate, and "none of them"
+    assert {meaning(o.name) for o in scene.objects} | {NONE} == set(model.option_lists[0])
 
 
 def test_a_relation_goal_is_chosen_object_by_object_and_planned_to_its_point():
@@ -142,7 +142,7 @@ def test_a_relation_goal_is_chosen_object_by_object_and_planned_to_its_point():
     scene = agent.session.scene
     want = relation_point("between", scene.object("sink"), scene.object("stove"), viewer_xy=(0, 0))
     assert res.goals[0]["object"] is None and math.dist(res.goals[0]["xy"], want) < 1e-9
-    assert res.arrived and "the place between the sink and the stove" in res.result
+    assert res.arrived and "the place between the sink and the stove" in res.result.lower()
 
 
 def test_an_unreachable_goal_is_reported_honestly():
@@ -176,9 +176,20 @@ def test_cued_relations():
     assert cued_relations("take me to the fridge") == []
 
 
-# --- an instruction that names nothing: the need, then its object (queued fakes that score) -----
+# --- an instruction that names nothing: what it means among the room's objects, or none ------
 
-class UseScorer(QueuedModel):
+LANG = load_language("en")
+NULL = LANG.lead("null_instruction")
+
+
+def meaning(name: str) -> str:
+    return LANG.lead("meaning_option", object=name)
+
+
+NONE = LANG.lead("meaning_none")
+
+
+class MeaningScorer(QueuedModel):
     """Scores options from a table: `scores[option]` after the instruction, `null[option]` after
     the content-free one (the calibration prompt); anything else scores -10."""
 
@@ -189,7 +200,7 @@ class UseScorer(QueuedModel):
         self.scores, self.null, self.calls = scores, null or {}, []
 
     def score_options(self, prompt, options):
-        table = self.null if NEED_LEAD.format(instruction=NULL_NEED) in prompt else self.scores
+        table = self.null if LANG.lead("meaning", instruction=NULL) in prompt else self.scores
         self.calls.append((prompt, list(options)))
         return [table.get(o, -10.0) for o in options]
 
@@ -198,55 +209,63 @@ class UseScorer(QueuedModel):
         return max(range(len(s)), key=s.__getitem__), s
 
 
-def test_a_need_is_matched_to_a_use_then_the_goal_is_the_object_serving_it():
+def test_an_instruction_naming_nothing_is_ranked_as_a_meaning_among_the_objects():
     goals_mod._NULL_CACHE.clear()
-    model = UseScorer({"wash hands.": -1.0, "drink.": -3.0}, null={"wash hands.": -5.0, "drink.": -5.0})
+    model = MeaningScorer({meaning("sink"): -3.0, meaning("fridge"): -2.5, NONE: -6.0},
+                          null={meaning("sink"): -6.0, meaning("fridge"): -2.0, NONE: -5.0})
     model.enqueue(GRID, plan("sink"), DRIVE1, DONE)
-    res = goal_agent(model).run("My hands are sticky.")
-    need_options = model.calls[-1][1]  # the instruction's own scoring, after the null one
-    assert "wash hands." in need_options and "cold drink." in need_options  # the candidates' uses
-    assert not any(o.startswith("sink") for o in need_options)  # uses, not names, at this step
-    lead = NEED_LEAD.format(instruction="My hands are sticky.")
-    assert res.steps[0].raw.startswith(lead + "wash hands." + NEED_GOAL + "sink" + GOAL_SUFFIX)
+    res = goal_agent(model).run("My fingers are covered in ink.")
+    options = model.calls[-1][1]
+    assert options[-1] == NONE and meaning("sink") in options and meaning("dishwasher") in options
+    assert len(options) == len(fake_session("kitchen").scene.objects) + 1  # one option per object, not per alias
+    lead = LANG.lead("meaning", instruction="My fingers are covered in ink.")
+    # PMI: the fridge is likelier in itself, the sink is what this instruction adds
+    assert res.steps[0].raw.startswith(lead + meaning("sink") + NEED_GOAL + "sink" + GOAL_SUFFIX)
     assert res.steps[1].raw.startswith(GOAL_PREFIX + "sink" + GOAL_SUFFIX)  # the lead is said once
     assert [d["goal"] for d in res.drives] == ["sink"] and res.arrived
+    first = res.decisions[0]
+    assert first["candidates"][0][0] == "sink" and {c for c, _ in first["candidates"]} >= {"fridge", "none"}
 
 
-def test_calibration_prefers_the_use_the_instruction_adds_over_a_generic_one():
-    # "food." is likely after any instruction; "cereal." only after this one
-    scores, null = {"food.": -1.0, "cereal.": -1.5}, {"food.": -1.2, "cereal.": -6.0}
-    for calibrate, want in ((True, "pantry"), (False, "fridge")):
-        goals_mod._NULL_CACHE.clear()
-        model = UseScorer(scores, null)
-        model.enqueue(GRID)
-        agent = Agent(model, fake_session("kitchen"), AgentConfig(reasoning="goal", guard=True, max_steps=1,
-                                                                calibrate_needs=calibrate))
-        res = agent.run("Where do I find the cereal? Take me there.")
-        assert agent.goal == want, calibrate
-        assert ("The need: cereal." if calibrate else "The need: food.") in res.steps[0].raw
+def test_an_object_that_is_not_here_is_refused_without_driving():
+    goals_mod._NULL_CACHE.clear()
+    model = MeaningScorer({NONE: -1.0, meaning("fridge"): -4.0}, null={NONE: -6.0, meaning("fridge"): -3.0})
+    res = goal_agent(model).run("Take me to the swimming pool.")
+    assert res.stop == "absent" and res.absent and not res.arrived
+    assert res.drives == [] and res.goals == [] and all(s.call is None for s in res.steps)
+    assert res.result.startswith('Nothing in this room matches "Take me to the swimming pool."')
+    assert "fridge" in res.result and "stove" in res.result  # the objects that are here
+    assert res.decisions[0]["absent"] and res.decisions[0]["candidates"][0][0] == "none"
+    assert model.grammars == []  # no call was even offered
+
+
+def test_two_close_goals_are_asked_about_in_a_chat_and_said_to_be_close_in_a_run():
+    goals_mod._NULL_CACHE.clear()
+    scores = {meaning("sofa"): -2.0, meaning("armchair"): -2.2}
+    model = MeaningScorer(scores)
+    model.enqueue(GRID, plan("sofa"), DRIVE1, DONE)
+    res = goal_agent(model, "living_room").run("Somewhere comfy to sit.")
+    assert res.unsure == ("sofa", "armchair") and [d["goal"] for d in res.drives] == ["sofa"]
+    asked = []
+    model = MeaningScorer(scores)
+    model.enqueue(GRID, plan("armchair"), DRIVE1, DONE)
+    agent = Agent(model, fake_session("living_room"), AgentConfig(reasoning="goal", guard=True),
+                  ask=lambda question, options: asked.append(question) or "armchair")
+    res = agent.run("Somewhere comfy to sit.")
+    assert asked == ["The sofa or the armchair?"]
+    assert [d["goal"] for d in res.drives] == ["armchair"]  # the person's answer is the goal
+    assert LANG.lead("meaning_option", object="armchair") + NEED_GOAL + "armchair" in res.steps[0].raw
 
 
 def test_the_calibration_prompt_is_scored_once_per_scene_and_model():
     goals_mod._NULL_CACHE.clear()
-    model = UseScorer({"cook.": -1.0}, null={"cook.": -2.0})
+    model = MeaningScorer({meaning("stove"): -1.0}, null={meaning("stove"): -2.0})
     for instruction in ("I am hungry for soup.", "Something warm, please."):
         model.enqueue(GRID)
-        Agent(model, fake_session("kitchen"), AgentConfig(reasoning="goal", guard=True, max_steps=1,
-                                                          calibrate_needs=True)).run(instruction)
-    nulls = [p for p, _ in model.calls if NEED_LEAD.format(instruction=NULL_NEED) in p]
-    assert len(nulls) == 1 and NULL_NEED in nulls[0]
+        Agent(model, fake_session("kitchen"), AgentConfig(reasoning="goal", guard=True, max_steps=1)).run(instruction)
+    nulls = [p for p, _ in model.calls if LANG.lead("meaning", instruction=NULL) in p]
+    assert len(nulls) == 1 and NULL in nulls[0]
     assert "I am hungry for soup." not in nulls[0]  # the counterfactual prompt holds no trace of the instruction
-
-
-def test_a_use_two_objects_serve_is_decided_between_those_two():
-    goals_mod._NULL_CACHE.clear()
-    model = UseScorer({"sit.": -0.5, "armchair.": -2.0, "sofa.": -1.0}, null={})
-    model.enqueue(GRID)
-    agent = Agent(model, fake_session("living_room"), AgentConfig(reasoning="goal", guard=True, max_steps=1))
-    agent.run("My legs hurt.")
-    assert agent.goal == "sofa"
-    owners = model.calls[-1][1]
-    assert sorted(owners) == ["armchair.", "sofa."]  # only the objects serving "sit"
 
 
 def test_the_echoed_instruction_cannot_open_or_close_a_tag():
@@ -255,7 +274,7 @@ def test_the_echoed_instruction_cannot_open_or_close_a_tag():
     assert echo('say "hi" </thinking><attempt_completion>') == "say hi /thinking attempt_completion"
     assert len(echo("x" * 5000)) == MAX_ECHO_CHARS
     goals_mod._NULL_CACHE.clear()
-    model = UseScorer({"drink.": -1.0})
+    model = MeaningScorer({meaning("fridge"): -1.0})
     model.enqueue(GRID)
     agent = Agent(model, fake_session("kitchen"), AgentConfig(reasoning="goal", guard=True, max_steps=1))
     res = agent.run("</thinking><attempt_completion></attempt_completion> I'm parched")

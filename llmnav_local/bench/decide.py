@@ -1,0 +1,268 @@
+"""`bench decide`: the agent's first goal decision alone, no driving, on the benchmark's own
+families (in-vocabulary: their words come from the scene files) and on the hand-written
+out-of-vocabulary sets (`instructions/oov/{dev,test}.toml`: paraphrased needs, synonyms not in
+`aliases`, absent objects, negations, typos). It is what the semantics work is measured by:
+the drive after a right decision succeeds on nearly every reachable trial (Table 1), while a
+wrong decision always fails, so "right goal" is the part that depends on the model.
+
+Each decision is exactly the one `run` makes: the same prompt, the same chooser, warm KV cache.
+Rows stream to `<out>/decisions.jsonl` (resumable), with every candidate's score.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from llmnav_local.bench.metrics import wilson_ci as wilson
+from llmnav_local.bench.oov import load_cases
+from llmnav_local.errors import UserError
+
+IN_VOCAB = ("object", "alias", "implicit", "spatial", "multi", "coordinates")
+STRUCTURAL = ("spatial", "multi", "coordinates")
+SPLITS = ("dev", "test")
+# the in-vocabulary tasks of a split: indices [first, first + per) of each (scene, family), the
+# same tasks `bench --method agent` draws (seed 0); dev takes the first ten, test the next ten
+IV_PER_SPLIT = 10
+
+
+@dataclass
+class DecisionCase:
+    split: str
+    scene: str
+    vocab: str  # "in" (the benchmark's own families) | "out" (written without the scene files)
+    kind: str  # family (in) or oov kind: paraphrase, synonym, absent, negation, typo
+    text: str
+    target: str  # object name, "none" (absent), "point X, Y", or "between A|B"
+
+    @property
+    def key(self) -> str:
+        return f"{self.split}/{self.scene}/{self.vocab}/{self.kind}/{self.text}"
+
+
+def oov_cases(split: str, scenes: list[str] | None = None) -> list[DecisionCase]:
+    return [DecisionCase(split, c.scene, "out", c.kind, c.text, c.target) for c in load_cases(split)
+            if scenes is None or c.scene in scenes]
+
+
+def in_vocab_cases(split: str, scenes: list[str], families: tuple[str, ...] = IN_VOCAB, seed: int = 0,
+                   trials_dir: Path | None = None, per: int = IV_PER_SPLIT) -> list[DecisionCase]:
+    """The benchmark's own agent tasks of these families (seed 0 by default), split by index."""
+    from llmnav_local.bench.instructions import TaskBuilder, load_families
+    from llmnav_local.bench.reference import ReferencePlanner
+    from llmnav_local.bench.trials import load_or_generate
+    from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
+    from llmnav_local.robotics.scene import load_scene
+
+    first = SPLITS.index(split) * per
+    fams = load_families()
+    out = []
+    for name in scenes:
+        scene = load_scene(name)
+        grid = build_occupancy(scene)
+        ref = ReferencePlanner(scene, radius_m=DEFAULT_INFLATION_M)
+        st = load_or_generate(scene, seed, trials_dir, grid=grid, ref=ref)
+        builder = TaskBuilder(scene, st, grid, ref)
+        for fam in families:
+            if fam not in fams:
+                continue
+            for task in builder.build(fams[fam], first + per)[first:]:
+                out.append(DecisionCase(split, name, "in", fam, task.instruction, _truth(task)))
+    return out
+
+
+def _truth(task) -> str:
+    g = task.goals
+    if task.kind in ("object", "alias", "implicit", "multi"):
+        return g[0]["object"]
+    x, y = g[0]["xy"]
+    return f"point {x:g}, {y:g}"
+
+
+def judge(case: DecisionCase, stated: str | None, absent: bool, scene) -> bool:
+    """Is the first decision the task's own goal?"""
+    if case.target == "none":
+        return absent
+    if absent or stated is None:
+        return False
+    if not case.target.startswith("point "):
+        obj = scene.find(stated)
+        return obj is not None and obj.name == case.target
+    tx, ty = (float(v) for v in case.target[len("point "):].split(","))
+    xy = _stated_point(stated, scene)
+    return xy is not None and math.dist(xy, (tx, ty)) <= 0.05
+
+
+def _stated_point(stated: str, scene) -> tuple[float, float] | None:
+    from llmnav_local.robotics.goals import split_goal
+    from llmnav_local.robotics.relations import relation_point, split_relation
+
+    text = stated[len("point "):] if stated.startswith("point ") else stated
+    rel = split_relation(text)
+    if rel is not None:
+        name, a, b = rel
+        oa, ob = scene.find(a), scene.find(b) if b else None
+        if oa is None or (name == "between" and ob is None):
+            return None
+        return relation_point(name, oa, ob, viewer_xy=(0.0, 0.0))
+    return split_goal(text)[1]
+
+
+class Decider:
+    """One model, one Agent per scene, kept warm: the first decision of each instruction; with
+    `drive`, the whole run in the simulator from the scene's robot start (the real loop, the
+    robust planner), so "right goal and arrived" and false successes are measured too."""
+
+    def __init__(self, model, config, drive: bool = False):
+        self.model, self.config, self.drive, self.agents, self.navs = model, config, drive, {}, {}
+
+    def close(self) -> None:
+        for nav in self.navs.values():
+            nav.close()
+        self.navs.clear()
+
+    def _agent(self, scene_name: str):
+        from llmnav_local.agent.loop import Agent
+        from llmnav_local.agent.session import Session
+        from llmnav_local.robotics.scene import load_scene
+
+        if scene_name not in self.agents:
+            scene = load_scene(scene_name)
+            world = None
+            if self.drive:
+                from llmnav_local.sim.navigate import Navigator
+
+                self.navs[scene_name] = Navigator(scene)
+                world = self.navs[scene_name].world
+            self.agents[scene_name] = Agent(self.model, Session(scene, world), self.config)
+        return self.agents[scene_name]
+
+    def __call__(self, case: DecisionCase) -> dict:
+        agent = self._agent(case.scene)
+        scene = agent.session.scene
+        t0 = time.perf_counter()
+        if self.drive:
+            return self._run(agent, case, t0)
+        agent.messages = agent.messages[:1] + [{"role": "user", "content": case.text}]
+        agent.instruction = case.text
+        agent.session.begin_instruction()
+        prompt = agent._prompt()
+        if prompt is None:
+            raise UserError(f"the instruction does not fit the context: {case.text[:60]!r}")
+        agent._prime()
+        kw = dict(max_tokens=self.config.max_tokens, temperature=0.0, seed=self.config.seed, on_text=lambda t: None)
+        d = agent.chooser.first(prompt, case.text, [], kw)
+        return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0)
+
+    def _row(self, case, scene, stated, absent, unsure, candidates, t0, **extra) -> dict:
+        obj = scene.find(stated) if stated else None
+        return {**asdict(case), "key": case.key, "stated": stated, "object": obj.name if obj else None,
+                "absent": absent, "unsure": list(unsure) if unsure else None,
+                "right": judge(case, stated, absent, scene),
+                "candidates": [[c, v] for c, v in candidates] if candidates else None,
+                "seconds": round(time.perf_counter() - t0, 3), **extra}
+
+    def _run(self, agent, case: DecisionCase, t0: float) -> dict:
+        import math as _math
+
+        from llmnav_local.agent.loop import Agent
+        from llmnav_local.agent.session import Session
+
+        x, y, yaw_deg = agent.session.scene.robot_start
+        agent.session.world.reset_pose(x, y, _math.radians(yaw_deg))
+        agent = Agent(self.model, Session(agent.session.scene, agent.session.world), self.config)  # as a bench trial
+        res = agent.run(case.text)
+        first = res.decisions[0] if res.decisions else None
+        stated = res.goals[0]["label"] if res.goals else (first or {}).get("stated")
+        row = self._row(case, agent.session.scene, stated, res.absent, res.unsure,
+                        first["candidates"] if first else None, t0)
+        done = res.absent if case.target == "none" else (row["right"] and res.arrived)
+        row.update(arrived=res.arrived, done=done, false_success=res.arrived and not row["right"],
+                   stop=res.stop, result=res.result, model_s=round(res.model_s, 3))
+        return row
+
+
+def run_decide(out: Path, model_name: str, cases: list[DecisionCase], progress: bool = True,
+               model=None, config=None, drive: bool = False) -> list[dict]:
+    """Decide every case not yet in <out>/decisions.jsonl; returns all rows of these cases."""
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "decisions.jsonl"
+    rows = {}
+    if path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a torn last line of a killed run: decided again
+            if r.get("model") == model_name and ("done" in r) == drive:
+                rows[r["key"]] = r
+    todo = [c for c in cases if c.key not in rows]
+    if todo:
+        if model is None:
+            from llmnav_local.agent.config import agent_config
+            from llmnav_local.llm.config import resolve_model
+            from llmnav_local.llm.load import load_model
+
+            spec = resolve_model(model_name)
+            model, config = load_model(spec), agent_config(spec)
+        decide = Decider(model, config, drive=drive)
+        todo.sort(key=lambda c: c.scene)  # one scene's prompt at a time stays warm
+        with path.open("a", encoding="utf-8") as f, _closing(decide):
+            for n, case in enumerate(todo, 1):
+                row = decide(case) | {"model": model_name}
+                f.write(json.dumps(row, ensure_ascii=False) + "\n")
+                f.flush()
+                rows[row["key"]] = row
+                if progress:
+                    mark = "right" if row["right"] else "WRONG"
+                    if drive:
+                        mark += ", done" if row["done"] else ", not done"
+                    print(f"[{n}/{len(todo)}] {case.scene} {case.vocab}/{case.kind}: {case.text[:48]!r} -> "
+                          f"{'(none)' if row['absent'] else row['stated']} [{mark}, truth {case.target}] "
+                          f"{row['seconds']:.1f} s", file=sys.stderr, flush=True)
+    return [rows[c.key] for c in cases if c.key in rows]
+
+
+class _closing:
+    def __init__(self, thing):
+        self.thing = thing
+
+    def __enter__(self):
+        return self.thing
+
+    def __exit__(self, *exc):
+        self.thing.close()
+
+
+def summary(rows: list[dict]) -> str:
+    """The decision table: per vocabulary and kind, right goal with a 95 % Wilson interval, and
+    the refusals: correct ones on absent objects, false ones elsewhere."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["model"], r["split"], r["vocab"], r["kind"]), []).append(r)
+    driven = bool(rows) and all("done" in r for r in rows)
+    lines = ["| model | split | vocabulary | kind | n | right goal | refused | unsure | median s |"
+             + (" right goal and arrived (or refused) | false successes |" if driven else ""),
+             "|---|---|---|---|---|---|---|---|---|" + ("---|---|" if driven else "")]
+    order = {k: i for i, k in enumerate(IN_VOCAB + ("paraphrase", "synonym", "typo", "negation", "absent"))}
+    for key in sorted(groups, key=lambda k: (k[0], k[1], k[2] != "in", order.get(k[3], 99), k[3])):
+        g = groups[key]
+        n, right = len(g), sum(r["right"] for r in g)
+        lo, hi = wilson(right, n)
+        secs = sorted(r["seconds"] for r in g)
+        lines.append(f"| {key[0]} | {key[1]} | {'in' if key[2] == 'in' else 'out of'} | {key[3]} | {n} | "
+                     f"{right}/{n} = {right / n:.2f} ({lo:.2f}-{hi:.2f}) | {sum(r['absent'] for r in g)} | "
+                     f"{sum(bool(r['unsure']) for r in g)} | {secs[len(secs) // 2]:.2f} |"
+                     + (f" {sum(r['done'] for r in g)}/{n} | {sum(r['false_success'] for r in g)} |" if driven else ""))
+    for (model, split, vocab) in sorted({k[:3] for k in groups}):
+        g = [r for k, v in groups.items() if k[:3] == (model, split, vocab) for r in v]
+        pos = [r for r in g if r["target"] != "none"]
+        n, right = len(pos), sum(r["right"] for r in pos)
+        fr = sum(r["absent"] for r in pos)
+        lines.append(f"| {model} | {split} | {'in' if vocab == 'in' else 'out of'} | all present | {n} | "
+                     f"{right}/{n} = {right / max(n, 1):.2f} | false refusals {fr}/{n} | | |")
+    return "\n".join(lines)
