@@ -52,6 +52,22 @@ def norm(d):
 
 def decide(row, rule, agg, bias):
     """(object or 'none', margin) for a row that names nothing."""
+    if rule.startswith("both:"):
+        how = rule.split(":")[1].split("+")[0]
+        va, na = per_object(row, "means", how)
+        vb, nb = per_object(row, "needs", how)
+        oa = {o: max(v) for o, v in va.items()}
+        ob = {o: max(v) for o, v in vb.items()}
+        za, zb = lse(list(oa.values()) + [na]), lse(list(ob.values()) + [nb])
+        objs = {o: (oa[o] - za) + (ob[o] - zb) for o in oa}
+        none = (na - za) + (nb - zb)
+        if "+need" in rule:
+            nd = norm(need_objects(row))
+            objs = {o: v + nd.get(o, -30.0) for o, v in objs.items()}
+        ranked = sorted(objs.items(), key=lambda kv: -kv[1])
+        if bias is not None and none + bias > ranked[0][1]:
+            return "none", none + bias - ranked[0][1], ranked
+        return ranked[0][0], ranked[0][1] - ranked[1][1], ranked
     lead, how = rule.split("+")[0].split(":")
     vals, none = per_object(row, lead, how)
     objs = {o: (max(v) if agg == "max" else lse(v)) for o, v in vals.items()}
@@ -87,12 +103,13 @@ def main():
     print("today".ljust(24), "  ".join(f"{k}:{v[0]}/{v[1]}" for k, v in line.items()))
     rules = [f"{l}:{h}" for l in ("means", "needs") for h in ("sum", "mean", "pmi", "pmi_half")]
     rules += [r + "+need" for r in rules if "pmi" in r or "sum" in r]
+    rules += ["both:pmi", "both:pmi+need", "both:pmi_half", "both:sum"]
     for rule in rules:
         for agg in ("max",):
             for bias in a.bias:
                 line = {k: [0, 0] for k in kinds}
                 for r in rows:
-                    if r["named"]:
+                    if r["named"] and not r.get("negation"):
                         got = _obj(r, r["today"]) if r["today"] else None
                     else:
                         got, _, _ = decide(r, rule, agg, bias)
@@ -102,7 +119,7 @@ def main():
     if a.show:
         rule, agg, bias = a.show.split(",")
         for r in rows:
-            if r["named"]:
+            if r["named"] and not r.get("negation"):
                 continue
             got, margin, ranked = decide(r, rule, agg, float(bias))
             mark = "OK " if got == r["target"] else "BAD"

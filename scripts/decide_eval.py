@@ -73,7 +73,7 @@ def main() -> int:
         cases += oov_cases(a.oov)
     cases.sort(key=lambda c: c["scene"])  # one scene's prompt at a time
     if a.in_vocab:
-        cases += in_vocab_cases(a.in_vocab, a.per, a.offset)
+        cases = in_vocab_cases(a.in_vocab, a.per, a.offset) + cases  # the false-refusal rows first
     if a.limit:
         cases = cases[: a.limit]
     spec = resolve_model(a.model)

@@ -26,10 +26,10 @@ class AgentConfig:
     temperature: float = _DEFAULTS.temperature
     seed: int = 0
     rank_goals: bool = True  # "goal" mode: pick the stated goal by full-sequence likelihood
-    # an instruction naming no object: rank the scene's uses by PMI against a content-free
-    # instruction rather than by likelihood alone (agent/goals.py, GoalChooser._by_need). Off: on
-    # the 1.5B model it won 1 of 30 benchmark needs and lost 4 of 13 paraphrases (README)
-    calibrate_needs: bool = False
+    # an instruction naming nothing of the room: rank its meaning among the objects by PMI against
+    # a content-free instruction, not by likelihood alone (agent/goals.py, MeaningRule; chosen on
+    # the out-of-vocabulary dev set, README "Understanding what people say")
+    calibrate_needs: bool = True
     max_consecutive_errors: int = 4
     observation_chars: int = 1500  # longer tool results are cut
     # False: each instruction of a chat starts from the system prompt; what carries over is the

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
-from llmnav_local.agent.language import Language, load_language
+from llmnav_local.agent.language import ENGLISH, Language, load_language
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
 from llmnav_local.llm.base import Completion
@@ -33,8 +33,8 @@ NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
 GRAMMAR_NUMBER = re.compile(r"-?[0-9]{1,3}(?:\.[0-9]{1,3})?")  # grammars/common.gbnf: number
 
 
-FIRST_GOAL = "<thinking>First goal: the "  # ranked, for an instruction that names several goals
-NEXT_GOAL = "<thinking>Next goal: the "  # ranked, after an arrival
+FIRST_GOAL = ENGLISH.lead("first_goal")  # ranked, for an instruction that names several goals
+NEXT_GOAL = ENGLISH.lead("next_goal")  # ranked, after an arrival
 # An instruction that names no object, point or relation (an implicit need, "I'm thirsty") is first
 # matched to one of the scene's uses, then the use's object is the goal:
 #   <thinking>The user said: "I'm thirsty." The need: drink. Goal: the fridge.</thinking>
@@ -129,12 +129,12 @@ def involved_objects(reached: list[str], session: Session) -> set[str]:
 class GoalChooser:
     """Decides the stated goal of a "goal" turn with the model (ranked when it can score)."""
 
-    def __init__(self, model, session: Session, guard: bool, rank: bool = True, calibrate: bool = False,
+    def __init__(self, model, session: Session, guard: bool, rank: bool = True, calibrate: bool = True,
                  rule: MeaningRule | None = None, lang: Language | None = None):
         self.model, self.session, self.guard = model, session, guard
         self.rank = rank and getattr(model, "supports_scoring", False)
-        self.calibrate = calibrate  # the need step ranks uses by PMI against a content-free instruction
-        self.rule = rule or MeaningRule()
+        # the meaning step's calibration against a content-free instruction (PMI); off: likelihood alone
+        self.rule = rule or (MeaningRule() if calibrate else MeaningRule(prior=0.0))
         self.lang = lang or load_language()
 
     def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
@@ -234,37 +234,6 @@ class GoalChooser:
         total = _logsumexp(got)
         return [(_logsumexp(v) - total) if v else -30.0 for v in per]
 
-    def _by_need(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
-        """An instruction that names nothing: rank the candidates' uses (the scene's `uses` data)
-        as "The need: ...", then the object of the chosen use ("Goal: the ..."); ranked among the
-        owners when several objects serve it. None when no candidate has a use."""
-        find = self.session.scene.find
-        owners: dict[str, list[str]] = {}  # use -> candidate words of the objects that serve it
-        names: dict[str, str] = {}  # object name -> its first candidate word
-        for w in words:
-            names.setdefault(find(w).name, w)
-        for name, w in names.items():
-            for use in find(w).uses:
-                owners.setdefault(use, [])
-                if w not in owners[use]:
-                    owners[use].append(w)
-        if not owners:
-            return None
-        uses = list(owners)
-        lead = NEED_LEAD.format(instruction=echo(instruction))
-        options = [u + "." for u in uses]
-        null = self._null_scores(prompt, instruction, options) if self.calibrate else None
-        if null is None:
-            best, _ = self.model.best_option(prompt + lead, options)
-        else:  # pointwise mutual information: how much more likely the instruction makes each use
-            pmi = [s - n for s, n in zip(self.model.score_options(prompt + lead, options), null)]
-            best = max(range(len(pmi)), key=pmi.__getitem__)
-        need = lead + uses[best] + "." + NEED_GOAL
-        serve = owners[uses[best]]
-        pick = 0 if len(serve) == 1 else self.model.best_option(prompt + need, [w + GOAL_SUFFIX[0] for w in serve])[0]
-        stated = serve[pick]
-        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0), need, later=GOAL_PREFIX)
-
     def _null_scores(self, prompt: str, instruction: str, options: list[str], lead: str = "need") -> list[float] | None:
         """The options' log-likelihoods after a content-free instruction in the same place (the
         same prompt with the language's null instruction): what the model expects whatever was
@@ -300,13 +269,17 @@ class GoalChooser:
         if self.guard:
             words = [w for w in words if not arrived_at(self.session, w)] or words
             named = named_objects(instruction, self.session)
-            words = [w for w in words if find(w).name in named] or words
+            if not self.lang.has_negation(instruction):  # "not the sofa" names what is not wanted
+                words = [w for w in words if find(w).name in named] or words
         return words
 
     def _names_nothing(self, instruction: str) -> bool:
-        """No object, no point (two numbers) and no relation word: what is wanted is a need."""
-        return not (named_objects(instruction, self.session) or instruction_point(instruction) is not None
-                    or cued_relations(instruction))
+        """No point (two numbers), no relation cue, and no object named, or only named in a
+        negation ("somewhere to sit that isn't the sofa"): what is meant is for the meaning step,
+        which reads the whole instruction."""
+        if instruction_point(instruction) is not None or cued_relations(instruction, self.lang):
+            return False
+        return not named_objects(instruction, self.session) or self.lang.has_negation(instruction)
 
     def _says_several(self, instruction: str) -> bool:
         """Several goals, for the lead: a sequence word, or several objects named outside a

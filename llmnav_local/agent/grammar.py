@@ -25,6 +25,7 @@ import math
 import re
 from dataclasses import dataclass, field
 
+from llmnav_local.agent.language import ENGLISH
 from llmnav_local.llm.config import REASONING_MODES
 from llmnav_local.llm.gbnf import GrammarBuilder, alternatives, literal, rule_name
 from llmnav_local.paths import data_path
@@ -158,10 +159,11 @@ def _add_common(builder: GrammarBuilder) -> None:
                 todo.append(common[name])
 
 
-GOAL_PREFIX = "<thinking>Goal: the "
+# The leads' words are the goal language's (instructions/language/en.toml, agent/language.py)
+GOAL_PREFIX = ENGLISH.lead("goal")  # "<thinking>Goal: the "
 GOAL_SUFFIX = ".</thinking>\n"
-POINT_WORD = "point "  # "Goal: the point 1.2, -0.5."
-FINISHED = "All goals reached."  # "<thinking>All goals reached.</thinking>": nothing left but to complete
+POINT_WORD = ENGLISH.lead("point")  # "Goal: the point 1.2, -0.5."
+FINISHED = ENGLISH.lead("finished")  # "<thinking>All goals reached.</thinking>": nothing left but to complete
 
 
 def stated_goal_value(stated: str) -> str:

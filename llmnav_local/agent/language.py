@@ -25,7 +25,8 @@ from llmnav_local.paths import data_path
 from llmnav_local.robotics.relations import RELATIONS
 
 LEAD_KEYS = ("goal", "first_goal", "next_goal", "finished", "point", "meaning", "meaning_option",
-             "meaning_none", "null_instruction", "absent", "unsure", "ask")
+             "meaning_none", "meaning_alt", "meaning_alt_option", "meaning_alt_none", "null_instruction",
+             "absent", "unsure", "ask")
 MAX_PHRASES = 64
 MAX_CHARS = 200
 
@@ -96,6 +97,7 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
     if missing:
         raise UserError(f"{source}: [leads] needs text for {', '.join(missing)}")
     for key, fields in (("meaning", {"instruction": "x"}), ("meaning_option", {"object": "x"}),
+                        ("meaning_alt", {"instruction": "x"}), ("meaning_alt_option", {"object": "x"}),
                         ("absent", {"instruction": "x", "objects": "x"}), ("unsure", {"first": "x", "second": "x"}),
                         ("ask", {"first": "x", "second": "x"})):
         try:
@@ -131,3 +133,6 @@ def load_language(name_or_path: str | None = None) -> Language:
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{path}: not valid TOML: {exc}") from None
     return parse_language(data, str(path))
+
+
+ENGLISH = load_language("en")  # the shipped leads; the goal grammar's fixed words come from here

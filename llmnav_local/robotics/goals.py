@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass
 
 from llmnav_local.errors import UserError
-from llmnav_local.robotics.scene import Scene, SceneObject
+from llmnav_local.robotics.scene import Scene, SceneObject, strip_article
 
 SUCCESS_MARGIN_M = 0.5
 
@@ -30,11 +30,7 @@ def split_goal(text: str) -> tuple[str | None, tuple[float, float] | None]:
             return None, (float(parts[0]), float(parts[1]))
         except ValueError:
             pass
-    word = text.strip().lower()
-    for article in ("the ", "a ", "an "):
-        if word.startswith(article):
-            word = word[len(article):]
-    return word, None
+    return strip_article(text), None
 
 
 def parse_target(scene: Scene, text: str) -> Target:

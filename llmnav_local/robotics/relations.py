@@ -4,7 +4,7 @@ The language model chooses the relation and the objects; this module computes th
 Sides are as seen from the robot (the viewer): "left of the bed" is on the bed's left when the
 robot looks at the bed from where it stands.
 
-    >>> from llmnav_local.robotics.scene import SceneObject
+    >>> from llmnav_local.robotics.scene import SceneObject, strip_article
     >>> bed = SceneObject("bed", (), "furniture", "box", (2.0, 0.0), (2.0, 1.0, 0.5))
     >>> relation_point("in front of", bed, viewer_xy=(0.0, 0.0))
     (0.6, 0.0)
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from llmnav_local.robotics.scene import SceneObject
+from llmnav_local.robotics.scene import SceneObject, strip_article
 
 CLEARANCE_M = 0.4  # a place beside an object stands this far off its footprint [m]
 ONE_OBJECT = ("left of", "right of", "in front of", "behind", "next to")
@@ -49,11 +49,7 @@ def relation_point(relation: str, a: SceneObject, b: SceneObject | None = None, 
 
 
 def _strip_article(words: str) -> str:
-    words = words.strip().lower()
-    for article in ("the ", "a ", "an "):
-        if words.startswith(article):
-            return words[len(article):].strip()
-    return words
+    return strip_article(words)
 
 
 def split_relation(text: str) -> tuple[str, str, str | None] | None:

@@ -151,6 +151,18 @@ class Scene:
         return obj
 
 
+ARTICLES = ("the ", "a ", "an ")
+
+
+def strip_article(words: str) -> str:
+    """`The couch ` -> "couch": lower case, one leading article dropped (goal texts, relations)."""
+    words = words.strip().lower()
+    for article in ARTICLES:
+        if words.startswith(article):
+            return words[len(article):].strip()
+    return words
+
+
 def normalize_word(word: str) -> str:
     return " ".join(word.replace("_", " ").replace("-", " ").lower().split())
 
