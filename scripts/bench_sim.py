@@ -4,7 +4,7 @@
     .venv/bin/python scripts/bench_sim.py --scenes all --trials 60 --planners paper,robust --out runs/sim
     .venv/bin/python scripts/bench_sim.py --modes "faithful;faithful,ground=plane;fast" --trials 20
 
-Every mode (an `LLMNAV_SIM` value, see sim.world.SimSettings) runs the same seeded conventional
+Every mode (an `LLMNAV_SIM` value, see sim.settings.SimSettings) runs the same seeded conventional
 trials (the benchmark's first N per scene, `bench.runner.run_bench`, one worker) in its own
 process, with `pybullet.stepSimulation` wrapped to count steps and the CPU and wall time spent in
 them. Modes run interleaved, `--repeats` times, so a busy machine slows each about equally;
@@ -49,7 +49,7 @@ def child(out: str, scenes: str, trials: int, planner: str) -> None:
 
     with quiet_fds():
         import pybullet as pb
-    from llmnav_local.sim import world
+    from llmnav_local.sim import settings as world
 
     counts = {"steps": 0, "sim_s": 0.0, "cpu_s": 0.0, "wall_s": 0.0}
     raw = pb.stepSimulation

@@ -18,7 +18,8 @@ from pathlib import Path
 from llmnav_local.bench.trials import load_or_generate
 from llmnav_local.robotics import footprint
 from llmnav_local.robotics.scene import load_scene
-from llmnav_local.sim.world import PHYSICS_HZ, World
+from llmnav_local.sim.settings import PHYSICS_HZ
+from llmnav_local.sim.world import World
 
 MOVES = {"back": (-0.3, -0.3), "forward": (0.3, 0.3), "back-left": (-0.35, -0.1), "back-right": (-0.1, -0.35),
          "forward-left": (0.1, 0.35), "forward-right": (0.35, 0.1), "spin-left": (-0.3, 0.3),

@@ -82,10 +82,14 @@ def _record_problem(rec) -> str:
     return ""
 
 
-def write_manifest(out: Path, keys: list[str], unreachable: dict[str, float], planner: str) -> Path:
-    """`out/bench.json`: the job order of this command and the unreachable shares (0..1), atomically."""
+def write_manifest(out: Path, keys: list[str], unreachable: dict[str, float], planner: str,
+                   settings: dict | None = None) -> Path:
+    """`out/bench.json`: the job order of this command, the unreachable shares (0..1) and the
+    drives' and planner's settings (sim.drive_settings.DriveSettings.as_dict), atomically."""
     path = Path(out) / MANIFEST_FILE
     data = {"format": MANIFEST_FORMAT, "planner": planner, "unreachable_share": unreachable, "keys": keys}
+    if settings is not None:
+        data["settings"] = settings
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=0) + "\n", encoding="utf-8")
     tmp.replace(path)

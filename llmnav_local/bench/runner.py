@@ -37,6 +37,7 @@ from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
 from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
+from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
 from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records, write_manifest
 from llmnav_local.bench.trial import DefaultModels, Job, JobQueue, ModelFactory, TrialRunner, record_key, worker_main
@@ -162,7 +163,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
               agent_trials: int = 60, families=None, seed: int = 0, workers: int = 1,
               model_factory: ModelFactory | None = None, agent_config=None, progress: bool = True,
               time_limit_s: float | None = None, planner: str = DEFAULT_PLANNER, backend: str = "processes",
-              address: str | None = None) -> BenchRun:
+              address: str | None = None, settings: DriveSettings | None = None) -> BenchRun:
     """Run (or resume) a benchmark into `out`; see the module docstring.
 
     `model_factory(name)` replaces loading from models.toml (tests inject a queued fake); it must
@@ -174,8 +175,12 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     one planner's records (a record without the field was written before planners existed: paper).
     `backend`: "processes" (default; `workers` spawned processes, or this one for 1) or "ray" (`workers`
     Ray actors on a local Ray this call starts, or on the cluster at `address`, e.g. "auto").
+    `settings`: the drives' and the planner's settings (sim.drive_settings; None: the defaults),
+    all of them in bench.json, those not the defaults in every record; one `out` holds one
+    setting's records.
     """
     planner = check_planner(planner)
+    settings = settings or DriveSettings()
     if backend not in BACKENDS:
         raise UserError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
     if address is not None and backend != "ray":
@@ -223,8 +228,12 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     if other:
         raise UserError(f"{path} holds records of the {', '.join(sorted(other))} planner; "
                         f"use a new --out folder for --planner {planner}")
+    over = settings.overrides()
+    if any(r.get("settings", {}) != over for r in done.values()):
+        raise UserError(f"{path} holds records of other --set settings than {over or 'the defaults'}; "
+                        "use a new --out folder")
     todo = [j for j in jobs if j.key not in done]
-    write_manifest(out, [j.key for j in jobs], shares, planner)
+    write_manifest(out, [j.key for j in jobs], shares, planner, settings.as_dict())
     bar = Progress(len(jobs), len(jobs) - len(todo), progress)
     with path.open("a", encoding="utf-8") as f:
         def write(rec: dict) -> None:
@@ -237,9 +246,9 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
             if backend == "ray" and todo:
                 from llmnav_local.bench.ray_backend import run_ray
 
-                run_ray(todo, workers, model_factory, configs, write, deadline, planner, address)
+                run_ray(todo, workers, model_factory, configs, write, deadline, planner, address, settings)
             elif workers == 1 or len(todo) <= 1:
-                runner = TrialRunner(model_factory, configs, planner)
+                runner = TrialRunner(model_factory, configs, planner, settings)
                 try:
                     for job in todo:
                         if deadline is not None and time.time() >= deadline:
@@ -248,7 +257,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
                 finally:
                     runner.close()
             else:
-                _run_parallel(todo, workers, model_factory, configs, write, deadline, planner)
+                _run_parallel(todo, workers, model_factory, configs, write, deadline, planner, settings)
         finally:
             bar.close()
     records = [done[j.key] for j in jobs if j.key in done]
@@ -258,13 +267,13 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
 
 
 def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
-                  planner: str = DEFAULT_PLANNER) -> None:
+                  planner: str = DEFAULT_PLANNER, settings: DriveSettings | None = None) -> None:
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
     n = min(workers, len(todo))
     jobs = JobQueue(ctx, todo, n)  # shared: no worker idles while a trial is left
     factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=worker_main, args=(jobs, w, results, factory, configs, deadline, planner),
+    procs = [ctx.Process(target=worker_main, args=(jobs, w, results, factory, configs, deadline, planner, settings),
                          daemon=True)
              for w in range(n)]
     for p in procs:

@@ -11,6 +11,7 @@ from llmnav_local.bench.instructions import Task
 from llmnav_local.bench.metrics import goal_points, goals_reached, understood
 from llmnav_local.errors import LlmnavError
 from llmnav_local.robotics.scene import load_scene
+from llmnav_local.sim.drive_settings import DriveSettings
 
 TRAJECTORY_EVERY = 5  # keep every 5th trajectory point in a record (for pictures)
 
@@ -87,10 +88,17 @@ def run_conventional(nav, job: Job) -> dict:
     final = nav.world.get_husky_position()
     if len(task.goals) > 1:
         min_dist = min(math.dist(p, task.goal_xy) for p in traj)
-    extra = {"planner": nav.planner}
+    extra = {"planner": nav.planner, **_settings_field(nav)}
     if nav.planner != "paper":  # a paper record holds what it held before planners existed, and its planner
         extra |= {"recoveries": recoveries, "replans": sum(e["kind"] == "replan" for e in recoveries)}
     return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0, stop=",".join(stops), **extra)
+
+
+def _settings_field(nav) -> dict:
+    """{"settings": the non-default ones} for a record, or nothing: a record of the default
+    settings holds what it held before settings could be set."""
+    over = nav.settings.overrides()
+    return {"settings": over} if over else {}
 
 
 def run_agent(nav, model, config, job: Job) -> dict:
@@ -120,6 +128,7 @@ def run_agent(nav, model, config, job: Job) -> dict:
     return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0,
                    su=understood(task.goals, goals), steps=len(res.steps), tokens=res.tokens,
                    model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result, planner=nav.planner,
+                   **_settings_field(nav),
                    claims_arrival=res.arrived, claim_dist_m=None if claim_dist is None else round(claim_dist, 4))
 
 
@@ -145,8 +154,9 @@ class TrialRunner:
     """One process's Navigators (one per scene) and models (one per name), reused across trials."""
 
     def __init__(self, model_factory: ModelFactory | None = None, agent_configs: dict | None = None,
-                 planner: str = "robust"):
+                 planner: str = "robust", settings: DriveSettings | None = None):
         self.planner = planner
+        self.settings = settings or DriveSettings()
         self.model_factory = model_factory or DefaultModels()
         self.agent_configs = agent_configs or {}
         self.navs: dict = {}
@@ -156,7 +166,7 @@ class TrialRunner:
         if scene not in self.navs:
             from llmnav_local.sim.navigate import Navigator
 
-            self.navs[scene] = Navigator(load_scene(scene), planner=self.planner)
+            self.navs[scene] = Navigator(load_scene(scene), planner=self.planner, settings=self.settings)
         return self.navs[scene]
 
     def run(self, job: Job) -> dict:
@@ -230,10 +240,10 @@ class JobQueue:
 
 
 def worker_main(jobs: JobQueue, w: int, results, model_factory, agent_configs, deadline: float | None = None,
-                planner: str = "robust") -> None:
+                planner: str = "robust", settings: DriveSettings | None = None) -> None:
     """Worker `w`: take jobs from the shared queue (`JobQueue.take`) until none is left, run each,
     send its record back."""
-    runner = TrialRunner(model_factory, agent_configs, planner)
+    runner = TrialRunner(model_factory, agent_configs, planner, settings)
     try:
         while (job := jobs.take(w, deadline)) is not None:
             results.put(("record", runner.run(job)))

@@ -47,6 +47,11 @@ def bench(
     progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
     planner: Annotated[str, typer.Option(help="robust (default): cost-aware A*, progress checks, replanning, recoveries; "
                                               "paper: the paper's pipeline unchanged, to reproduce its Table 1. Records say which ran.")] = "robust",
+    set_: Annotated[Optional[list[str]], typer.Option("--set", metavar="NAME=VALUE", help="A setting of the drives "
+                                                      "or the planner, e.g. ROBUST.turn_clearance_m=0.3 or "
+                                                      "PLANNER.cost_penalty=1.5 (prefixes ROBUST, PAPER, PLANNER; "
+                                                      "the names: sim/drive_settings.py, robotics/costgrid.py). "
+                                                      "Repeatable; recorded in bench.json and in each record.")] = None,
     time_limit: Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")] = None,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2).
@@ -84,13 +89,16 @@ def bench(
 
         require_ray()  # not installed: how to install it, before any work
         check_address(address)
+    from llmnav_local.sim.drive_settings import parse_sets
+
+    settings = parse_sets(set_)  # a bad NAME=VALUE fails now
     check_out_dir(out)  # a file in the way fails now, not after the trials
     check_out_dir(out / "report", "--out report folder")
     _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
     run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                     families=families, seed=seed, workers=workers, progress=progress,
                     time_limit_s=None if time_limit is None else time_limit * 60, planner=planner,
-                    backend=backend, address=address)
+                    backend=backend, address=address, settings=settings)
     if not run.records:
         if run.planned:
             raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "

@@ -20,10 +20,10 @@ half-width-plus-bumper radius the cost is still ~138, at the ~1.0 m swept by a q
 in place ~48, so paths hold about a turning radius off furniture when there is room.
 
 Shortening (`shorten_on_cost`): any-angle string pulling (`shorten_any_angle`) that keeps a
-straight shortcut only when it enters no cell above SHORTCUT_MAX_COST (or above the worst cell
-of the path it replaces) and, beyond ROBUST_LOOKAHEAD cells, when it is no worse than the
+straight shortcut only when it enters no cell above shortcut_max_cost (or above the worst cell
+of the path it replaces) and, beyond `lookahead` cells, when it is no worse than the
 replaced path in the search's own objective. The earlier rule, a 10-cell look-ahead, is
-`shorten_lookahead` (SHORTENING = "lookahead" brings it back).
+`shorten_lookahead` (PlannerSettings.shortening = "lookahead" brings it back).
 """
 from __future__ import annotations
 
@@ -40,17 +40,31 @@ from llmnav_local.robotics.shortcut import segment_cells, segment_samples
 LETHAL = 254
 INSCRIBED = 253
 FREE = 0
-COST_SCALING_FACTOR = 3.0  # [1/m]
-INFLATION_RADIUS_M = 1.0  # [m] cost is 0 beyond this distance
-COST_PENALTY = 2.0  # Smac 2-D's cost_penalty
-SHORTCUT_MAX_COST = 128  # a shortcut may not enter cells above this (or above the path's own worst)
-ROBUST_LOOKAHEAD = 10  # waypoints looked ahead when shortening
-SHORTENING = "any-angle"  # or "lookahead": the rule of the results of code b6b7696 (README)
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """The robust planner's settings (bench `--set PLANNER.name=value`); a CostGrid carries the
+    ones it was built with, and its search and shortening read them from there."""
+
+    cost_scaling_factor: float = 3.0  # [1/m]
+    inflation_radius_m: float = 1.0  # [m] cost is 0 beyond this distance
+    cost_penalty: float = 2.0  # Smac 2-D's cost_penalty
+    shortcut_max_cost: int = 128  # a shortcut may not enter cells above this (or above the path's own worst)
+    lookahead: int = 10  # waypoints looked ahead when shortening
+    shortening: str = "any-angle"  # or "lookahead": the rule of the results of code b6b7696 (README)
+
+    def __post_init__(self):
+        if self.shortening not in ("any-angle", "lookahead"):
+            raise ValueError(f"shortening must be any-angle or lookahead, not {self.shortening!r}")
+
+
+DEFAULT_SETTINGS = PlannerSettings()
 
 
 def inflation_cost(distance_m, inscribed_radius_m: float = DEFAULT_INFLATION_M,
-                   cost_scaling_factor: float = COST_SCALING_FACTOR,
-                   inflation_radius_m: float = INFLATION_RADIUS_M):
+                   cost_scaling_factor: float = DEFAULT_SETTINGS.cost_scaling_factor,
+                   inflation_radius_m: float = DEFAULT_SETTINGS.inflation_radius_m):
     """Nav2's inflation cost of a distance [m] (scalar or array) -> uint8 cost(s)."""
     d = np.asarray(distance_m, dtype=float)
     decay = (INSCRIBED - 1) * np.exp(-cost_scaling_factor * (d - inscribed_radius_m))
@@ -88,14 +102,19 @@ class CostGrid:
     inscribed_m: float
     inflation_m: float
     scaling: float
+    settings: PlannerSettings = DEFAULT_SETTINGS  # what its search and shortening read
 
     @classmethod
-    def from_grid(cls, grid: OccupancyGrid, inscribed_m: float | None = None,
-                  inflation_m: float = INFLATION_RADIUS_M, scaling: float = COST_SCALING_FACTOR) -> "CostGrid":
+    def from_grid(cls, grid: OccupancyGrid, inscribed_m: float | None = None, inflation_m: float | None = None,
+                  scaling: float | None = None, settings: PlannerSettings | None = None) -> "CostGrid":
+        settings = settings or DEFAULT_SETTINGS
+        inflation_m = settings.inflation_radius_m if inflation_m is None else inflation_m
+        scaling = settings.cost_scaling_factor if scaling is None else scaling
         inscribed = grid.inflation_m if inscribed_m is None else inscribed_m
         inflation_m = max(inflation_m, inscribed)
         dist = distance_field(grid.lethal, grid.resolution, inflation_m)
-        return cls(inflation_cost(dist, inscribed, scaling, inflation_m), dist, grid, inscribed, inflation_m, scaling)
+        return cls(inflation_cost(dist, inscribed, scaling, inflation_m), dist, grid, inscribed, inflation_m, scaling,
+                   settings)
 
     @property
     def resolution(self) -> float:
@@ -196,22 +215,23 @@ def cost_a_star(cg: CostGrid, start, goal, cost_penalty: float | None = None) ->
         return []
     if start == goal:
         return [start]
-    return _CACHE.search(cg, start, goal, COST_PENALTY if cost_penalty is None else cost_penalty)
+    return _CACHE.search(cg, start, goal, cg.settings.cost_penalty if cost_penalty is None else cost_penalty)
 
 
 def shorten_on_cost(path, cg: CostGrid, lookahead: int | None = None,
                     max_cost: int | None = None) -> list[tuple[int, int]]:
-    """The robust planner's shortening (SHORTENING picks which): "any-angle" (default) or the
-    look-ahead one ("lookahead", `shorten_lookahead`). Unset arguments take the module's
-    constants when called (scripts/bench_variant.py overrides them)."""
-    if SHORTENING == "lookahead":
+    """The robust planner's shortening (the grid's settings.shortening picks which): "any-angle"
+    (default) or the look-ahead one ("lookahead", `shorten_lookahead`). Unset arguments take the
+    grid's settings."""
+    if cg.settings.shortening == "lookahead":
         return shorten_lookahead(path, cg, lookahead, max_cost)
     return shorten_any_angle(path, cg, lookahead, max_cost)
 
 
-def _settings(lookahead, max_cost, cost_penalty):
-    return (ROBUST_LOOKAHEAD if lookahead is None else lookahead, SHORTCUT_MAX_COST if max_cost is None else max_cost,
-            COST_PENALTY if cost_penalty is None else cost_penalty)
+def _settings(cg: CostGrid, lookahead, max_cost, cost_penalty):
+    s = cg.settings
+    return (s.lookahead if lookahead is None else lookahead, s.shortcut_max_cost if max_cost is None else max_cost,
+            s.cost_penalty if cost_penalty is None else cost_penalty)
 
 
 def shorten_any_angle(path, cg: CostGrid, lookahead: int | None = None, max_cost: int | None = None,
@@ -231,7 +251,7 @@ def shorten_any_angle(path, cg: CostGrid, lookahead: int | None = None, max_cost
     """
     if len(path) <= 2:
         return list(path)
-    lookahead, max_cost, cost_penalty = _settings(lookahead, max_cost, cost_penalty)
+    lookahead, max_cost, cost_penalty = _settings(cg, lookahead, max_cost, cost_penalty)
     cost = cg.cost
     rows, cols = cost.shape
     P = np.asarray(path, dtype=np.int64)
@@ -279,7 +299,7 @@ def shorten_lookahead(path, cg: CostGrid, lookahead: int | None = None,
     every cell it crosses must cost at most max(max_cost, the worst cell of the path it replaces)."""
     if len(path) <= 2:
         return list(path)
-    lookahead, max_cost, _ = _settings(lookahead, max_cost, None)
+    lookahead, max_cost, _ = _settings(cg, lookahead, max_cost, None)
     out = [path[0]]
     k, last = 0, len(path) - 1
     cost = cg.cost

@@ -13,12 +13,54 @@ from __future__ import annotations
 
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.astar import Plan, plan
-from llmnav_local.robotics.costgrid import CostGrid, plan_on_cost, shorten_on_cost
+from llmnav_local.robotics.costgrid import DEFAULT_SETTINGS, CostGrid, PlannerSettings, plan_on_cost, shorten_on_cost
 from llmnav_local.robotics.grid import OccupancyGrid
 from llmnav_local.robotics.shortcut import shorten_path
 
-PLANNERS = ("paper", "robust")
 DEFAULT_PLANNER = "robust"
+
+
+def cost_grid_of(grid: OccupancyGrid, settings: PlannerSettings | None = None) -> CostGrid:
+    """The cost grid over `grid`'s lethal cells with `settings`, built once per grid object and settings."""
+    settings = settings or DEFAULT_SETTINGS
+    cache = grid.__dict__.setdefault("_cost_grids", {})
+    cg = cache.get(settings)
+    if cg is None:
+        cg = cache[settings] = CostGrid.from_grid(grid, settings=settings)
+    return cg
+
+
+class PaperPlanner:
+    """The paper's: binary inflated grid, 8-direction A*, 5-step look-ahead shortening."""
+
+    name = "paper"
+
+    def __init__(self, settings: PlannerSettings | None = None):
+        pass  # nothing to set
+
+    def plan(self, grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None) -> Plan:
+        return plan(grid, start_xy, goal_xy, goal_distance)
+
+    def shorten(self, cells, grid: OccupancyGrid) -> list[tuple[int, int]]:
+        return shorten_path(cells, grid.cells)
+
+
+class CostPlanner:
+    """The robust planner's: A* on Nav2's inflation cost, any-angle shortening (its settings)."""
+
+    name = "robust"
+
+    def __init__(self, settings: PlannerSettings | None = None):
+        self.settings = settings or DEFAULT_SETTINGS
+
+    def plan(self, grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None) -> Plan:
+        return plan_on_cost(cost_grid_of(grid, self.settings), start_xy, goal_xy, goal_distance)
+
+    def shorten(self, cells, grid: OccupancyGrid) -> list[tuple[int, int]]:
+        return shorten_on_cost(cells, cost_grid_of(grid, self.settings))
+
+
+PLANNERS: dict[str, type] = {"paper": PaperPlanner, "robust": CostPlanner}
 
 
 def check_planner(name: str | None) -> str:
@@ -28,20 +70,14 @@ def check_planner(name: str | None) -> str:
     return name
 
 
-def cost_grid_of(grid: OccupancyGrid) -> CostGrid:
-    """The cost grid over `grid`'s lethal cells, built once per grid object."""
-    cg = grid.__dict__.get("_cost_grid")
-    if cg is None:
-        cg = CostGrid.from_grid(grid)
-        grid.__dict__["_cost_grid"] = cg
-    return cg
+def planner_named(name: str | None, settings: PlannerSettings | None = None):
+    """The planner called `name` (PaperPlanner, CostPlanner) with `settings`."""
+    return PLANNERS[check_planner(name)](settings)
 
 
 def plan_and_shorten(grid: OccupancyGrid, start_xy, goal_xy=None, goal_distance=None,
-                     planner: str = DEFAULT_PLANNER) -> tuple[Plan, list[tuple[int, int]]]:
-    if check_planner(planner) == "paper":
-        p = plan(grid, start_xy, goal_xy, goal_distance)
-        return p, (shorten_path(p.cells, grid.cells) if p.ok else [])
-    cg = cost_grid_of(grid)
-    p = plan_on_cost(cg, start_xy, goal_xy, goal_distance)
-    return p, (shorten_on_cost(p.cells, cg) if p.ok else [])
+                     planner: str = DEFAULT_PLANNER, settings: PlannerSettings | None = None
+                     ) -> tuple[Plan, list[tuple[int, int]]]:
+    pl = planner_named(planner, settings)
+    p = pl.plan(grid, start_xy, goal_xy, goal_distance)
+    return p, (pl.shorten(p.cells, grid) if p.ok else [])

@@ -29,7 +29,8 @@ with quiet_fds():
 
 from llmnav_local.robotics.control import HUSKY_TRACK_M
 from llmnav_local.robotics.scene import parse_scene
-from llmnav_local.sim.world import CONTROL_HZ, PHYSICS_HZ, World
+from llmnav_local.sim.settings import CONTROL_HZ, PHYSICS_HZ
+from llmnav_local.sim.world import World
 
 
 def _empty_world() -> World:

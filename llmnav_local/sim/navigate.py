@@ -11,15 +11,15 @@ import time
 import numpy as np
 from dataclasses import dataclass, field
 
-from llmnav_local.robotics.astar import Plan, plan
-from llmnav_local.robotics.control import ControllerParams, robust_params
-from llmnav_local.robotics.costgrid import plan_on_cost, shorten_on_cost
+from llmnav_local.robotics.astar import Plan
+from llmnav_local.robotics.control import ControllerParams
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, DEFAULT_RESOLUTION_M, OccupancyGrid, build_occupancy
 from llmnav_local.robotics.goals import SUCCESS_MARGIN_M, Target
-from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner, cost_grid_of
+from llmnav_local.robotics.planners import DEFAULT_PLANNER, planner_named
 from llmnav_local.robotics.scene import Scene
-from llmnav_local.robotics.shortcut import reduction, shorten_path
+from llmnav_local.robotics.shortcut import reduction
 from llmnav_local.robotics.state import DriveResult
+from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.sim.world import World
 
 OBJECT_APPROACH_SLACK_M = 0.15  # an object goal farther than inflation + this from the object: moved
@@ -71,15 +71,17 @@ class Navigator:
 
     def __init__(self, scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
                  inflation_m: float = DEFAULT_INFLATION_M, gui: bool = False,
-                 params: ControllerParams | None = None, planner: str = DEFAULT_PLANNER):
+                 params: ControllerParams | None = None, planner: str = DEFAULT_PLANNER,
+                 settings: DriveSettings | None = None):
         self.scene = scene
-        self.planner = check_planner(planner)
+        self.settings = settings or DriveSettings()
         self.grid: OccupancyGrid = build_occupancy(scene, resolution, inflation_m)
-        self.world = World(scene, gui=gui, planner=self.planner)
-        if self.planner == "robust":
-            self.cost = cost_grid_of(self.grid)
-            self.world.use_cost_grid(self.cost)
-        self.params = params or (ControllerParams() if self.planner == "paper" else robust_params())
+        self.world = World(scene, gui=gui, planner=planner, settings=self.settings)
+        self.planner = self.world.planner  # the drive's registered name
+        # the search and shortening the drive drives on (robotics.planners), with their settings
+        self.search = planner_named(self.world.driver.planner, self.settings.planner)
+        self.world.driver.use_map(self.grid)
+        self.params = params or self.world.driver.default_params()
 
     def plan_to(self, target: Target, start_xy) -> tuple[Plan, tuple[float, float]]:
         """A* plan and the point success is judged against.
@@ -87,15 +89,10 @@ class Navigator:
         An object goal is the reachable free cell nearest its footprint; a point goal is the
         point itself (a snapped plan still counts against the original point, as in the paper).
         """
-        if self.planner == "robust":
-            if target.obj is not None:
-                p = plan_on_cost(self.cost, start_xy, goal_distance=target.obj.distance_array)
-                return p, p.goal_used
-            return plan_on_cost(self.cost, start_xy, target.xy), target.xy
         if target.obj is not None:
-            p = plan(self.grid, start_xy, goal_distance=target.obj.distance_array)
+            p = self.search.plan(self.grid, start_xy, goal_distance=target.obj.distance_array)
             return p, p.goal_used
-        return plan(self.grid, start_xy, target.xy), target.xy
+        return self.search.plan(self.grid, start_xy, target.xy), target.xy
 
     def goal_moved(self, target: Target, p: Plan) -> dict | None:
         """Where the goal was moved, when it was: a point inside furniture or unreachable, or an
@@ -130,10 +127,7 @@ class Navigator:
             return NavResult(self.scene.name, target.label, (pose.x, pose.y, pose.yaw), p, [], 0.0, None,
                              goal_xy, dist, False, plan_s, time.perf_counter() - t0, notes + [p.reason],
                              self.planner, moved)
-        if self.planner == "robust":
-            short_cells = shorten_on_cost(p.cells, self.cost)
-        else:
-            short_cells = shorten_path(p.cells, self.grid.cells)
+        short_cells = self.search.shorten(p.cells, self.grid)
         waypoints = [(pose.x, pose.y)] + [self.grid.to_world(c) for c in short_cells[1:]]
         drive = self.world.drive(waypoints, self.params, goal=goal_xy)
         final = math.dist((drive.final.x, drive.final.y), goal_xy)

@@ -6,106 +6,23 @@ only place where the controller meets the physics.
 from __future__ import annotations
 
 import math
-import os
 import time
-from dataclasses import dataclass, replace
 
-from llmnav_local.errors import UserError
 from llmnav_local.sim.quiet import quiet_fds
 
 with quiet_fds():  # pybullet prints its build time on import, straight to fd 1
     import pybullet as pb
     import pybullet_data
 
-from llmnav_local.robotics.control import HUSKY_WHEEL_RADIUS_M, ControllerParams, PathFollower, wrap_angle
-from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
+from llmnav_local.robotics.control import HUSKY_WHEEL_RADIUS_M, ControllerParams
+from llmnav_local.robotics.planners import DEFAULT_PLANNER
 from llmnav_local.robotics.scene import Scene
 from llmnav_local.robotics.state import DriveResult, Pose
+from llmnav_local.sim.drives import make_drive
+from llmnav_local.sim.husky import lumped_urdf
+from llmnav_local.sim.settings import (BRAKE_STEPS, PHYSICS_HZ, SETTLE_STEPS, SIM, WHEEL_FORCE_N, WHEEL_JOINTS)
 
-CONTROL_HZ = 30  # controller rate
-
-
-@dataclass(frozen=True)
-class SimSettings:
-    """How the physics is stepped; one setting per process (`LLMNAV_SIM`, read at import).
-
-    * `faithful`: the simulator as it was through issue #12 (240 Hz, PyBullet's 50 solver
-      iterations, plane.urdf's 200 m x 200 m x 10 m ground box). Kept to check the fast setting.
-    * `fast` (default, issue #13): 30 Hz physics (one step per control tick), PyBullet's 50
-      solver iterations, the ground an infinite static plane with plane.urdf's friction. What
-      each change gave (scripts/bench_sim.py, the same kitchen trials, CPU time in stepSimulation,
-      ratios within one run on a shared 2-core machine): the plane ground 1.5x (its contacts
-      with the wheel hulls are cheaper than the box's polyhedral clipping; trajectories within
-      0.014 m); 30 Hz about 8x fewer steps at a cost per step about as high (more contact work
-      per step), 7-9x in all. Fewer iterations at 30 Hz are cheaper (30: 11x, 10: 16x) but let
-      the robot slide past furniture it pushes against, where 240 Hz and 50 iterations leave it
-      stuck (tests/sim/test_sim_equivalence.py's kitchen drives to the sink and the dishwasher);
-      the step size is what changes the Husky's in-place turn (yaw rate 0.88 instead of
-      0.84 rad/s, control.MEASURED).
-      A step is mostly the articulated-body solver's contact rows (`perf`:
-      btMultiBody::calcAccelerationDeltasMultiDof, cone friction), not collision detection;
-      static furniture never pairs with static furniture in Bullet's broadphase (measured:
-      10 boxes add 6 us a step with no robot), so there is nothing to filter there.
-      `lumped=1` (sim.husky: the six fixed links lumped into the base, same mass properties,
-      the same turn and drift to 0.002) gives another 1.3x (10x in all at 50 iterations); it is
-      off by default because it renumbers the wheel joints and PyBullet then reports the base's
-      centre of mass, not its frame: World converts, but sim.kinematics (link 0's box) and the
-      robust drive's motion model (raw base poses) read PyBullet directly.
-
-    `LLMNAV_SIM` is a mode name, optionally followed by overrides, e.g.
-    `fast`, `faithful`, `fast,hz=60,iters=20`, `faithful,ground=plane`.
-    """
-
-    name: str
-    physics_hz: int  # physics steps per simulated second (a multiple of CONTROL_HZ)
-    solver_iterations: int  # PyBullet numSolverIterations
-    ground: str  # "box": plane.urdf (a box); "plane": an infinite static plane (cheaper contacts)
-    implicit_cylinders: bool = False  # wheels as Bullet cylinders instead of their convex hulls
-    lumped: bool = False  # the Husky with its fixed links lumped into the base (sim.husky)
-
-    def spec(self) -> str:
-        return (f"{self.name},hz={self.physics_hz},iters={self.solver_iterations},ground={self.ground},"
-                f"implicit={int(self.implicit_cylinders)},lumped={int(self.lumped)}")
-
-
-FAITHFUL = SimSettings("faithful", 240, 50, "box")
-FAST = SimSettings("fast", 30, 50, "plane")
-SIM_MODES = {"faithful": FAITHFUL, "fast": FAST}
-
-
-def parse_sim(text: str | None) -> SimSettings:
-    """`LLMNAV_SIM`'s value -> SimSettings (None or empty: FAST)."""
-    parts = [p.strip() for p in (text or "fast").split(",") if p.strip()]
-    if not parts or parts[0] not in SIM_MODES:
-        raise UserError(f"LLMNAV_SIM={text!r}: start with a mode, one of {', '.join(SIM_MODES)}")
-    sim = SIM_MODES[parts[0]]
-    keys = {"hz": ("physics_hz", int), "iters": ("solver_iterations", int), "ground": ("ground", str),
-            "implicit": ("implicit_cylinders", lambda v: bool(int(v))), "lumped": ("lumped", lambda v: bool(int(v)))}
-    for part in parts[1:]:
-        k, _, v = part.partition("=")
-        if k not in keys:
-            raise UserError(f"LLMNAV_SIM={text!r}: unknown key {k!r}; known: {', '.join(keys)}")
-        field_name, conv = keys[k]
-        try:
-            sim = replace(sim, **{field_name: conv(v)})
-        except ValueError:
-            raise UserError(f"LLMNAV_SIM={text!r}: bad value for {k}") from None
-        sim = replace(sim, name=sim.name if sim.name.endswith("*") else sim.name + "*")
-    if sim.physics_hz < CONTROL_HZ or sim.physics_hz % CONTROL_HZ or sim.solver_iterations < 1 \
-            or sim.ground not in ("box", "plane"):
-        raise UserError(f"LLMNAV_SIM={text!r}: hz must be a multiple of {CONTROL_HZ}, iters >= 1, "
-                        "ground box or plane")
-    return sim
-
-
-SIM = parse_sim(os.environ.get("LLMNAV_SIM"))
-PHYSICS_HZ = SIM.physics_hz  # fixed physics step [1/s]
-WHEEL_FORCE_N = 60.0  # max motor torque per wheel [N m]
 _WHEEL_FORCES = [WHEEL_FORCE_N] * 4
-# front_left, front_right, rear_left, rear_right: joints 2-5 in husky.urdf, 0-3 in the lumped one
-WHEEL_JOINTS = (0, 1, 2, 3) if SIM.lumped else (2, 3, 4, 5)
-LEFT_WHEELS, RIGHT_WHEELS = WHEEL_JOINTS[0::2], WHEEL_JOINTS[1::2]
-CHASSIS_LINK = -1 if SIM.lumped else 0  # the link holding the chassis collision box
 SCAN_RAYS = 48  # simulated 2-D range finder of the robust drive
 SCAN_RANGE_M = 3.0
 SCAN_HEIGHT_M = 0.15
@@ -115,12 +32,13 @@ SCAN_FROM_M = 0.7  # rays start outside the robot's footprint (0.58 m, robotics.
 class World:
     """A PyBullet world holding one scene and one Husky."""
 
-    def __init__(self, scene: Scene, gui: bool = False, start=None, planner: str = DEFAULT_PLANNER):
+    def __init__(self, scene: Scene, gui: bool = False, start=None, planner: str = DEFAULT_PLANNER,
+                 settings=None):
         self.scene = scene
-        # which drive `drive` runs: "paper" (follow the waypoints) or "robust" (sim.robust)
-        self.planner = check_planner(planner)
-        self._cost_pristine = None  # robust: the map's cost grid; _cost holds this trial's copy
-        self._cost = None
+        # the drive `drive` runs, by its registered name (sim.drives: "paper", "robust", ...);
+        # `settings` are that drive's (e.g. sim.drives.robust.RobustSettings), None: its defaults
+        self.driver = make_drive(planner, settings)
+        self.planner = self.driver.name
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)
         self.gui = gui
         c = self.client
@@ -135,8 +53,6 @@ class World:
             flags = pb.URDF_USE_IMPLICIT_CYLINDER if SIM.implicit_cylinders else 0
             urdf = "husky/husky.urdf"
             if SIM.lumped:
-                from llmnav_local.sim.husky import lumped_urdf
-
                 urdf, flags = lumped_urdf(), flags | pb.URDF_USE_INERTIA_FROM_FILE
             self.robot = pb.loadURDF(urdf, [sx, sy, 0.15],
                                      pb.getQuaternionFromEuler([0, 0, syaw]), flags=flags, physicsClientId=c)
@@ -153,7 +69,7 @@ class World:
         self.collisions = 0
         self._touching: set[int] = set()
         self.sim_time = 0.0
-        for _ in range(PHYSICS_HZ // 4):  # let the robot settle on its wheels
+        for _ in range(SETTLE_STEPS):  # let the robot settle on its wheels
             pb.stepSimulation(physicsClientId=c)
         # a snapshot to restore before every trial: same start, same physics, same result
         self._initial_state = pb.saveState(physicsClientId=c)
@@ -265,32 +181,54 @@ class World:
         for j in WHEEL_JOINTS:
             pb.resetJointState(self.robot, j, 0.0, 0.0, physicsClientId=c)
         self.set_wheels(0, 0)
-        for _ in range(PHYSICS_HZ // 4):
+        for _ in range(SETTLE_STEPS):
             pb.stepSimulation(physicsClientId=c)
         self._touching = set()
-        self._cost = None  # obstacles sensed in an earlier trial are forgotten
+        self.driver.reset()  # a new trial: what the drive sensed in an earlier one is forgotten
 
-    # --- the robust drive's map and sensor ---------------------------------------------
-    def cost_grid(self):
-        """This trial's cost grid (the map's, plus what the range scan marked since reset_pose)."""
-        if self._cost is None:
-            import copy
+    def touching(self) -> frozenset[int]:
+        """The walls and furniture (body ids) the robot touched at the last step."""
+        return frozenset(self._touching)
 
-            from llmnav_local.robotics.grid import build_occupancy
-            from llmnav_local.robotics.planners import cost_grid_of
+    def obstacle_names(self, bodies) -> list[str]:
+        """Sorted names of obstacle body ids."""
+        return sorted(self.obstacles.get(b, "?") for b in bodies)
 
-            if self._cost_pristine is None:
-                self._cost_pristine = cost_grid_of(build_occupancy(self.scene))
-            self._cost = copy.deepcopy(self._cost_pristine)
-        return self._cost
+    # --- the whole dynamics state, for the motion model (sim.motion_model) ---------------
+    def body_count(self) -> int:
+        return pb.getNumBodies(physicsClientId=self.client)
 
-    def use_cost_grid(self, cg) -> None:
-        """Plan the robust drive on `cg` (a Navigator's, built once per scene) from now on."""
-        import copy
+    def save_state(self, path: str) -> None:
+        """Write the whole dynamics state (contact and solver caches included) to a .bullet file."""
+        pb.saveBullet(path, physicsClientId=self.client)
 
-        self._cost_pristine = cg
-        self._cost = copy.deepcopy(cg)
+    def restore_state(self, path: str) -> None:
+        """Restore a state `save_state` wrote (of a world with the same bodies)."""
+        pb.restoreState(fileName=path, physicsClientId=self.client)
 
+    def robot_state(self) -> tuple:
+        """The robot's base pose and velocities and its wheel joints' states (raw PyBullet frames)."""
+        c = self.client
+        pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=c)
+        lin, ang = pb.getBaseVelocity(self.robot, physicsClientId=c)
+        joints = [pb.getJointState(self.robot, j, physicsClientId=c)[:2] for j in WHEEL_JOINTS]
+        return pos, orn, lin, ang, joints
+
+    def set_robot_state(self, state: tuple) -> None:
+        """The initial snapshot, then the robot put in `state` (robot_state of another world)."""
+        c = self.client
+        pos, orn, lin, ang, joints = state
+        pb.restoreState(stateId=self._initial_state, physicsClientId=c)
+        pb.resetBasePositionAndOrientation(self.robot, pos, orn, physicsClientId=c)
+        pb.resetBaseVelocity(self.robot, lin, ang, physicsClientId=c)
+        for j, (q, dq) in zip(WHEEL_JOINTS, joints):
+            pb.resetJointState(self.robot, j, q, dq, physicsClientId=c)
+
+    def twin(self) -> "World":
+        """A second world of the same scene and robot, driven by the paper drive (the motion model's)."""
+        return World(self.scene, planner="paper")
+
+    # --- the range sensor -------------------------------------------------------------
     def scan(self) -> list[tuple[float, float]]:
         """A 2-D range scan: world (x, y) [m] of every ray hit on a wall or furniture."""
         p = self.get_husky_position()
@@ -312,64 +250,16 @@ class World:
 
     # --- driving ----------------------------------------------------------------------
     def drive(self, waypoints, params: ControllerParams | None = None, timeout_s: float | None = None,
-              stuck_window_s: float = 4.0, stuck_min_m: float = 0.05, stuck_min_turn_rad: float = 0.2,
               goal=None) -> DriveResult:
-        """Follow waypoints [m] until arrival, time-out or stuck.
+        """Follow waypoints [m] toward `goal` (None: the last waypoint) with this world's drive
+        (sim.drives: "paper" follows them and nothing else, "robust" adds progress checks,
+        replanning and bounded recoveries); `params` None: that drive's controller defaults."""
+        return self.driver.run(self, list(waypoints), params, timeout_s, goal)
 
-        `self.planner == "paper"`: the paper's controller on the waypoints, nothing else (this
-        method's body below, unchanged). `"robust"`: sim.robust.RobustDrive (progress checks,
-        replanning, bounded recoveries) toward `goal`; `params` None means robust_params().
-        """
-        if self.planner == "robust":
-            from llmnav_local.sim.robust import RobustDrive
-
-            return RobustDrive(self, self.cost_grid(), list(waypoints), goal or waypoints[-1], params,
-                               timeout_s).run()
-        params = params or ControllerParams()
-        follower = PathFollower(list(waypoints), params)
-        length = sum(math.dist(a, b) for a, b in zip(waypoints, waypoints[1:]))
-        if timeout_s is None:
-            timeout_s = 15.0 + 3.0 * length / params.max_speed
-        goal = goal or waypoints[-1]
-        ticks = PHYSICS_HZ // CONTROL_HZ
-        dt = 1.0 / CONTROL_HZ
-        t0_wall, t0_sim, c0 = time.perf_counter(), self.sim_time, self.collisions
-        pose = self.get_husky_position()
-        traj = [(pose.x, pose.y)]
-        dist = 0.0
-        max_wheel = 0.0
-        min_goal = math.dist((pose.x, pose.y), goal)
-        history: list[tuple[float, float, float, float]] = [(0.0, pose.x, pose.y, pose.yaw)]
-        reason = "timeout"
-        while self.sim_time - t0_sim < timeout_s:
-            cmd = follower.step(pose.x, pose.y, pose.yaw, self.speed(), dt)
-            if cmd.done:
-                reason = "arrived"
-                break
-            max_wheel = max(max_wheel, abs(cmd.left), abs(cmd.right))
-            self.set_wheels(cmd.left, cmd.right)
-            self.step(ticks)
-            pose = self.get_husky_position()
-            dist += math.dist(traj[-1], (pose.x, pose.y))
-            traj.append((pose.x, pose.y))
-            min_goal = min(min_goal, math.dist((pose.x, pose.y), goal))
-            t = self.sim_time - t0_sim
-            history.append((t, pose.x, pose.y, pose.yaw))
-            if history[0][0] < t - stuck_window_s:
-                # no progress over the window: neither moved nor turned (turning in place is progress)
-                old = history.pop(0)
-                if (math.dist(old[1:3], (pose.x, pose.y)) < stuck_min_m
-                        and abs(wrap_angle(pose.yaw - old[3])) < stuck_min_turn_rad):
-                    reason = "stuck"
-                    break
+    def brake(self) -> None:
+        """Wheels stopped for BRAKE_STEPS physics steps (the end of every drive)."""
         self.set_wheels(0, 0)
-        self.step(PHYSICS_HZ // 10)  # brake
-        pose = self.get_husky_position()
-        dist += math.dist(traj[-1], (pose.x, pose.y))
-        traj.append((pose.x, pose.y))
-        return DriveResult(reason == "arrived", reason, pose, dist, self.sim_time - t0_sim,
-                           time.perf_counter() - t0_wall, self.collisions - c0, traj, max_wheel,
-                           min(min_goal, math.dist((pose.x, pose.y), goal)))
+        self.step(BRAKE_STEPS)
 
     def close(self) -> None:
         if self.client is not None and pb.isConnected(self.client):

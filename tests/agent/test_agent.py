@@ -23,7 +23,8 @@ from llmnav_local.agent.grammar import GOAL_PREFIX, GOAL_SUFFIX, TurnState, buil
 from llmnav_local.agent.prompt import system_prompt
 from llmnav_local.llm.fakes import QueuedModel
 from llmnav_local.robotics.scene import load_scene
-from llmnav_local.sim.world import SIM, World
+from llmnav_local.sim.settings import SIM
+from llmnav_local.sim.world import World
 from llmnav_local.agent.navtools import registry
 from llmnav_local.agent.session import Session
 

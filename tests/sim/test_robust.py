@@ -2,6 +2,7 @@
 recovery sequences that always end (bounded attempts and time)."""
 import math
 import time
+from dataclasses import replace
 
 import pytest
 
@@ -10,10 +11,17 @@ from llmnav_local.robotics.goals import Target
 from llmnav_local.robotics.grid import build_occupancy
 from llmnav_local.robotics.scene import parse_scene
 from llmnav_local.robotics.state import Pose
-from llmnav_local.sim import robust
+from llmnav_local.sim.drive_settings import DriveSettings, RobustSettings
+from llmnav_local.sim.drives.robust import RobustDrive
+from llmnav_local.sim.escape_search import PRIMITIVES
+from llmnav_local.sim.motion_model import MotionModel
 from llmnav_local.sim.navigate import Navigator
-from llmnav_local.sim.robust import MAX_REPLANS, MAX_ROUNDS, RobustDrive
-from llmnav_local.sim.world import CONTROL_HZ, PHYSICS_HZ, World
+from llmnav_local.sim.settings import BRAKE_STEPS, CONTROL_HZ, PHYSICS_HZ
+from llmnav_local.sim.world import World
+
+
+S = RobustSettings()  # the defaults
+NO_MODEL = DriveSettings(robust=RobustSettings(use_motion_model=False))  # the geometric checks alone
 
 
 def room(w=6.0, d=4.0, objects=None):
@@ -27,7 +35,7 @@ def test_robot_against_a_wall_facing_it_leaves_it_and_arrives():
     # the motion model), plans again from there, and arrives without touching the wall
     with World(room(), start=(2.48, -0.6, 0.0), planner="robust") as w:
         w.reset_pose(2.48, -0.6, 0.0)
-        m = robust.MotionModel.of(w)
+        m = MotionModel.of(w)
         m.sync(w)
         assert 0.0 < m.clearance() < 0.03
         r = w.drive([(2.48, -0.6), (2.9, -0.6), (2.2, 1.3)], goal=(2.2, 1.3))
@@ -35,15 +43,14 @@ def test_robot_against_a_wall_facing_it_leaves_it_and_arrives():
         assert r.arrived and math.dist((r.final.x, r.final.y), (2.2, 1.3)) < 0.5, r.recoveries
         assert kinds[:2] == ["escape", "replan"], kinds
         esc = r.recoveries[0]
-        assert esc["clearance_m"][0] < robust.ESCAPE_BELOW_M <= esc["clearance_m"][1], esc
+        assert esc["clearance_m"][0] < S.escape_below_m <= esc["clearance_m"][1], esc
         assert r.collisions == 0 and esc["new_contacts"] == 0
 
 
-def test_robot_against_a_wall_facing_it_recovers_and_arrives(monkeypatch):
+def test_robot_against_a_wall_facing_it_recovers_and_arrives():
     # the same without the motion model: the drive touches the wall, backs up, turns toward free
     # space, replans from where it is, and arrives
-    monkeypatch.setattr(robust, "USE_MOTION_MODEL", False)
-    with World(room(), start=(2.41, -0.6, 0.0), planner="robust") as w:
+    with World(room(), start=(2.41, -0.6, 0.0), planner="robust", settings=NO_MODEL) as w:
         r = w.drive([(2.41, -0.6), (2.9, -0.6), (2.2, 1.3)], goal=(2.2, 1.3))
         kinds = [e["kind"] for e in r.recoveries]
         assert r.arrived and math.dist((r.final.x, r.final.y), (2.2, 1.3)) < 0.5, r.recoveries
@@ -53,12 +60,11 @@ def test_robot_against_a_wall_facing_it_recovers_and_arrives(monkeypatch):
 
 
 @pytest.mark.parametrize("model", [True, False])
-def test_robot_facing_a_wall_turns_without_touching_it(monkeypatch, model):
+def test_robot_facing_a_wall_turns_without_touching_it(model):
     # planned from scratch, the goal behind it: with the motion model the follower's own turn is
     # tried there first and kept only if it clears the wall (else a careful turn or room first);
     # without it, it backs off the wall or picks the turn whose swept footprint clears it
-    monkeypatch.setattr(robust, "USE_MOTION_MODEL", model)
-    with Navigator(room(), planner="robust") as nav:
+    with Navigator(room(), planner="robust", settings=None if model else NO_MODEL) as nav:
         res = nav.go(Target(xy=(2.2, 1.3)), start=(2.41, -0.6, 0.0))
         assert res.success and res.drive.arrived and res.drive.collisions == 0, res.drive.recoveries
         kinds = {e["kind"] for e in res.drive.recoveries}
@@ -78,9 +84,9 @@ def pocket():
 def test_trapped_start_leaves_along_the_most_clearance_without_touching():
     with Navigator(pocket(), planner="robust") as nav:
         nav.world.reset_pose(0.0, 0.0, 0.0)
-        m = robust.MotionModel.of(nav.world)
+        m = MotionModel.of(nav.world)
         m.sync(nav.world)
-        assert m.clearance() < robust.ESCAPE_BELOW_M  # a tight spot: the footprint nearly touches
+        assert m.clearance() < S.escape_below_m  # a tight spot: the footprint nearly touches
         res = nav.go(Target(xy=(-2.0, -1.2)), start=(0.0, 0.0, 0.0))
         kinds = [e["kind"] for e in res.drive.recoveries]
         assert kinds[0] == "escape" and res.drive.recoveries[0]["ok"], res.drive.recoveries
@@ -91,17 +97,17 @@ def test_motion_model_predicts_the_world():
     # the model, synced to the world, predicts where a primitive takes the robot (to a few mm)
     with World(pocket(), start=(-1.0, -1.0, 0.7), planner="robust") as w:
         w.reset_pose(-1.0, -1.0, 0.7)
-        m = robust.MotionModel.of(w)
+        m = MotionModel.of(w)
         for name in ("spin left", "back arc right", "forward"):
             m.sync(w)
-            left, right = robust.PRIMITIVES[name]
+            left, right = PRIMITIVES[name]
             m.rollout(left, right)
-            n_on = round(robust.PRIMITIVE_S * CONTROL_HZ)
-            for k in range(round((robust.PRIMITIVE_S + robust.PRIMITIVE_BRAKE_S) * CONTROL_HZ)):
+            n_on = round(S.primitive_s * CONTROL_HZ)
+            for k in range(round((S.primitive_s + S.primitive_brake_s) * CONTROL_HZ)):
                 w.set_wheels(*((left, right) if k < n_on else (0.0, 0.0)))
                 w.step(PHYSICS_HZ // CONTROL_HZ)
             p = w.get_husky_position()
-            mx, my, myaw = m._pose()
+            mx, my, myaw = m.pose()
             assert math.dist((p.x, p.y), (mx, my)) < 0.005 and abs(p.yaw - myaw) < 0.01, name
 
 
@@ -141,7 +147,7 @@ def test_walled_in_robot_gives_up_within_bounded_attempts_and_time():
         assert r.sim_time_s <= 60 + 1
         assert time.perf_counter() - t0 < 120
         rounds = sum(e["kind"] == "back_up" for e in r.recoveries)
-        assert rounds <= MAX_ROUNDS and r.replans <= MAX_REPLANS
+        assert rounds <= S.max_rounds and r.replans <= S.max_replans
 
 
 class StuckWorld:
@@ -151,6 +157,22 @@ class StuckWorld:
         self.sim_time, self.collisions, self.ticks = 0.0, 0, 0
         self.obstacles = {7: "wall", 8: "box"}
         self._touching = set()
+
+    def touching(self):
+        return frozenset(self._touching)
+
+    def prime_contacts(self):
+        return set(self._touching)
+
+    def obstacle_names(self, bodies):
+        return sorted(self.obstacles[b] for b in bodies)
+
+    def scan(self):
+        return []
+
+    def brake(self):
+        self.set_wheels(0, 0)
+        self.step(BRAKE_STEPS)
 
     def get_husky_position(self):
         return Pose(0.0, 0.0, 0.0, (0.0, 0.0, 0.0, 1.0))
@@ -176,8 +198,8 @@ def test_no_recovery_sequence_loops_forever(timeout_s):
     r = RobustDrive(w, cg, [(0.0, 0.0), (2.0, 1.0)], (2.0, 1.0), timeout_s=timeout_s, scan=False).run()
     assert not r.arrived and r.reason in ("stuck", "timeout")
     assert r.sim_time_s <= timeout_s + 0.5  # bounded time ...
-    assert sum(e["kind"] == "back_up" for e in r.recoveries) <= MAX_ROUNDS  # ... and bounded attempts
-    assert r.replans <= MAX_REPLANS
+    assert sum(e["kind"] == "back_up" for e in r.recoveries) <= S.max_rounds  # ... and bounded attempts
+    assert r.replans <= S.max_replans
     assert time.perf_counter() - t0 < 30
     if r.reason == "stuck":
         assert r.recoveries[-1]["kind"] == "gave_up"
@@ -189,7 +211,7 @@ def test_each_recovery_step_is_bounded_in_time():
     d.run()
     t = [e["t"] for e in d.log]
     # every step of a round ends within its own limit: back up + turn + replan <= BACKUP_S + TURN_S (+ ticks)
-    assert t[-1] <= MAX_ROUNDS * (robust.BACKUP_S + robust.TURN_S + 1.0) + robust.PROGRESS_WINDOW_S + 1.0
+    assert t[-1] <= S.max_rounds * (S.backup_s + S.turn_s + 1.0) + S.progress_window_s + 1.0
 
 
 @pytest.mark.parametrize("planner", ["paper", "robust"])
@@ -233,47 +255,44 @@ def test_motion_model_scratch_files_are_removed_and_dead_processes_folders_swept
     import sys
     import tempfile
 
-    from llmnav_local.sim import motion_model
+    from llmnav_local.sim import scratch
 
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setattr(motion_model, "_SCRATCH", None)
+    monkeypatch.setattr(scratch, "_SCRATCH", None)
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
                           text=True, check=True).stdout.strip()
-    stale = tmp_path / f"{motion_model.SCRATCH_PREFIX}{dead}"
+    stale = tmp_path / f"{scratch.SCRATCH_PREFIX}{dead}"
     (stale / "escape-x").mkdir(parents=True)
     (stale / "escape-x" / "0.bullet").write_bytes(b"x")
-    alive = tmp_path / f"{motion_model.SCRATCH_PREFIX}{os.getppid()}"  # a running process's folder
+    alive = tmp_path / f"{scratch.SCRATCH_PREFIX}{os.getppid()}"  # a running process's folder
     alive.mkdir()
-    other = tmp_path / f"{motion_model.SCRATCH_PREFIX}notapid"
+    other = tmp_path / f"{scratch.SCRATCH_PREFIX}notapid"
     other.mkdir()
     with World(pocket(), start=(0.0, 0.0, 0.0), planner="robust") as w:
         w.reset_pose(0.0, 0.0, 0.0)  # the trapped start: the escape search saves and reads states
-        m = robust.MotionModel.of(w)
+        m = MotionModel.of(w)
         m.sync(w)
         seq, _, _ = m.plan_escape(target_m=0.05, depth=2)
         assert seq
-        mine = tmp_path / f"{motion_model.SCRATCH_PREFIX}{os.getpid()}"
+        mine = tmp_path / f"{scratch.SCRATCH_PREFIX}{os.getpid()}"
         assert mine.is_dir() and list(mine.iterdir()) == []  # every state file read and removed
     assert not stale.exists() and alive.is_dir() and other.is_dir()
 
 
 
-def test_a_turn_is_checked_with_the_drive_after_it(monkeypatch):
-    # the check of a turn near furniture runs the follower on for TURN_CHECK_AFTER_S (2 s) on the
+def test_a_turn_is_checked_with_the_drive_after_it():
+    # the check of a turn near furniture runs the follower on for turn_check_after_s (2 s) on the
     # motion model: a drive that reaches a crate within 2 s shows up, one cut off after 0.5 s
     # does not (contacts came seconds after turns that had slid the base toward furniture)
-    from llmnav_local.sim import tight_spots
-
     scene = room(6.0, 4.0, [{"name": "crate", "category": "x", "centre_m": [1.2, 0.0], "size_m": [0.4, 1.0, 0.5]}])
+    assert S.turn_check_after_s == 2.0
     with World(scene, start=(-0.6, 0.0, 0.0), planner="robust") as w:
         w.reset_pose(-0.6, 0.0, 0.0)  # its front 1.1 m from the crate
-        d = RobustDrive(w, CostGrid.from_grid(build_occupancy(scene)), [(-0.6, 0.0), (2.5, 0.0)], (2.5, 0.0), scan=False)
-        d.pose = w.get_husky_position()
-        model = robust.MotionModel.of(w)
+        model = MotionModel.of(w)
         got = {}
-        for after in (0.5, tight_spots.TURN_CHECK_AFTER_S):
-            monkeypatch.setattr(tight_spots, "TURN_CHECK_AFTER_S", after)
+        for after in (0.5, S.turn_check_after_s):
+            d = RobustDrive(w, CostGrid.from_grid(build_occupancy(scene)), [(-0.6, 0.0), (2.5, 0.0)], (2.5, 0.0),
+                            settings=replace(S, turn_check_after_s=after), scan=False)
             model.sync(w)
             got[after] = d._follow_after(model)
-        assert tight_spots.TURN_CHECK_AFTER_S == 2.0
         assert got[0.5] >= 0.2 and got[2.0] < 0.0, got  # 2 s on, the robot is in the crate

@@ -38,7 +38,7 @@ def drives() -> list[dict]:
     from llmnav_local.robotics.goals import Target
     from llmnav_local.robotics.scene import load_scene
     from llmnav_local.sim.navigate import Navigator
-    from llmnav_local.sim.world import SIM
+    from llmnav_local.sim.settings import SIM
 
     out = []
     for name in SCENES:
@@ -67,7 +67,7 @@ def test_hausdorff_of_a_shifted_line():
 
 
 def test_fast_simulator_drives_like_the_faithful_one(reference):
-    from llmnav_local.sim.world import SIM
+    from llmnav_local.sim.settings import SIM
 
     if SIM.name != "fast":
         pytest.skip(f"this process runs the {SIM.name} simulator")
@@ -102,7 +102,7 @@ def test_faithful_simulator_still_reproduces_the_recording(reference):
 
 
 if __name__ == "__main__":
-    from llmnav_local.sim.world import SIM
+    from llmnav_local.sim.settings import SIM
 
     if SIM.name != "faithful":
         sys.exit("record the reference in the faithful simulator: LLMNAV_SIM=faithful")

@@ -25,7 +25,7 @@ from __future__ import annotations
 import ctypes
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
@@ -35,8 +35,11 @@ from llmnav_local.llm.gguf import check_gguf
 from llmnav_local.llm.llama.logs import (LOG_TAIL, capture_stderr, llama_cpp, llama_internals, log_errors,
                                          need_llama_cpp, set_verbose)
 
-if TYPE_CHECKING:
-    from llmnav_local.llm.llama.model import LlamaModel
+class HasVocab(Protocol):
+    """Anything that holds a Vocab (llm.llama.model.LlamaModel): what the grammar checks accept
+    besides a Vocab itself, without this module importing the model's."""
+
+    vocab: "Vocab"
 
 
 class Vocab:
@@ -116,7 +119,7 @@ class Vocab:
         return self.piece(token, special=True).decode("utf-8", "replace")
 
 
-def _as_vocab(vocab_model: Vocab | LlamaModel) -> Vocab:
+def _as_vocab(vocab_model: Vocab | HasVocab) -> Vocab:
     return vocab_model if isinstance(vocab_model, Vocab) else vocab_model.vocab
 
 
@@ -131,7 +134,7 @@ def new_grammar_sampler(vocab: Vocab, grammar: str, verbose: bool = False):
     return sampler
 
 
-def check_grammar(vocab_model: Vocab | LlamaModel, grammar: str) -> None:
+def check_grammar(vocab_model: Vocab | HasVocab, grammar: str) -> None:
     """Raise GrammarError unless `grammar` passes `validate_gbnf` and compiles on this vocab."""
     sampler = new_grammar_sampler(_as_vocab(vocab_model), grammar)
     llama_cpp.llama_sampler_free(sampler)
@@ -151,7 +154,7 @@ class GrammarCursor:
         True
     """
 
-    def __init__(self, vocab_model: Vocab | LlamaModel, grammar: str):
+    def __init__(self, vocab_model: Vocab | HasVocab, grammar: str):
         self.vocab = _as_vocab(vocab_model)
         self._sampler = new_grammar_sampler(self.vocab, grammar)
         self._data = np.zeros(self.vocab.n_tokens, dtype=_TOKEN_DATA)
@@ -241,7 +244,7 @@ class GrammarCursor:
         self._allowed = None
 
 
-def grammar_allows(vocab_model: Vocab | LlamaModel, grammar: str, text: str, *, complete: bool = True) -> bool:
+def grammar_allows(vocab_model: Vocab | HasVocab, grammar: str, text: str, *, complete: bool = True) -> bool:
     """Whether llama.cpp's compiled `grammar` lets a model spell `text` on this vocab.
 
     Walks `text` token by token, at each step taking the longest allowed token whose piece
