@@ -46,3 +46,120 @@ def test_agent_imports_without_pybullet_and_llama_cpp():
     loaded = out.stdout
     assert "llmnav_local.agent.loop" in loaded
     assert "llmnav_local.sim" not in loaded and "llmnav_local.llm.llama" not in loaded
+
+
+# --- no import loop anywhere in the package, imports inside functions counted ------------------
+import ast  # noqa: E402
+
+PACKAGE = ROOT / "llmnav_local"
+OPTIONAL_EXTRAS = {"ray", "matplotlib"}  # a function may import these where it needs them
+
+
+def _modules(pkg: Path) -> dict[str, Path]:
+    out = {}
+    for path in pkg.rglob("*.py"):
+        parts = list(path.relative_to(pkg.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        out[".".join(parts)] = path
+    return out
+
+
+def _imported(node, module: str, is_package: bool, known) -> set[str]:
+    """The package's modules an Import / ImportFrom node names (a package: its __init__)."""
+    if isinstance(node, ast.Import):
+        names = [a.name for a in node.names]
+    else:
+        base = node.module or ""
+        if node.level:
+            parent = module.split(".")[: len(module.split(".")) - node.level + (1 if is_package else 0)]
+            base = ".".join(parent + ([base] if base else []))
+        names = [f"{base}.{a.name}" if f"{base}.{a.name}" in known else base for a in node.names]
+    out = set()
+    for name in names:
+        while name and name not in known:  # `import a.b.c` of a package's attribute: its module
+            name = name.rpartition(".")[0]
+        if name and name != module:
+            out.add(name)
+    return out
+
+
+def import_graph(pkg: Path = PACKAGE) -> dict[str, set[str]]:
+    """module -> the package's modules it imports, anywhere in the file (functions included)."""
+    known = _modules(pkg)
+    graph = {}
+    for module, path in known.items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        edges = set()
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                edges |= _imported(node, module, path.name == "__init__.py", known)
+        graph[module] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str]:
+    """One import cycle [a, b, ..., a], or [] (depth-first search)."""
+    state: dict[str, int] = {}  # 1: on the stack, 2: done
+    stack: list[str] = []
+
+    def visit(m: str) -> list[str]:
+        state[m] = 1
+        stack.append(m)
+        for n in sorted(graph.get(m, ())):
+            if state.get(n) == 1:
+                return stack[stack.index(n):] + [n]
+            if n not in state and (cyc := visit(n)):
+                return cyc
+        stack.pop()
+        state[m] = 2
+        return []
+
+    for m in sorted(graph):
+        if m not in state and (cyc := visit(m)):
+            return cyc
+    return []
+
+
+def function_level_imports(pkg_dir: Path) -> list[str]:
+    """`path:line name` (path relative to pkg_dir) of every import inside a function or method
+    under pkg_dir, except those of optional extras."""
+    out = []
+    for path in sorted(pkg_dir.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for fn in ast.walk(tree):
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for node in ast.walk(fn):
+                    if isinstance(node, ast.Import):
+                        names = [a.name for a in node.names]
+                    elif isinstance(node, ast.ImportFrom):
+                        names = [node.module or "."]
+                    else:
+                        continue
+                    if not all(n.split(".")[0] in OPTIONAL_EXTRAS for n in names):
+                        out.append(f"{path.relative_to(pkg_dir).as_posix()}:{node.lineno} {', '.join(names)}")
+    return out
+
+
+def test_the_package_has_no_import_cycle():
+    graph = import_graph()
+    assert "llmnav_local.sim.drives.robust" in graph["llmnav_local.sim.drives"]  # the graph sees the drives
+    assert find_cycle(graph) == []
+
+
+def test_a_function_level_import_that_closes_a_loop_is_found(tmp_path):
+    """The loop this test guards against (world -> drives -> robust drive -> motion model ->
+    world), closed by an import inside a function, as it was before."""
+    shutil.copytree(PACKAGE, tmp_path / "llmnav_local", ignore=shutil.ignore_patterns("__pycache__"))
+    mm = tmp_path / "llmnav_local" / "sim" / "motion_model.py"
+    mm.write_text(mm.read_text() + "\n\ndef _world(scene):\n    from llmnav_local.sim.world import World\n\n"
+                  "    return World(scene)\n")
+    cycle = find_cycle(import_graph(tmp_path / "llmnav_local"))
+    assert "llmnav_local.sim.motion_model" in cycle and "llmnav_local.sim.world" in cycle, cycle
+    assert cycle[0] == cycle[-1]
+    line = len(mm.read_text().splitlines()) - 2
+    assert function_level_imports(tmp_path / "llmnav_local" / "sim") == [f"motion_model.py:{line} llmnav_local.sim.world"]
+
+
+def test_sim_has_no_function_level_import():
+    assert function_level_imports(PACKAGE / "sim") == []

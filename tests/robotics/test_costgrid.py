@@ -7,7 +7,7 @@ import pytest
 
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.astar import plan
-from llmnav_local.robotics.costgrid import (COST_PENALTY, INSCRIBED, LETHAL, CostGrid, cost_a_star, inflation_cost,
+from llmnav_local.robotics.costgrid import (DEFAULT_SETTINGS, INSCRIBED, LETHAL, CostGrid, cost_a_star, inflation_cost,
                                             plan_on_cost, shorten_any_angle, shorten_lookahead, shorten_on_cost)
 from llmnav_local.robotics.grid import OccupancyGrid, build_occupancy
 from llmnav_local.robotics.planners import check_planner, plan_and_shorten
@@ -185,7 +185,7 @@ def _objective(cells, cg, samples=None):
             t0, t1 = k / n, (k + 1) / n
             p0 = (a[0] + (b[0] - a[0]) * t0 + 0.5, a[1] + (b[1] - a[1]) * t0 + 0.5)
             p1 = (a[0] + (b[0] - a[0]) * t1 + 0.5, a[1] + (b[1] - a[1]) * t1 + 0.5)
-            f0, f1 = (1 + COST_PENALTY * cg.cost[int(p[0]), int(p[1])] / 252 for p in (p0, p1))
+            f0, f1 = (1 + DEFAULT_SETTINGS.cost_penalty * cg.cost[int(p[0]), int(p[1])] / 252 for p in (p0, p1))
             total += math.dist(p0, p1) * 0.5 * (f0 + f1)
     return total
 
@@ -258,7 +258,7 @@ def test_cached_trees_answer_as_a_fresh_search_would(any_scene):
     cg = CostGrid.from_grid(build_occupancy(any_scene))
     rows, cols = cg.shape
     flat = cg.cost.ravel()
-    mult = (1.0 + costgrid.COST_PENALTY * flat.astype(float) / (INSCRIBED - 1)).tolist()
+    mult = (1.0 + costgrid.DEFAULT_SETTINGS.cost_penalty * flat.astype(float) / (INSCRIBED - 1)).tolist()
     occ = (flat >= INSCRIBED).tobytes()
     free = [tuple(int(v) for v in c) for c in np.argwhere(cg.cost < INSCRIBED)]
     rng = np.random.default_rng(1)
@@ -286,3 +286,20 @@ def test_cached_trees_answer_as_a_fresh_search_would(any_scene):
         cg.mark_lethal([cg.to_world(mid)])
         again = cost_a_star(cg, start, goals[0])
         assert mid not in again
+
+
+def test_planner_settings_travel_with_the_cost_grid(any_scene):
+    """A CostGrid carries its PlannerSettings; the search and shortening read them from there."""
+    from llmnav_local.robotics.costgrid import PlannerSettings
+    from llmnav_local.robotics.planners import cost_grid_of
+
+    g = build_occupancy(any_scene)
+    wide = PlannerSettings(inflation_radius_m=1.5)
+    assert cost_grid_of(g) is cost_grid_of(g) and cost_grid_of(g, wide) is not cost_grid_of(g)
+    assert cost_grid_of(g, wide).settings == wide and cost_grid_of(g, wide).inflation_m == 1.5
+    assert int((cost_grid_of(g, wide).cost > 0).sum()) > int((cost_grid_of(g).cost > 0).sum())
+    look = CostGrid.from_grid(g, settings=PlannerSettings(shortening="lookahead"))
+    path = [(5, c) for c in range(5, 30)]
+    assert shorten_on_cost(path, look) == shorten_lookahead(path, look)
+    with pytest.raises(ValueError, match="shortening"):
+        PlannerSettings(shortening="theta*")
