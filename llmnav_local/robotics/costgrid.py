@@ -51,7 +51,7 @@ class PlannerSettings:
     inflation_radius_m: float = 1.0  # [m] cost is 0 beyond this distance
     cost_penalty: float = 2.0  # Smac 2-D's cost_penalty
     shortcut_max_cost: int = 128  # a shortcut may not enter cells above this (or above the path's own worst)
-    lookahead: int = 10  # waypoints looked ahead when shortening
+    robust_lookahead: int = 10  # waypoints looked ahead when shortening
     shortening: str = "any-angle"  # or "lookahead": the rule of the results of code b6b7696 (README)
 
     def __post_init__(self):
@@ -230,7 +230,7 @@ def shorten_on_cost(path, cg: CostGrid, lookahead: int | None = None,
 
 def _settings(cg: CostGrid, lookahead, max_cost, cost_penalty):
     s = cg.settings
-    return (s.lookahead if lookahead is None else lookahead, s.shortcut_max_cost if max_cost is None else max_cost,
+    return (s.robust_lookahead if lookahead is None else lookahead, s.shortcut_max_cost if max_cost is None else max_cost,
             s.cost_penalty if cost_penalty is None else cost_penalty)
 
 
