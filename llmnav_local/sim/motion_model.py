@@ -56,6 +56,8 @@ class MotionModel:
             m = cls(world.twin(), settings)
             world.__dict__["_motion_model"] = m
             weakref.finalize(world, m.close)
+        elif settings is not None:
+            m.settings = settings  # the drive's (the escape search's answers are kept per settings)
         return m
 
     def sync(self, real) -> None:
@@ -150,7 +152,7 @@ class MotionModel:
         beam = s.escape_beam if beam is None else beam
         self._near = None
         c0 = self.clearance()
-        key = (self._state_key(), target_m, depth, beam, touching)
+        key = (self._state_key(), target_m, depth, beam, touching, s)
         if key in self._cache:
             return self._cache[key]
         self._near = self._near_obstacles()

@@ -13,6 +13,7 @@ from llmnav_local.robotics.scene import parse_scene
 from llmnav_local.robotics.state import Pose
 from llmnav_local.sim.drive_settings import DriveSettings, RobustSettings
 from llmnav_local.sim.drives.robust import RobustDrive
+from llmnav_local.sim.drives.tight_spots import follow_after
 from llmnav_local.sim.escape_search import PRIMITIVES
 from llmnav_local.sim.motion_model import MotionModel
 from llmnav_local.sim.navigate import Navigator
@@ -294,5 +295,5 @@ def test_a_turn_is_checked_with_the_drive_after_it():
             d = RobustDrive(w, CostGrid.from_grid(build_occupancy(scene)), [(-0.6, 0.0), (2.5, 0.0)], (2.5, 0.0),
                             settings=replace(S, turn_check_after_s=after), scan=False)
             model.sync(w)
-            got[after] = d._follow_after(model)
+            got[after] = follow_after(d, model)
         assert got[0.5] >= 0.2 and got[2.0] < 0.0, got  # 2 s on, the robot is in the crate

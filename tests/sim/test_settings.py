@@ -72,14 +72,14 @@ def test_turn_clearance_set_reaches_both_of_its_uses():
         for name, s in (("set", settings), ("default", geometric)):
             w.reset_pose(2.41, -0.6, 0.0)
             d = RobustDrive(w, cg, [(2.41, -0.6), (2.25, 1.0)], (2.25, 1.0), settings=s.robust, scan=False)
-            here = d._clearance(d.pose.x, d.pose.y)
+            here = d.clearance(d.pose.x, d.pose.y)
             assert 0.3 < here < 0.75, here
             cmd = d.follower.step(d.pose.x, d.pose.y, d.pose.yaw, 0.0, 1 / 30)
             assert abs(cmd.e_theta) > s.robust.sharp_turn_rad  # a quarter turn to the left
             handled = d._sharp_turn_handled(cmd, d.pose.x, d.pose.y)
-            made[name] = (handled, d.made_room + d.careful_turns, [e["kind"] for e in d.log])
+            made[name] = (handled, d.b["make_room"].count + d.b["careful_turn"].count, [e["kind"] for e in d.log])
             if name == "set":
-                assert d.make_room() is False and d.made_room == 0  # make_room's own test of the clearance
+                assert d.b["make_room"].run("test", cmd) is False and d.b["make_room"].count == 0  # make_room's own test of the clearance
         assert made["set"] == (False, 0, []), made  # 0.3 m: neither the turn check nor making room
         assert made["default"][0] and made["default"][1] == 1, made
 

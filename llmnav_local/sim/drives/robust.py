@@ -1,27 +1,30 @@
 """The `robust` drive: the paper's controller under a supervisor that checks progress, replans
-and runs bounded recoveries (after Nav2's behaviour tree: progress checker, recovery sequence).
+and runs bounded behaviours (after Nav2's behaviour tree: progress checker, recovery sequence).
+Its numbers are RobustSettings (sim.drive_settings); its behaviours are classes registered by
+name (sim.drives.behaviours, sim.drives.tight_spots).
 
 Per control tick (30 Hz):
 * progress: the remaining path length (robot -> tracked waypoint -> ... -> goal) must drop by
-  PROGRESS_M within PROGRESS_WINDOW_S (5 s: longer than the measured ~3.7 s half turn in place,
+  progress_m within progress_window_s (5 s: longer than the measured ~3.7 s half turn in place,
   which makes no distance progress). Failing that, or on contact with an obstacle, a recovery
   round runs.
-* replanning: when the robot is more than OFF_PATH_M from the path it follows, or a cell of the
-  path ahead became non-traversable (a simulated 2-D range scan, every SCAN_EVERY ticks, marks
-  obstacles that are not on the map), it plans again from where it is (cost-aware A*).
-* a recovery round: back up along the last driven path (up to BACKUP_M, BACKUP_S), turn in place
-  toward free space (the heading with most clearance, up to TURN_S), replan from the current
-  pose. At most MAX_ROUNDS rounds and MAX_REPLANS replans; every step is bounded in time and the
-  whole drive by its time-out, so no sequence can loop forever. Only after the rounds have run
-  out does the drive end "stuck"; every recovery and replan is logged in DriveResult.recoveries.
+* replanning (Replan): when the robot is more than off_path_m from the path it follows, or a cell
+  of the path ahead became non-traversable (a simulated 2-D range scan, every scan_every ticks,
+  marks obstacles that are not on the map), it plans again from where it is (cost-aware A*).
+* a recovery round: BackUp along the last driven path (up to backup_m, backup_s), TurnToFree
+  (the heading with most clearance, up to turn_s), Replan from the current pose. At most
+  max_rounds rounds and max_replans replans; then the fallback behaviours (any registered
+  besides these), and only after them does the drive end "stuck". Every step is bounded in time
+  and the whole drive by its time-out, so no sequence can loop forever; every behaviour's run is
+  logged in DriveResult.recoveries.
 * tight spots, on a motion model (MotionModel: a second PyBullet world built from the map, into
-  which the drive copies its exact state): a start whose footprint is within ESCAPE_BELOW_M of
-  furniture first escapes (a beam search over short wheel primitives for a way out that touches
-  nothing, or, where none exists, the fewest touches); before a sharp turn near furniture the
-  follower's own turn is tried there and kept only if it keeps TURN_SAFE_M of clearance, else a
-  careful turn (the other direction, or reversing) or a straight move to make room, each also
-  tried there first. Kinematic models cannot do this here: the Husky's in-place turn depends on
-  its world heading (sim.kinematics.measure_turn_by_heading).
+  which the drive copies its exact state): a start whose footprint is within escape_below_m of
+  furniture first escapes (Escape: a beam search over short wheel primitives for a way out that
+  touches nothing, or, where none exists, the fewest touches); before a sharp turn near
+  furniture the follower's own turn is tried there (TurnCheck) and kept only if it keeps
+  turn_safe_m of clearance, else a CarefulTurn (the other direction, or reversing) or MakeRoom (a
+  straight move), each also tried there first. Kinematic models cannot do this here: the
+  Husky's in-place turn depends on its world heading (sim.kinematics.measure_turn_by_heading).
 """
 from __future__ import annotations
 
@@ -33,27 +36,19 @@ import numpy as np
 import copy
 
 from llmnav_local.robotics.control import ControllerParams, PathFollower, robust_params, wrap_angle
-from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid, plan_on_cost, shorten_on_cost
+from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid
 from llmnav_local.robotics.grid import build_occupancy
 from llmnav_local.robotics.planners import cost_grid_of
 from llmnav_local.robotics.polyline import point_to_polyline
 from llmnav_local.robotics.shortcut import segment_cells
 from llmnav_local.robotics.state import DriveResult
 from llmnav_local.sim.drive_settings import DriveSettings, RobustSettings
+from llmnav_local.sim.drives import tight_spots  # noqa: F401  (registers Escape, TurnCheck, CarefulTurn, MakeRoom)
+from llmnav_local.sim.drives.behaviours import BEHAVIOURS
 from llmnav_local.sim.drives.recorder import DriveRecorder
 from llmnav_local.sim.drives.registry import register_drive
-from llmnav_local.sim.drives.tight_spots import TightSpots
 from llmnav_local.sim.motion_model import MotionModel
 from llmnav_local.sim.settings import CONTROL_HZ
-
-BACKUP_DONE_M = 0.08  # [m] a back-up ends this close to its target point
-BACKUP_NOTHING_M = 0.1  # [m] a driven path shorter than this has nothing to back along
-BACKUP_STEER_GAIN = 1.5  # [m/s per rad] steering toward the target point while reversing ...
-BACKUP_STEER_MAX = 0.3  # [m/s] ... at most this difference between the wheels
-FREE_HEADINGS = 16  # headings a recovery turn considers (every 22.5 degrees)
-FREE_RAY_M = (0.3, 0.6, 1.0)  # [m] points along a heading whose map clearance is summed
-FREE_TURN_COST = 0.01  # [m per rad] prefer the smaller turn on ties
-
 
 @register_drive("robust")
 class RobustDriver:
@@ -92,8 +87,9 @@ class RobustDriver:
                            settings=self.settings).run()
 
 
-class RobustDrive(TightSpots):
-    """One drive of `world` toward `goal` on `cg`, starting from `waypoints` (world [m])."""
+class RobustDrive:
+    """One drive of `world` toward `goal` on `cg`, starting from `waypoints` (world [m]): the
+    follower under a supervisor that runs the registered behaviours (sim.drives.behaviours)."""
 
     def __init__(self, world, cg: CostGrid, waypoints, goal, params: ControllerParams | None = None,
                  timeout_s: float | None = None, settings: RobustSettings | None = None, scan: bool = True):
@@ -109,18 +105,14 @@ class RobustDrive(TightSpots):
         # the paper drive's time-out plus room for the recoveries
         self.timeout_s = timeout_s if timeout_s is not None else \
             s.timeout_base_s + s.timeout_per_path * length / self.params.max_speed
-        self.made_room = 0
-        self.careful_turns = 0
-        self.escapes = 0
-        self._turn_checked: dict = {}
+        self.b = {name: cls(self) for name, cls in BEHAVIOURS.items()}  # this drive's behaviours, by name
+        self.fallbacks = [b for b in self.b.values() if b.fallback]  # run when the others have failed
         self._no_better_turn: set = set()
-        self.turn_checks: list[float] = []  # least clearance the model predicted for each checked turn
         self.rounds = 0
-        self.replans = 0
         self.path_no = 0
-        self._set_path(list(waypoints))
+        self.set_path(list(waypoints))
 
-    # --- helpers --------------------------------------------------------------------------
+    # --- what the behaviours use -----------------------------------------------------------
     @property
     def pose(self):
         return self.rec.pose
@@ -129,20 +121,32 @@ class RobustDrive(TightSpots):
     def log(self) -> list[dict]:
         return self.rec.events
 
-    def _model(self) -> MotionModel | None:
+    @property
+    def replans(self) -> int:
+        return self.b["replan"].count
+
+    def model(self) -> MotionModel | None:
         """The world's motion model, or None with use_motion_model off or no model for this world."""
         return MotionModel.of(self.w, self.s) if self.s.use_motion_model else None
 
-    def _t(self) -> float:
+    def t(self) -> float:
         return self.rec.t()
 
-    def _tick(self, left: float, right: float) -> None:
+    def tick(self, left: float, right: float) -> None:
         self.rec.tick(left, right)
 
-    def _event(self, kind: str, why: str, **extra) -> dict:
+    def event(self, kind: str, why: str, **extra) -> dict:
         return self.rec.event(kind, why, **extra)
 
-    def _set_path(self, waypoints) -> None:
+    def clearance(self, x, y) -> float:
+        """The map's distance [m] from (x, y) to the nearest obstacle cell (0 off the map)."""
+        c = self.cg.to_cell((x, y))
+        return float(self.cg.dist[c]) if self.cg.in_bounds(c) else 0.0
+
+    def replan(self, why: str) -> bool:
+        return self.b["replan"].run(why)
+
+    def set_path(self, waypoints) -> None:
         # waypoints within prune_m of the robot would make it turn on the spot toward a point it
         # is already at: skip them while the straight line past them stays traversable
         while len(waypoints) > 2 and math.dist(waypoints[0], waypoints[1]) < self.s.prune_m \
@@ -153,7 +157,6 @@ class RobustDrive(TightSpots):
         self.path_no += 1
         self.best_remaining = math.inf
         self.t_best = None
-
     def _line_ok(self, a, b) -> bool:
         here = self.cg.to_cell(a)
         for c in segment_cells(here, self.cg.to_cell(b)):
@@ -195,100 +198,15 @@ class RobustDrive(TightSpots):
         new = [pts[k] for k in np.flatnonzero(ok)]
         return self.cg.mark_lethal(new) if new else 0
 
-    def replan(self, why: str) -> bool:
-        if self.replans >= self.s.max_replans:
-            self._event("replan", why, ok=False, detail="replan limit reached")
-            return False
-        self.replans += 1
-        p = plan_on_cost(self.cg, (self.pose.x, self.pose.y), self.target)
-        if not p.ok:
-            self._event("replan", why, ok=False, detail=p.reason)
-            return False
-        cells = shorten_on_cost(p.cells, self.cg)
-        wps = [(self.pose.x, self.pose.y)] + [self.cg.to_world(c) for c in cells[1:]]
-        if len(wps) == 1:
-            wps.append(self.cg.to_world(cells[0]))
-        self._set_path(wps)
-        self._event("replan", why, ok=True, waypoints=len(wps))
-        return True
-
-    # --- recoveries -----------------------------------------------------------------------
-    def _backup_target(self):
-        """The point of the driven trajectory backup_m back along it (its start, if shorter)."""
-        traj = self.rec.traj
-        target, acc = traj[0], 0.0
-        for a, b in zip(reversed(traj[:-1]), reversed(traj[1:])):
-            acc += math.dist(a, b)
-            target = a
-            if acc >= self.s.backup_m:
-                break
-        return target
-
-    def back_up(self, why: str) -> None:
-        """Reverse along the driven trajectory, up to backup_m or backup_s."""
-        s = self.s
-        start = (self.pose.x, self.pose.y)
-        target = self._backup_target()
-        if math.dist(target, start) < BACKUP_NOTHING_M:  # nothing driven to back along: the move that gains clearance
-            move = self._escape_move(min_gain=0.0) or (-s.backup_speed, -s.backup_speed)
-            c0 = self.w.collisions
-            moved, _ = self._drive_for_clearance(move, s.backup_m)
-            self._event("back_up", why, moved_m=moved, new_contacts=self.w.collisions - c0,
-                        direction="forward" if move[0] + move[1] > 0 else "back")
-            return
-        t_end = self._t() + s.backup_s
-        c0 = self.w.collisions
-        touching0 = self.w.touching()
-        while self._t() < t_end:
-            x, y, yaw = self.pose.x, self.pose.y, self.pose.yaw
-            if math.dist((x, y), target) < BACKUP_DONE_M or math.dist((x, y), start) >= s.backup_m:
-                break
-            # heading error seen from the rear
-            e = wrap_angle(math.atan2(target[1] - y, target[0] - x) - yaw - math.pi)
-            turn = max(-BACKUP_STEER_MAX, min(BACKUP_STEER_MAX, BACKUP_STEER_GAIN * e))
-            self._tick(-s.backup_speed + turn, -s.backup_speed - turn)
-            if self.w.touching() - touching0:  # the rear touched something new
-                break
-        self._tick(0.0, 0.0)
-        self._event("back_up", why, moved_m=round(math.dist(start, (self.pose.x, self.pose.y)), 3),
-                    new_contacts=self.w.collisions - c0)
-
-    def free_heading(self) -> float:
-        """Heading [rad] whose ray over 0.3-1.0 m keeps the most clearance (sum of distances)."""
-        best, best_h = -1.0, self.pose.yaw
-        for k in range(FREE_HEADINGS):
-            h = self.pose.yaw + k * math.pi / (FREE_HEADINGS / 2)
-            score = 0.0
-            for r in FREE_RAY_M:
-                c = self.cg.to_cell((self.pose.x + r * math.cos(h), self.pose.y + r * math.sin(h)))
-                score += float(self.cg.dist[c]) if self.cg.in_bounds(c) else 0.0
-            score -= FREE_TURN_COST * abs(wrap_angle(h - self.pose.yaw))  # prefer the smaller turn on ties
-            if score > best:
-                best, best_h = score, h
-        return wrap_angle(best_h)
-
-    def turn_to_free(self, why: str) -> None:
-        target = self.free_heading()
-        t_end = self._t() + self.s.turn_s
-        yaw0 = self.pose.yaw
-        s = self.params.turn_speed
-        while self._t() < t_end:
-            e = wrap_angle(target - self.pose.yaw)
-            if abs(e) < self.s.turn_tol_rad:
-                break
-            self._tick(-s if e > 0 else s, s if e > 0 else -s)
-        self._tick(0.0, 0.0)
-        self._event("turn", why, toward_deg=round(math.degrees(target), 1),
-                    turned_deg=round(math.degrees(wrap_angle(self.pose.yaw - yaw0)), 1))
-
     def recover(self, why: str) -> bool:
-        """One recovery round; False once the rounds have run out."""
-        if self.rounds >= self.s.max_rounds:
-            return False
-        self.rounds += 1
-        self.back_up(why)
-        self.turn_to_free(why)
-        return self.replan(f"recovery {self.rounds}: {why}")
+        """One recovery round (back up, turn toward free space, replan); once the rounds have run
+        out, the fallback behaviours in turn until one succeeds. False: nothing helped."""
+        if self.rounds < self.s.max_rounds:
+            self.rounds += 1
+            self.b["back_up"].run(why)
+            self.b["turn"].run(why)
+            return self.replan(f"recovery {self.rounds}: {why}")
+        return any(b.run(why) for b in self.fallbacks)
 
     # --- the drive ------------------------------------------------------------------------
     def run(self) -> DriveResult:
@@ -304,17 +222,17 @@ class RobustDrive(TightSpots):
         """Before a sharp turn near furniture: True when a careful turn or a make-room move ran
         instead of the follower's own turn (which the motion model found unsafe)."""
         active = wrap_angle(cmd.e_theta - math.pi) if cmd.reverse else cmd.e_theta
-        if abs(active) > self.s.sharp_turn_rad and self._clearance(x, y) < self.s.turn_clearance_m:
+        if abs(active) > self.s.sharp_turn_rad and self.clearance(x, y) < self.s.turn_clearance_m:
             key = (self.path_no, self.follower.index, cmd.reverse)
-            if key not in self._no_better_turn and not self.turn_is_safe(cmd):
-                if self.careful_turn(cmd.e_theta) or self.make_room():
+            if key not in self._no_better_turn and not self.b["turn_check"].run("sharp turn", cmd):
+                if self.b["careful_turn"].run("turn near furniture", cmd) or self.b["make_room"].run("no room", cmd):
                     return True
                 self._no_better_turn.add(key)  # nothing better than the follower's own turn here
         return False
 
     def _trigger(self, touching_prev) -> str | None:
         """Why a recovery round must run now (a new contact, no progress), or None."""
-        t, w = self._t(), self.w
+        t, w = self.t(), self.w
         trigger = None
         new = w.touching() - touching_prev
         if new:
@@ -348,9 +266,9 @@ class RobustDrive(TightSpots):
         touching_prev = w.prime_contacts()
         self.start_contact = bool(touching_prev)
         # a trapped start (footprint against furniture): leave it before following the path
-        while self.escape("start pose close to furniture"):
+        while self.b["escape"].run("start pose close to furniture"):
             touching_prev = w.touching()
-        while self._t() < self.timeout_s:
+        while self.t() < self.timeout_s:
             x, y = self.pose.x, self.pose.y
             cmd = self.follower.step(x, y, self.pose.yaw, w.speed(), dt)
             if cmd.done:
@@ -361,7 +279,7 @@ class RobustDrive(TightSpots):
                 continue
             if self._sharp_turn_handled(cmd, x, y):
                 continue
-            self._tick(cmd.left, cmd.right)
+            self.tick(cmd.left, cmd.right)
             trigger = self._trigger(touching_prev)
             touching_prev = w.touching()
             if trigger is not None:
