@@ -163,3 +163,16 @@ def test_a_function_level_import_that_closes_a_loop_is_found(tmp_path):
 
 def test_sim_has_no_function_level_import():
     assert function_level_imports(PACKAGE / "sim") == []
+
+
+def test_sim_modules_and_functions_are_small():
+    """No module over 400 lines and no function over 60 in sim/ (STYLE.md: one job a module)."""
+    too_long = []
+    for path in sorted((PACKAGE / "sim").rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        if len(text.splitlines()) > 400:
+            too_long.append(f"{path.name}: {len(text.splitlines())} lines")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 60:
+                too_long.append(f"{path.name}: {node.name} {node.end_lineno - node.lineno + 1} lines")
+    assert too_long == []

@@ -101,3 +101,45 @@ def test_without_it_the_drive_gives_up_after_its_own_rounds(registry):
     r = drive(PinnedWorld()).run()
     kinds = [e["kind"] for e in r.recoveries]
     assert "wait" not in kinds and kinds.count("back_up") == 3 and kinds[-1] == "gave_up"
+
+
+def test_a_third_drive_is_one_registered_class():
+    # a drive that stands still for 1 s: World(planner=its name) runs it, nothing else changes
+    from llmnav_local.robotics.control import ControllerParams
+    from llmnav_local.sim.drives import DRIVES, register_drive
+    from llmnav_local.sim.drives.recorder import DriveRecorder
+    from llmnav_local.sim.world import World
+
+    @register_drive("stand")
+    class Stand:
+        planner = "paper"
+
+        def __init__(self, settings):
+            pass
+
+        def reset(self):
+            pass
+
+        def use_map(self, grid):
+            pass
+
+        def default_params(self):
+            return ControllerParams()
+
+        def run(self, world, waypoints, params, timeout_s, goal):
+            rec = DriveRecorder(world, goal or waypoints[-1])
+            for _ in range(CONTROL_HZ):
+                rec.tick(0.0, 0.0)
+            rec.stop()
+            return rec.result("timeout", planner="stand")
+
+    scene = parse_scene({"name": "t", "size_m": [6.0, 4.0], "objects": [
+        {"name": "box", "category": "x", "centre_m": [2.8, 1.8], "size_m": [0.2, 0.2, 0.3]}]})
+    try:
+        with World(scene, start=(0.0, 0.0, 0.0), planner="stand") as w:
+            assert w.planner == "stand"
+            r = w.drive([(0.0, 0.0), (2.0, 0.0)])
+        assert r.planner == "stand" and not r.arrived and r.distance_m < 0.01
+        assert abs(r.sim_time_s - (1.0 + BRAKE_STEPS / (TICKS_PER_CONTROL * CONTROL_HZ))) < 1e-9
+    finally:
+        DRIVES.pop("stand")
