@@ -4,7 +4,7 @@
   shortening (`shortcut.shorten_path`) and the paper's PID. Kept unchanged, to reproduce Table 1.
 * `robust`: Nav2's inflation cost on the same grid (`costgrid`), A* on cost, an any-angle
   shortening that keeps only shortcuts staying out of high-cost cells and no worse on the
-  search's objective; its drive (sim.robust) checks progress, replans and runs bounded recoveries.
+  search's objective; its drive (sim.drives.robust) checks progress, replans and runs bounded recoveries.
 
 `plan_and_shorten(grid, start, goal..., planner=...)` -> (Plan, shortened cells) is what
 `navigate`, the bench and the agent's plan_global_path call.

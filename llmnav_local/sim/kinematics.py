@@ -113,7 +113,7 @@ def measure_turn_by_heading(yaws=(0.0, 0.7, 1.9), wheel_speed: float = 0.39, sec
     A skid-steered turn in PyBullet depends on the heading in the world, not only on the wheel
     speeds: from yaw 0 the base slides backward as it turns, from yaw 0.7 it drifts to the side,
     and the turn rate differs too. No body-frame model of the turn predicts the swept footprint
-    to the centimetres a tight spot needs, which is why sim.robust tries manoeuvres on a physics
+    to the centimetres a tight spot needs, which is why sim.drives.robust tries manoeuvres on a physics
     model of the room (MotionModel) instead.
     """
     out = []

@@ -1,5 +1,5 @@
 """The robot's motion model: a second PyBullet world built from the map, into which the robust
-drive (sim.robust) copies its exact state, to try short motions before it makes them: the start
+drive (sim.drives.robust) copies its exact state, to try short motions before it makes them: the start
 escape's beam search over wheel primitives (`plan_escape`), the follower's own turn (`follow`),
 in-place turns (`spin`) and straight moves (`straight`).
 """
@@ -12,7 +12,7 @@ import weakref
 
 from llmnav_local.robotics.control import wrap_angle
 from llmnav_local.sim.drive_settings import RobustSettings
-from llmnav_local.sim.escape_search import PRIMITIVES, EscapeSearch
+from llmnav_local.sim.escape_search import EscapeSearch
 from llmnav_local.sim.quiet import quiet_fds
 from llmnav_local.sim.scratch import scratch_dir
 from llmnav_local.sim.settings import CONTROL_HZ, TICKS_PER_CONTROL

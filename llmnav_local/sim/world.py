@@ -1,7 +1,10 @@
-"""PyBullet adapter: the scene as rigid bodies, a Husky (body id 1) driven by wheel velocities.
+"""PyBullet adapter: the scene as rigid bodies, a Husky (body id 1) driven by wheel velocities,
+its contacts, a 2-D range scan, and its whole state saved and restored (for the motion model).
 
-The robotics code (grid, A*, shortening, PID) never imports this module; `World.drive` is the
-only place where the controller meets the physics.
+The robotics code (grid, A*, shortening, PID) never imports this module. The drives
+(sim.drives: "paper", "robust", chosen by name) make the controller meet the physics through
+the methods here (sim.drives.registry.DriveWorld); `World.drive` runs this world's drive. The
+settings (mode, rates, solver iterations) are sim.settings'.
 """
 from __future__ import annotations
 
@@ -18,9 +21,10 @@ from llmnav_local.robotics.control import HUSKY_WHEEL_RADIUS_M, ControllerParams
 from llmnav_local.robotics.planners import DEFAULT_PLANNER
 from llmnav_local.robotics.scene import Scene
 from llmnav_local.robotics.state import DriveResult, Pose
+from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.sim.drives import make_drive
 from llmnav_local.sim.husky import lumped_urdf
-from llmnav_local.sim.settings import (BRAKE_STEPS, PHYSICS_HZ, SETTLE_STEPS, SIM, WHEEL_FORCE_N, WHEEL_JOINTS)
+from llmnav_local.sim.settings import BRAKE_STEPS, PHYSICS_HZ, SETTLE_STEPS, SIM, WHEEL_FORCE_N, WHEEL_JOINTS
 
 _WHEEL_FORCES = [WHEEL_FORCE_N] * 4
 SCAN_RAYS = 48  # simulated 2-D range finder of the robust drive
@@ -33,10 +37,10 @@ class World:
     """A PyBullet world holding one scene and one Husky."""
 
     def __init__(self, scene: Scene, gui: bool = False, start=None, planner: str = DEFAULT_PLANNER,
-                 settings=None):
+                 settings: DriveSettings | None = None):
         self.scene = scene
         # the drive `drive` runs, by its registered name (sim.drives: "paper", "robust", ...);
-        # `settings` are that drive's (e.g. sim.drives.robust.RobustSettings), None: its defaults
+        # with `settings` (sim.drive_settings.DriveSettings; None: the defaults)
         self.driver = make_drive(planner, settings)
         self.planner = self.driver.name
         self.client = pb.connect(pb.GUI if gui else pb.DIRECT)

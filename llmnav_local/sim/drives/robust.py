@@ -28,12 +28,10 @@ Per control tick (30 Hz):
 """
 from __future__ import annotations
 
+import copy
 import math
-import time
 
 import numpy as np
-
-import copy
 
 from llmnav_local.robotics.control import ControllerParams, PathFollower, robust_params, wrap_angle
 from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid
