@@ -19,7 +19,7 @@ def lint(cwd: Path, pythonpath: Path | None = None) -> subprocess.CompletedProce
 def test_import_contracts_hold():
     out = lint(ROOT)
     assert out.returncode == 0, out.stdout + out.stderr
-    assert "4 kept, 0 broken" in out.stdout
+    assert "6 kept, 0 broken" in out.stdout
 
 
 def test_an_upward_import_breaks_the_layers(tmp_path):
