@@ -193,15 +193,18 @@ class GoalChooser:
         prior = self._null_scores(prompt, instruction, options, "meaning") if rule.prior else None
         scores = [r - rule.prior * n for r, n in zip(raw, prior)] if prior is not None else list(raw)
         obj_scores = scores[:-1]
-        if rule.need_weight:
-            obj_scores = _combine(obj_scores, self._need_shares(prompt, instruction, objects), rule.need_weight)
         none_score = scores[-1] + rule.none_bias
+        # "none of them" against the best object on the meaning's own (calibrated) scale
+        if none_score > max(obj_scores):
+            ranked = sorted([*zip(objects, obj_scores), ("none", none_score)], key=lambda kv: -kv[1])
+            return Decision(None, Completion(text="", seconds=time.perf_counter() - t0), lead + options[-1],
+                            absent=True, candidates=[(c, round(v, 3)) for c, v in ranked])
+        if rule.need_weight:  # then the objects, with the share of the need lead their own uses take
+            obj_scores = _combine(obj_scores, self._need_shares(prompt, instruction, objects), rule.need_weight)
         order = sorted(range(len(objects)), key=lambda i: -obj_scores[i])
+        # best first; "none of them" last, with its own score on the meaning's scale
         ranked = [(objects[i], round(obj_scores[i], 3)) for i in order] + [("none", round(none_score, 3))]
-        ranked.sort(key=lambda kv: -kv[1])
         spent = Completion(text="", seconds=time.perf_counter() - t0)
-        if none_score > obj_scores[order[0]]:
-            return Decision(None, spent, lead + options[-1], absent=True, candidates=ranked)
         best = order[0]
         unsure = None
         if len(order) > 1 and obj_scores[best] - obj_scores[order[1]] < rule.unsure_margin:
