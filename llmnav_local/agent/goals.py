@@ -67,8 +67,8 @@ class MeaningRule:
     unsure_margin are said to be close (chat asks which one)."""
 
     prior: float = 1.0  # 1: PMI against the content-free instruction; 0: likelihood alone
-    need_weight: float = 0.0
-    none_bias: float = 0.0
+    need_weight: float = 1.0  # the need lead's share of the object's uses, added (0: the meaning alone)
+    none_bias: float = 0.0  # "none of them" competes as one more candidate
     unsure_margin: float = 1.0
 
 
