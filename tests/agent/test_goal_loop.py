@@ -39,8 +39,8 @@ class ScriptedRanker(QueuedModel):
         return options.index(self.picks.pop(0)), [None] * len(options)
 
     def score_options(self, prompt, options):  # the meaning step's calibrated ranking: the pick wins
-        if load_language("en").lead("null_instruction") in prompt:
-            return [0.0] * len(options)
+        if load_language("en").lead("null_instruction") in prompt or prompt.endswith("The need: "):
+            return [0.0] * len(options)  # the calibration and the need lead: no preference
         k = self.best_option(prompt, options)[0]
         return [0.0 if i == k else -9.0 for i in range(len(options))]
 
@@ -204,6 +204,9 @@ class MeaningScorer(QueuedModel):
         self.calls.append((prompt, list(options)))
         return [table.get(o, -10.0) for o in options]
 
+    def meaning_calls(self):
+        return [c for c in self.calls if c[1][-1] == NONE]
+
     def best_option(self, prompt, options):
         s = self.score_options(prompt, options)
         return max(range(len(s)), key=s.__getitem__), s
@@ -215,7 +218,7 @@ def test_an_instruction_naming_nothing_is_ranked_as_a_meaning_among_the_objects(
                           null={meaning("sink"): -6.0, meaning("fridge"): -2.0, NONE: -5.0})
     model.enqueue(GRID, plan("sink"), DRIVE1, DONE)
     res = goal_agent(model).run("My fingers are covered in ink.")
-    options = model.calls[-1][1]
+    options = model.meaning_calls()[-1][1]
     assert options[-1] == NONE and meaning("sink") in options and meaning("dishwasher") in options
     assert len(options) == len(fake_session("kitchen").scene.objects) + 1  # one option per object, not per alias
     lead = LANG.lead("meaning", instruction="My fingers are covered in ink.")
@@ -286,7 +289,7 @@ def test_a_negated_object_is_not_the_only_candidate():
     model = MeaningScorer({meaning("armchair"): -1.0, meaning("sofa"): -3.0})
     model.enqueue(GRID, plan("armchair"), DRIVE1, DONE)
     res = goal_agent(model, "living_room").run("Somewhere to sit that isn't the sofa.")
-    options = model.calls[-1][1]
+    options = model.meaning_calls()[-1][1]
     assert meaning("sofa") in options and meaning("armchair") in options  # grounding by name is lifted
     assert [d["goal"] for d in res.drives] == ["armchair"]
 
