@@ -205,7 +205,9 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
                              ["scene", "method", "family"], FAMILY_COLUMNS, intervals="cluster")
     parts += ["## By instruction family", "",
               "The conventional method gets the ground-truth goal (no language); the agent gets the "
-              "instruction. `coordinates` are the random point targets (the paper's setting).", "", fam_md, "",
+              "instruction. `coordinates` are the random point targets (the paper's setting). Every family "
+              "here is in-vocabulary: its words come from the scene files (`aliases`, `uses`); instructions "
+              "written without them are measured by `llmnav-local bench decide`.", "", fam_md, "",
               CLUSTER_NOTE, ""]
     files.append(_write_csv(out / "families.csv", fam_csv))
     if unreachable:
