@@ -12,13 +12,18 @@ from llmnav_local.robotics.scene import SCENE_NAME_RE
 from llmnav_local.llm.fakes import ReplayModel
 
 
+def transcript_header(result: RunResult, *, scene: str, model: str, config: AgentConfig) -> dict:
+    """What a replay needs besides the model's outputs: the instruction, the scene, the model, the settings."""
+    return {"instruction": result.instruction, "scene": scene, "model": model, "config": asdict(config)}
+
+
 def save_transcript(path: str | Path, result: RunResult, *, scene: str, model: str, config: AgentConfig) -> Path:
     """JSONL: a header line, one line per step, a result line."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", encoding="utf-8") as f:
-        f.write(json.dumps({"type": "header", "instruction": result.instruction, "scene": scene,
-                            "model": model, "config": asdict(config)}) + "\n")
+        f.write(json.dumps({"type": "header", **transcript_header(result, scene=scene, model=model,
+                                                                  config=config)}) + "\n")
         for st in result.steps:
             f.write(json.dumps({"type": "step", **asdict(st)}, ensure_ascii=False) + "\n")
         f.write(json.dumps({"type": "result", "stop": result.stop, "result": result.result,
@@ -99,3 +104,32 @@ def replay_model(path: str | Path) -> tuple[ReplayModel, dict]:
     if not steps:
         raise UserError(f"{path}: the transcript has no steps to replay")
     return ReplayModel.of_outputs([s["raw"] for s in steps], name=f"replay:{header.get('model', '?')}"), header
+
+
+def replay_models(path: str | Path) -> list[tuple[ReplayModel, dict]]:
+    """A model and a header per instruction of a transcript (one) or of a ROS 2 bag (a folder or
+    its `.mcap`, as `run`, `chat`, `demo` and `replay` write it: one or more)."""
+    from llmnav_local.viz.bag import INSTALL_HINT, bag_file, bag_support, read_agent_runs
+
+    mcap = bag_file(path)
+    if mcap is None:
+        if Path(path).is_dir():
+            raise UserError(f"{path} is a folder without a .mcap file; name a transcript (.jsonl) or a ROS 2 bag")
+        return [replay_model(path)]
+    if not bag_support():
+        raise UserError(f"{path} is a ROS 2 bag; reading it needs {INSTALL_HINT}")
+    try:
+        runs = read_agent_runs(mcap)
+    except Exception as exc:  # noqa: BLE001 - any damage to the file (mcap, CDR, JSON) is the same answer
+        raise UserError(f"{mcap}: not a readable ROS 2 bag of a run ({type(exc).__name__}: {exc})") from None
+    if not runs:
+        raise UserError(f"{mcap}: the bag holds no agent steps (/agent/steps); only bags of `run`, `chat`, "
+                        "`demo` and `replay` can be replayed")
+    out = []
+    for header, steps in runs:
+        check_header(header, mcap)
+        raws = [s.get("raw") if isinstance(s, dict) else None for s in steps]
+        if not raws or not all(isinstance(r, str) for r in raws):
+            raise UserError(f"{mcap}: instruction {header.get('instruction')!r} has no steps with raw output to replay")
+        out.append((ReplayModel.of_outputs(raws, name=f"replay:{header.get('model', '?')}"), header))
+    return out

@@ -10,6 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from llmnav_local.cli import bags
 from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
@@ -80,9 +81,13 @@ def navigate(
     check_out_dir(out)
     check_gui(gui)
     with Navigator(sc, gui=gui, planner=planner) as nav:
+        rec = bags.recorder(sc, nav.world, sample=False)  # the start pose comes with the result
         res = nav.go(target, start=start_pose)
         png = plot_nav_result(unique_path(out, f"navigate_{sc.name}_{_slug(target.label)}", ".png"), sc, nav.grid, res)
-    summary = res.summary() | {"png": str(png)}
+    if rec is not None:
+        rec.add_nav_result(res, nav.grid)
+    bag = bags.save(rec, png)
+    summary = res.summary() | {"png": str(png)} | ({"bag": str(bag)} if bag else {})
     if as_json:
         typer.echo(json.dumps(summary, indent=2))
     else:
@@ -98,6 +103,8 @@ def navigate(
         for note in res.notes:
             typer.echo(f"  note: {note}")
         typer.echo(f"  picture             {png}")
+        if bag:
+            typer.echo(f"  ROS 2 bag           {bag}")
     if not res.success:
         raise typer.Exit(2)
 
@@ -190,6 +197,26 @@ def _printer():
     return on_event
 
 
+def _events(rec, session):
+    """The agent's events: printed, and (with a recorder) the session's maps, plans and step times recorded."""
+    return _printer() if rec is None else rec.events(session, _printer())
+
+
+def _add_agent_run(rec, res, agent, model_name: str, t_start: float = 0.0) -> None:
+    """One instruction's header and steps into the recording (if there is one)."""
+    from llmnav_local.agent.transcript import transcript_header
+
+    if rec is not None:
+        rec.add_agent_run(transcript_header(res, scene=agent.session.scene.name, model=model_name,
+                                            config=agent.config), res.steps, t_start)
+
+
+def _save_bag(rec, beside: Path) -> None:
+    bag = bags.save(rec, beside)
+    if bag is not None:
+        typer.secho(f"  ROS 2 bag: {bag}", dim=True)
+
+
 def _report(res) -> None:
     ok = res.completed and res.arrived
     colour = typer.colors.GREEN if ok else typer.colors.YELLOW
@@ -231,12 +258,13 @@ def run(
         check_new_file(transcript, "--transcript")  # before the run, so a bad path loses no run
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose,
                                       cache_dir, no_cache, threads)
+    rec = bags.recorder(agent.session.scene, world)
     try:
         # measured first: it empties the context, which the run then fills (from the cache if warm)
         rates = agent.model.measure_rates() if profile and hasattr(agent.model, "measure_rates") else None
         shown = instruction if len(instruction) <= 300 else f"{instruction[:300]} ... ({len(instruction):,} characters)"
         typer.secho(f"[{agent.session.scene.title}] {shown}", bold=True)
-        res = agent.run(instruction, on_event=_printer())
+        res = agent.run(instruction, on_event=_events(rec, agent.session))
     finally:
         world.close()
     _report(res)
@@ -249,6 +277,8 @@ def run(
         transcript = unique_path(out, f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}", ".jsonl")
     path = save_transcript(transcript, res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
     typer.secho(f"  transcript: {path}", dim=True)
+    _add_agent_run(rec, res, agent, spec.name)
+    _save_bag(rec, path)
     if not res.arrived:  # every goal of the instruction reached, or exit 2
         raise typer.Exit(2)
 
@@ -271,6 +301,8 @@ def chat(
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose,
                                       cache_dir, no_cache, threads)
     sc = agent.session.scene
+    rec = bags.recorder(sc, world)
+    instructions = 0
     typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
     typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or quit (also exit, bye).", dim=True)
     try:
@@ -291,14 +323,19 @@ def chat(
             if line == "/pose":
                 typer.echo(json.dumps(world.get_husky_position().as_dict()))
                 continue
+            t_start = rec.now() if rec is not None else 0.0
             try:
-                res = agent.run(line, on_event=_printer())
+                res = agent.run(line, on_event=_events(rec, agent.session))
             except UserError as exc:  # e.g. a line too long for the context: say so, take the next one
                 typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
                 continue
             _report(res)
+            _add_agent_run(rec, res, agent, spec.name, t_start)
+            instructions += 1
     finally:
         world.close()
+    if instructions:  # the whole conversation, one bag
+        _save_bag(rec, unique_path(out, f"chat_{sc.name}", ""))
 
 
 @app.command()
@@ -321,30 +358,40 @@ def demo(
 @app.command()
 @friendly
 def replay(
-    transcript: Annotated[Path, typer.Argument(help="A transcript JSONL written by `run`.")],
+    transcript: Annotated[Path, typer.Argument(help="A transcript JSONL written by `run`, or a ROS 2 bag (its "
+                                                     "folder or .mcap) of `run`, `chat`, `demo` or `replay`.")],
     gui: GuiOpt = False,
     out: OutOpt = Path("runs/replay"),
 ) -> None:
-    """Re-run a saved transcript in the simulator without any model (offline reproduction)."""
+    """Re-run a saved transcript or bag in the simulator without any model (offline reproduction); writes a bag too."""
     from llmnav_local.agent.config import AgentConfig
     from llmnav_local.agent.loop import Agent
     from llmnav_local.agent.session import Session
-    from llmnav_local.agent.transcript import replay_model
+    from llmnav_local.agent.transcript import replay_models
     from llmnav_local.robotics.scene import load_scene_name
     from llmnav_local.sim.world import World
 
     check_gui(gui)
-    model, h = replay_model(transcript)  # the header is checked there
-    cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
-    cfg.max_steps = len(model.outputs)
-    sc = load_scene_name(h["scene"])  # a name from a file: never read as a path
+    runs = replay_models(transcript)  # every header is checked there
+    scenes = {h["scene"] for _, h in runs}
+    if len(scenes) > 1:
+        raise UserError(f"{transcript}: its instructions are in several scenes ({', '.join(sorted(scenes))})")
+    sc = load_scene_name(runs[0][1]["scene"])  # a name from a file: never read as a path
     check_out_dir(out / "maps", "--out")
     with World(sc, gui=gui) as world:
         session = Session(sc, world, out_dir=unique_path(out / "maps", f"replay_{sc.name}", ""))
         session.on_drive = _drive_picture(out)
-        typer.secho(f"[replay {h.get('model')}] {h['instruction']}", bold=True)
-        res = Agent(model, session, cfg).run(h["instruction"], on_event=_printer())
-    _report(res)
+        rec = bags.recorder(sc, world)
+        for model, h in runs:  # a chat's instructions one after the other, in one world
+            cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
+            cfg.max_steps = len(model.outputs)
+            typer.secho(f"[replay {h.get('model')}] {h['instruction']}", bold=True)
+            t_start = rec.now() if rec is not None else 0.0
+            agent = Agent(model, session, cfg)
+            res = agent.run(h["instruction"], on_event=_events(rec, session))
+            _report(res)
+            _add_agent_run(rec, res, agent, h.get("model", "?"), t_start)
+    _save_bag(rec, unique_path(out, f"replay_{sc.name}", ""))
 
 
 def _check_instruction(text: str) -> None:

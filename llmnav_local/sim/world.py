@@ -153,6 +153,9 @@ class World:
         self.collisions = 0
         self._touching: set[int] = set()
         self.sim_time = 0.0
+        self.wheels = (0.0, 0.0)  # the last wheel command [m/s] (left, right)
+        # called after every step as on_step(world, bodies newly touched), e.g. by a bag recorder
+        self.on_step = None
         for _ in range(PHYSICS_HZ // 4):  # let the robot settle on its wheels
             pb.stepSimulation(physicsClientId=c)
         # a snapshot to restore before every trial: same start, same physics, same result
@@ -219,6 +222,7 @@ class World:
 
     def set_wheels(self, left: float, right: float) -> None:
         """Wheel surface speeds [m/s] -> joint velocity targets [rad/s] (one call for the four motors)."""
+        self.wheels = (left, right)
         l, r = left / HUSKY_WHEEL_RADIUS_M, right / HUSKY_WHEEL_RADIUS_M
         pb.setJointMotorControlArray(self.robot, WHEEL_JOINTS, pb.VELOCITY_CONTROL, targetVelocities=[l, r, l, r],
                                      forces=_WHEEL_FORCES, physicsClientId=self.client)
@@ -227,15 +231,19 @@ class World:
         for _ in range(n):
             pb.stepSimulation(physicsClientId=self.client)
             self.sim_time += 1.0 / PHYSICS_HZ
-        self._count_contacts()
+        new = self._count_contacts()
+        if self.on_step is not None:
+            self.on_step(self, new)
         if self.gui:
             time.sleep(n / PHYSICS_HZ)
 
-    def _count_contacts(self) -> None:
+    def _count_contacts(self) -> set[int]:
         touching = {pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
                     if pt[2] in self.obstacles}
-        self.collisions += len(touching - self._touching)  # count each new touch once
+        new = touching - self._touching
+        self.collisions += len(new)  # count each new touch once
         self._touching = touching
+        return new
 
     def prime_contacts(self) -> set[int]:
         """Take the obstacles touched now as already touched (not counted again); returns them.
