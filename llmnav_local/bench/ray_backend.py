@@ -74,8 +74,8 @@ def check_address(address: str | None, timeout_s: float = 5.0) -> None:
 class TrialActor:
     """A Ray actor's state: one TrialRunner, kept across its trials (Navigators and models reused)."""
 
-    def __init__(self, model_factory, agent_configs, planner: str):
-        self.runner = TrialRunner(model_factory, agent_configs, planner)
+    def __init__(self, model_factory, agent_configs, planner: str, record_dir=None):
+        self.runner = TrialRunner(model_factory, agent_configs, planner, record_dir)
 
     def run(self, job: Job) -> tuple[str, object]:
         try:
@@ -110,7 +110,7 @@ def _start(ray, workers: int, address: str | None) -> bool:
 
 
 def run_ray(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
-            planner: str = "robust", address: str | None = None) -> None:
+            planner: str = "robust", address: str | None = None, record_dir=None) -> None:
     """Run `todo` on `workers` Ray actors; `write(record)` for each, in the order they finish."""
     ray = require_ray()
     from ray.util import ActorPool
@@ -122,7 +122,7 @@ def run_ray(todo: list[Job], workers: int, model_factory, configs, write, deadli
     actors = []
     try:
         cls = ray.remote(num_cpus=1, max_restarts=0)(TrialActor)
-        actors = [cls.remote(model_factory, configs, planner) for _ in range(n)]
+        actors = [cls.remote(model_factory, configs, planner, record_dir) for _ in range(n)]
         pool = ActorPool(actors)
         jobs = iter(todo)
 

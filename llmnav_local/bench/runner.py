@@ -162,7 +162,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
               agent_trials: int = 60, families=None, seed: int = 0, workers: int = 1,
               model_factory: ModelFactory | None = None, agent_config=None, progress: bool = True,
               time_limit_s: float | None = None, planner: str = DEFAULT_PLANNER, backend: str = "processes",
-              address: str | None = None) -> BenchRun:
+              address: str | None = None, record: bool = False) -> BenchRun:
     """Run (or resume) a benchmark into `out`; see the module docstring.
 
     `model_factory(name)` replaces loading from models.toml (tests inject a queued fake); it must
@@ -174,6 +174,8 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     one planner's records (a record without the field was written before planners existed: paper).
     `backend`: "processes" (default; `workers` spawned processes, or this one for 1) or "ray" (`workers`
     Ray actors on a local Ray this call starts, or on the cluster at `address`, e.g. "auto").
+    `record`: a ROS 2 bag of each trial run now into `out/bags/` (trial.bag_name; with Ray on a
+    cluster, on the machine that ran it). Needs the `ros` extra.
     """
     planner = check_planner(planner)
     if backend not in BACKENDS:
@@ -188,6 +190,14 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     t0 = time.perf_counter()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    record_dir = None
+    if record:
+        from llmnav_local.viz.bag import INSTALL_HINT, bag_support
+
+        if not bag_support():
+            raise UserError(f"--record writes ROS 2 bags, which needs {INSTALL_HINT}")
+        record_dir = out / "bags"
+        record_dir.mkdir(exist_ok=True)
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     if trials < 0 or agent_trials < 0:
@@ -237,9 +247,9 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
             if backend == "ray" and todo:
                 from llmnav_local.bench.ray_backend import run_ray
 
-                run_ray(todo, workers, model_factory, configs, write, deadline, planner, address)
+                run_ray(todo, workers, model_factory, configs, write, deadline, planner, address, record_dir)
             elif workers == 1 or len(todo) <= 1:
-                runner = TrialRunner(model_factory, configs, planner)
+                runner = TrialRunner(model_factory, configs, planner, record_dir)
                 try:
                     for job in todo:
                         if deadline is not None and time.time() >= deadline:
@@ -248,7 +258,7 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
                 finally:
                     runner.close()
             else:
-                _run_parallel(todo, workers, model_factory, configs, write, deadline, planner)
+                _run_parallel(todo, workers, model_factory, configs, write, deadline, planner, record_dir)
         finally:
             bar.close()
     records = [done[j.key] for j in jobs if j.key in done]
@@ -258,13 +268,13 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
 
 
 def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
-                  planner: str = DEFAULT_PLANNER) -> None:
+                  planner: str = DEFAULT_PLANNER, record_dir: Path | None = None) -> None:
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
     n = min(workers, len(todo))
     jobs = JobQueue(ctx, todo, n)  # shared: no worker idles while a trial is left
     factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=worker_main, args=(jobs, w, results, factory, configs, deadline, planner),
+    procs = [ctx.Process(target=worker_main, args=(jobs, w, results, factory, configs, deadline, planner, record_dir),
                          daemon=True)
              for w in range(n)]
     for p in procs:

@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import math
+import shutil
 import time
 import traceback
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Callable
 
 from llmnav_local.bench.instructions import Task
@@ -62,8 +64,9 @@ def _record(job: Job, final, traj, min_dist, collisions, wall_s, **extra) -> dic
     return rec
 
 
-def run_conventional(nav, job: Job) -> dict:
-    """The reference workflow on the ground-truth goal(s): Navigator.go, leg by leg."""
+def run_conventional(nav, job: Job, rec=None) -> dict:
+    """The reference workflow on the ground-truth goal(s): Navigator.go, leg by leg. `rec` (a
+    viz.bag.RunRecorder on nav.world) also gets each leg's start, map and plan."""
     from llmnav_local.robotics.goals import Target
 
     t0 = time.perf_counter()
@@ -71,7 +74,10 @@ def run_conventional(nav, job: Job) -> dict:
     traj, collisions, min_dist, stops, recoveries = [], 0, math.inf, [], []
     for k, goal in enumerate(task.goals):
         target = Target(obj=nav.scene.object(goal["object"])) if goal["object"] else Target(xy=tuple(goal["xy"]))
+        t_leg = rec.now() if rec is not None else 0.0
         res = nav.go(target, start=task.start if k == 0 else None)
+        if rec is not None:  # a later leg starts where the last one's steps ended: no second pose
+            rec.add_nav_result(res, nav.grid if k == 0 else None, t_leg, start_pose=k == 0)
         if res.drive is None:
             stops.append(f"no plan: {res.plan.reason}")
             if not traj:
@@ -93,16 +99,22 @@ def run_conventional(nav, job: Job) -> dict:
     return _record(job, final, traj, min_dist, collisions, time.perf_counter() - t0, stop=",".join(stops), **extra)
 
 
-def run_agent(nav, model, config, job: Job) -> dict:
-    """The LLM loop on the instruction, from the trial's start, in a fresh session."""
+def run_agent(nav, model, config, job: Job, rec=None) -> dict:
+    """The LLM loop on the instruction, from the trial's start, in a fresh session. `rec` (a
+    viz.bag.RunRecorder on nav.world) also gets the start pose, the maps, plans and steps."""
     from llmnav_local.agent.loop import Agent
     from llmnav_local.agent.session import Session
+    from llmnav_local.agent.transcript import transcript_header
 
     t0 = time.perf_counter()
     task = job.task
     nav.world.reset_pose(*task.start)
     session = Session(nav.scene, nav.world)
-    res = Agent(model, session, config).run(task.instruction)
+    if rec is not None:
+        rec.sample_pose()
+    res = Agent(model, session, config).run(task.instruction, on_event=rec.events(session) if rec else None)
+    if rec is not None:
+        rec.add_agent_run(transcript_header(res, scene=nav.scene.name, model=job.model, config=config), res.steps, 0.0)
     final = nav.world.get_husky_position()
     traj = [tuple(task.start[:2])]
     collisions = 0
@@ -121,6 +133,12 @@ def run_agent(nav, model, config, job: Job) -> dict:
                    su=understood(task.goals, goals), steps=len(res.steps), tokens=res.tokens,
                    model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result, planner=nav.planner,
                    claims_arrival=res.arrived, claim_dist_m=None if claim_dist is None else round(claim_dist, 4))
+
+
+def bag_name(job: Job) -> str:
+    """The folder name of a trial's bag: `kitchen-coordinates-000_conventional`, `..._agent_smollm2-135m`."""
+    name = f"{job.task.id}_{job.method}" + (f"_{job.model}" if job.model else "")
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in name)[:200]
 
 
 # --- per-process state ------------------------------------------------------------------------
@@ -145,8 +163,9 @@ class TrialRunner:
     """One process's Navigators (one per scene) and models (one per name), reused across trials."""
 
     def __init__(self, model_factory: ModelFactory | None = None, agent_configs: dict | None = None,
-                 planner: str = "robust"):
+                 planner: str = "robust", record_dir: Path | None = None):
         self.planner = planner
+        self.record_dir = record_dir  # a ROS 2 bag per trial there (bag_name), or none
         self.model_factory = model_factory or DefaultModels()
         self.agent_configs = agent_configs or {}
         self.navs: dict = {}
@@ -161,11 +180,29 @@ class TrialRunner:
 
     def run(self, job: Job) -> dict:
         nav = self.nav(job.task.scene)
-        if job.method == "conventional":
-            return run_conventional(nav, job)
-        if job.model not in self.models:
-            self.models[job.model] = self.model_factory(job.model)
-        return run_agent(nav, self.models[job.model], self.agent_configs[job.model], job)
+        rec = None
+        if self.record_dir is not None:
+            from llmnav_local.viz.bag import RunRecorder
+
+            rec = RunRecorder(nav.scene, nav.world)
+        try:
+            if job.method == "conventional":
+                record = run_conventional(nav, job, rec)
+            else:
+                if job.model not in self.models:
+                    self.models[job.model] = self.model_factory(job.model)
+                record = run_agent(nav, self.models[job.model], self.agent_configs[job.model], job, rec)
+        finally:
+            if rec is not None:
+                rec.detach()
+        if rec is not None:
+            from llmnav_local.viz.bag import write_bag
+
+            folder = self.record_dir / bag_name(job)
+            if folder.exists():  # a trial run again (killed before its record was written): the same bag
+                shutil.rmtree(folder)
+            write_bag(rec, folder)
+        return record
 
     def close(self) -> None:
         for nav in self.navs.values():
@@ -230,10 +267,10 @@ class JobQueue:
 
 
 def worker_main(jobs: JobQueue, w: int, results, model_factory, agent_configs, deadline: float | None = None,
-                planner: str = "robust") -> None:
+                planner: str = "robust", record_dir: Path | None = None) -> None:
     """Worker `w`: take jobs from the shared queue (`JobQueue.take`) until none is left, run each,
     send its record back."""
-    runner = TrialRunner(model_factory, agent_configs, planner)
+    runner = TrialRunner(model_factory, agent_configs, planner, record_dir)
     try:
         while (job := jobs.take(w, deadline)) is not None:
             results.put(("record", runner.run(job)))

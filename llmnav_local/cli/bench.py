@@ -48,6 +48,8 @@ def bench(
     planner: Annotated[str, typer.Option(help="robust (default): cost-aware A*, progress checks, replanning, recoveries; "
                                               "paper: the paper's pipeline unchanged, to reproduce its Table 1. Records say which ran.")] = "robust",
     time_limit: Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")] = None,
+    record: Annotated[bool, typer.Option("--record", help="Write a ROS 2 bag (MCAP, rosbag2 folder) of each trial run now "
+                                                          "into --out/bags/ (needs pip install 'llmnav-local\\[ros]').")] = False,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2).
 
@@ -90,7 +92,7 @@ def bench(
     run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                     families=families, seed=seed, workers=workers, progress=progress,
                     time_limit_s=None if time_limit is None else time_limit * 60, planner=planner,
-                    backend=backend, address=address)
+                    backend=backend, address=address, record=record)
     if not run.records:
         if run.planned:
             raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
@@ -104,6 +106,8 @@ def bench(
                     "Rerun the same command to continue.", fg=typer.colors.YELLOW)
     typer.echo("unreachable targets: " + ", ".join(f"{sc} {100 * v:.1f}%" for sc, v in run.unreachable_share.items()))
     typer.echo(f"records   {run.records_path}")
+    if record:
+        typer.echo(f"bags      {out / 'bags'} ({run.new} trials run now)")
     _print_report(rep)
 
 

@@ -123,10 +123,11 @@ class RunRecorder:
         self.plans.append((self.now() if t is None else t, [tuple(p) for p in astar],
                            [tuple(p) for p in shortened], tuple(goal), label))
 
-    def add_nav_result(self, res, grid: OccupancyGrid | None = None, t: float = 0.0) -> None:
+    def add_nav_result(self, res, grid: OccupancyGrid | None = None, t: float = 0.0, start_pose: bool = True) -> None:
         """A `sim.navigate.NavResult` whose drive began at `t` (its steps are recorded already): the
-        pose it started from, its map (when given), its plan and goal."""
-        self.add_pose(t, *res.start)
+        pose it started from (with `start_pose`), its map (when given), its plan and goal."""
+        if start_pose:
+            self.add_pose(t, *res.start)
         if grid is not None:
             self.add_map(grid, t)
         if res.plan.ok:
