@@ -55,7 +55,8 @@ def bench(
 
     Without a subcommand: run (or resume) the trials into --out/records.jsonl and write the report into --out/report.
 
-    `bench report --out DIR` rebuilds that report from the records alone (no simulation).
+    `bench report --out DIR` rebuilds that report from the records alone (no simulation);
+    `bench compare`, `bench same-targets` and `bench drive-both` compare planners and methods.
     """
     if ctx.invoked_subcommand is not None:
         return
@@ -142,6 +143,95 @@ def report(
     _print_report(res.report)
 
 
+@bench_app.command("compare")
+@friendly
+def compare(
+    records: Annotated[list[Path], typer.Argument(help="One records.jsonl (or .jsonl.gz) per planner; with two, "
+                                                       "the paired SPL difference too.")],
+) -> None:
+    """Tables of the conventional bench per planner and scene, from records alone (no simulation).
+
+    SR on reachable targets (Wilson 95 %), collisions per trial, trials touching, SPL, SR on all targets, TL, NE; for robust records the share of trials with each recovery; with two files the SPL difference on the same trials (95 % paired bootstrap).
+    """
+    from llmnav_local.bench.compare import planner_tables
+
+    typer.echo(planner_tables(records), nl=False)
+
+
+@bench_app.command("same-targets")
+@friendly(interrupted="\ninterrupted; the conventional records written so far are in --out")
+def same_targets(
+    records: Annotated[Path, typer.Argument(help="A records.jsonl with agent records.")],
+    model: Annotated[Optional[str], typer.Option("--model", "-m", help="Only this model's agent records.")] = None,
+    planner: Annotated[str, typer.Option(help="The conventional method's planner: robust or paper.")] = "robust",
+    out: Annotated[Path, typer.Option("--out", "-o", help="JSONL file for the conventional records, one per agent record.")] = Path("runs/same_targets.jsonl"),
+    progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
+) -> None:
+    """The conventional method on the agent's own trials (same start, same true goal): SR of both by family."""
+    from llmnav_local.bench.same_targets import same_targets as run
+    from llmnav_local.cli.outputs import check_new_file
+    from llmnav_local.robotics.planners import check_planner
+
+    check_planner(planner)
+    check_new_file(out, "--out")
+
+    def show(k: int, n: int) -> None:
+        if progress:
+            typer.echo(f"\r{k}/{n}", nl=False, err=True)
+
+    table = run(records, out, model, planner, show)
+    if progress:
+        typer.echo("", err=True)
+    typer.echo(f"conventional records  {out}")
+    typer.echo(table, nl=False)
+
+
+@bench_app.command("drive-both", context_settings={"ignore_unknown_options": True})  # negative numbers
+@friendly
+def drive_both(
+    scene: Annotated[str, typer.Argument(help="Scene name.")],
+    x: Annotated[float, typer.Argument(help="Start x [m] (a trial's `start`).")],
+    y: Annotated[float, typer.Argument(help="Start y [m].")],
+    yaw: Annotated[float, typer.Argument(help="Start yaw [rad].")],
+    gx: Annotated[float, typer.Argument(help="Goal x [m].")],
+    gy: Annotated[float, typer.Argument(help="Goal y [m].")],
+    zoom: Annotated[Optional[tuple[float, float, float, float]], typer.Option(
+        help="Crop the picture to XMIN YMIN XMAX YMAX [m].")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="The picture (PNG).")] = Path("runs/drive_both.png"),
+) -> None:
+    """Drive one trial with both planners (paper, robust); one picture with both trajectories.
+
+    e.g. `bench drive-both kitchen -3.375 -2.625 -3.109 -2.18 0.11 --out kitchen.png`
+    """
+    import json
+
+    from llmnav_local.robotics.goals import Target, check_in_room
+    from llmnav_local.robotics.planners import cost_grid_of
+    from llmnav_local.robotics.scene import load_scene
+    from llmnav_local.sim.navigate import Navigator
+    from llmnav_local.viz.plot import plot_compare
+
+    if not all(math.isfinite(v) for v in (x, y, yaw, gx, gy, *(zoom or ()))):
+        raise LlmnavError("the start, goal and --zoom must be finite numbers")
+    sc = load_scene(scene)
+    check_in_room(sc, x, y, what="start")
+    check_in_room(sc, gx, gy, what="goal")
+    check_out_dir(out.parent, "--out folder")
+    results = {}
+    for planner in ("paper", "robust"):
+        with Navigator(sc, planner=planner) as nav:
+            res = nav.go(Target(xy=(gx, gy)), start=(x, y, yaw))
+            results[planner] = res
+            grid = nav.grid
+            summary = res.summary()
+            typer.echo(f"{planner} " + json.dumps({k: summary[k] for k in ("success", "final_dist_m", "trajectory_m",
+                                                                          "collisions", "drive", "replans")})
+                       + f" {[e['kind'] for e in summary['recoveries']]}")
+    title = (f"{sc.title}: start ({x:.2f}, {y:.2f}, {yaw:.2f} rad) to ({gx:.2f}, {gy:.2f}); "
+             "orange: the robust planner's inflation cost")
+    typer.echo(plot_compare(out, sc, grid, results, title, zoom, cost_grid_of(grid).cost))
+
+
 def _interrupt_on_sigterm() -> None:
     def handler(signum, frame):
         raise KeyboardInterrupt
@@ -152,5 +242,5 @@ def _interrupt_on_sigterm() -> None:
 
 
 def register(app: typer.Typer) -> None:
-    """Add the `bench` command group (run, and `report`) to the `llmnav-local` app."""
+    """Add the `bench` command group (run, `report`, `compare`, `same-targets`, `drive-both`) to the app."""
     app.add_typer(bench_app, name="bench")

@@ -1,24 +1,22 @@
-"""The conventional method on the agent's own targets: the same start, the same ground-truth goal(s).
-
-    .venv/bin/python scripts/agent_vs_conventional.py results/bench-agent-v6/records.jsonl \
-        [--model qwen2.5-coder-1.5b] [--planner robust] [--out runs/agent_vs_conventional.jsonl]
+"""`bench same-targets`: the conventional method on the agent's own trials (the same start, the
+same ground-truth goal or goals), to show what the language part costs the robot below a planner
+that is told the goal.
 
 For each agent record it drives the record's truth from the record's start with `Navigator.go`
 (the bench's conventional method, leg by leg for a multi-goal task), judged by the same success
-rule, and prints SR of both by family: how far the language part costs the robot below a
-planner that is told the goal. The conventional records are written to --out (JSONL), one per
-agent record, so the table can be checked.
+rule; SR of both by model and family.
 """
 from __future__ import annotations
 
-import argparse
 import json
 from collections import defaultdict
 from pathlib import Path
+from typing import Callable
 
 from llmnav_local.bench.instructions import Task
 from llmnav_local.bench.records import read_records
 from llmnav_local.bench.trial import Job, TrialRunner, record_key
+from llmnav_local.errors import UserError
 
 
 def task_of(rec: dict) -> Task:
@@ -29,21 +27,19 @@ def task_of(rec: dict) -> Task:
                 shortest_m=rec["shortest_m"], trial=rec.get("trial"))
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("records", type=Path)
-    ap.add_argument("--model", default=None, help="only this model's agent records")
-    ap.add_argument("--planner", default="robust")
-    ap.add_argument("--out", type=Path, default=Path("runs/agent_vs_conventional.jsonl"))
-    a = ap.parse_args()
-    agent = [r for r in read_records(a.records, repair=False).values() if r["method"] == "agent" and (a.model is None or r["model"] == a.model)]
+def same_targets(records: Path, out: Path, model: str | None = None, planner: str = "robust",
+                 progress: Callable[[int, int], None] | None = None) -> str:
+    """Drive every agent record's targets conventionally; write those records to `out` (JSONL, one
+    per agent record) and return the table (markdown)."""
+    agent = [r for r in read_records(Path(records), repair=False).values()
+             if r["method"] == "agent" and (model is None or r["model"] == model)]
     if not agent:
-        raise SystemExit(f"no agent records in {a.records}" + (f" for model {a.model}" if a.model else ""))
-    runner = TrialRunner(planner=a.planner)
-    a.out.parent.mkdir(parents=True, exist_ok=True)
+        raise UserError(f"no agent records in {records}" + (f" for model {model}" if model else ""))
+    runner = TrialRunner(planner=planner)
+    out.parent.mkdir(parents=True, exist_ok=True)
     table: dict[tuple[str, str], list[int]] = defaultdict(lambda: [0, 0, 0])  # (model, family) -> agent, conv, n
     try:
-        with a.out.open("w", encoding="utf-8") as fh:
+        with out.open("w", encoding="utf-8") as fh:
             for k, rec in enumerate(agent, 1):
                 task = task_of(rec)
                 conv = runner.run(Job(record_key("conventional", None, task.id), "conventional", None, task))
@@ -52,22 +48,23 @@ def main() -> None:
                 cell[0] += bool(rec["success"])
                 cell[1] += bool(conv["success"])
                 cell[2] += 1
-                print(f"\r{k}/{len(agent)}", end="", flush=True)
+                if progress is not None:
+                    progress(k, len(agent))
     finally:
         runner.close()
-    print()
-    print("| model | family | n | agent SR | conventional SR, same targets | gap [points] |")
-    print("|---|---|---|---|---|---|")
+    return gap_table(table)
+
+
+def gap_table(table: dict[tuple[str, str], list[int]]) -> str:
+    lines = ["| model | family | n | agent SR | conventional SR, same targets | gap [points] |", "|---|---|---|---|---|---|"]
     for model in sorted({m for m, _ in table}):
         tot = [0, 0, 0]
         for (m, fam), (s_a, s_c, n) in sorted(table.items()):
             if m != model:
                 continue
             tot = [tot[0] + s_a, tot[1] + s_c, tot[2] + n]
-            print(f"| {m} | {fam} | {n} | {100 * s_a / n:.1f} % | {100 * s_c / n:.1f} % | {100 * (s_c - s_a) / n:.1f} |")
+            lines.append(f"| {m} | {fam} | {n} | {100 * s_a / n:.1f} % | {100 * s_c / n:.1f} % | {100 * (s_c - s_a) / n:.1f} |")
         s_a, s_c, n = tot
-        print(f"| {model} | **all** | {n} | {100 * s_a / n:.1f} % | {100 * s_c / n:.1f} % | {100 * (s_c - s_a) / n:.1f} |")
-
-
-if __name__ == "__main__":
-    main()
+        lines.append(f"| {model} | **all** | {n} | {100 * s_a / n:.1f} % | {100 * s_c / n:.1f} % | "
+                     f"{100 * (s_c - s_a) / n:.1f} |")
+    return "\n".join(lines) + "\n"
