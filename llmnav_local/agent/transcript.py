@@ -114,7 +114,7 @@ def replay_models(path: str | Path) -> list[tuple[ReplayModel, dict]]:
     mcap = bag_file(path)
     if mcap is None:
         if Path(path).is_dir():
-            raise UserError(f"{path} is a folder without a .mcap file; name a transcript (.jsonl) or a ROS 2 bag")
+            raise UserError(f"{path}: not a transcript: a folder, and not a ROS 2 bag (no .mcap file in it)")
         return [replay_model(path)]
     if not bag_support():
         raise UserError(f"{path} is a ROS 2 bag; reading it needs {INSTALL_HINT}")

@@ -269,3 +269,50 @@ def test_an_agent_runs_bag_and_its_transcript_agree(tmp_path):
     (grid,) = session.maps.values()
     assert np.array_equal(grid_msg.data.reshape(grid.shape) == 100, grid.cells == 1)
     assert len(msgs["/plan"]) == len(session.paths)
+
+
+# --- the commands ----------------------------------------------------------------------------
+
+NO_MCAP_CLI = [sys.executable, "-c", "import sys; sys.modules['mcap'] = None\n"
+               "from llmnav_local.cli.app import main; sys.argv[0] = 'llmnav-local'; main()"]
+
+
+def errors_of(r) -> list[str]:
+    assert "Traceback" not in r.stderr, r.stderr
+    return [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+
+
+def test_navigate_writes_its_bag_beside_the_picture(tmp_path):
+    r = subprocess.run([*CLI, "navigate", "--scene", "kitchen", "--to", "fridge", "--json", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120, env=os.environ)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    bag, png = Path(summary["bag"]), Path(summary["png"])
+    assert bag == png.with_suffix("") and sorted(p.name for p in bag.iterdir()) == sorted([f"{bag.name}.mcap", "metadata.yaml"])
+    msgs, _ = read(bag)
+    last = msgs["/odom"][-1][1].pose.pose.position
+    assert summary["final_dist_m"] == pytest.approx(math.dist((last.x, last.y), summary["goal"]), abs=MM)
+    # a navigate bag has no agent steps: replay says so
+    r = subprocess.run([*CLI, "replay", str(bag), "--out", str(tmp_path / "r")], capture_output=True, text=True,
+                       timeout=60, env=os.environ)
+    assert r.returncode == 1 and len(errors_of(r)) == 1 and "no agent steps" in errors_of(r)[0]
+
+
+def test_a_damaged_bag_is_one_error(tmp_path):
+    bad = tmp_path / "x.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 100)
+    r = subprocess.run([*CLI, "replay", str(bad)], capture_output=True, text=True, timeout=60, env=os.environ,
+                       cwd=tmp_path)
+    assert r.returncode == 1 and len(errors_of(r)) == 1 and "not a readable ROS 2 bag" in errors_of(r)[0]
+
+
+def test_without_the_ros_extra_navigate_runs_and_bench_record_says_what_to_install(tmp_path):
+    r = subprocess.run([*NO_MCAP_CLI, "navigate", "--scene", "kitchen", "--to", "fridge", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120, env=os.environ)
+    assert r.returncode == 0 and "pip install 'llmnav-local[ros]'" in r.stderr and "ROS 2 bag" not in r.stdout
+    assert [p.suffix for p in tmp_path.iterdir()] == [".png"]
+    r = subprocess.run([*NO_MCAP_CLI, "bench", "--method", "conventional", "--trials", "1", "--scene", "kitchen",
+                        "--record", "--out", str(tmp_path / "b")], capture_output=True, text=True, timeout=120,
+                       env=os.environ)
+    assert r.returncode == 1 and errors_of(r) == ["error: --record writes ROS 2 bags, which needs "
+                                                  "pip install 'llmnav-local[ros]'"]
