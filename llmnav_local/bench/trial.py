@@ -182,7 +182,7 @@ class TrialRunner:
         nav = self.nav(job.task.scene)
         rec = None
         if self.record_dir is not None:
-            from llmnav_local.viz.bag import RunRecorder
+            from llmnav_local.viz.recorder import RunRecorder
 
             rec = RunRecorder(nav.scene, nav.world)
         try:

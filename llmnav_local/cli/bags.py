@@ -10,7 +10,8 @@ import typer
 def recorder(scene, world, sample: bool = True):
     """A recorder on `world` from now (with `sample`, the robot's pose now is its first /odom), or
     None without mcap."""
-    from llmnav_local.viz.bag import INSTALL_HINT, RunRecorder, bag_support
+    from llmnav_local.viz.bag import INSTALL_HINT, bag_support
+    from llmnav_local.viz.recorder import RunRecorder
 
     if not bag_support():
         typer.secho(f"  (no ROS 2 bag: {INSTALL_HINT} adds it)", dim=True, err=True)

@@ -24,7 +24,8 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 from llmnav_local.robotics.goals import parse_target  # noqa: E402
 from llmnav_local.robotics.scene import load_scene  # noqa: E402
-from llmnav_local.viz.bag import TOPICS, RunRecorder, write_bag  # noqa: E402
+from llmnav_local.viz.bag import TOPICS, write_bag  # noqa: E402
+from llmnav_local.viz.recorder import RunRecorder  # noqa: E402
 from llmnav_local.viz.ros_msgs import schema_text  # noqa: E402
 
 MM = 1e-3
