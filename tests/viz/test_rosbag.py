@@ -317,3 +317,35 @@ def test_without_the_ros_extra_navigate_runs_and_bench_record_says_what_to_insta
                        env=os.environ)
     assert r.returncode == 1 and errors_of(r) == ["error: --record writes ROS 2 bags, which needs "
                                                   "pip install 'llmnav-local[ros]'"]
+
+
+# the CLI with llama.cpp replaced by a model that answers with the recorded transcript's outputs, twice
+TWICE_CLI = [sys.executable, "-c", f"""
+import json, sys
+from llmnav_local.llm import load
+from llmnav_local.llm.fakes import QueuedModel
+raws = [json.loads(ln)["raw"] for ln in open({str(TRANSCRIPT)!r}) if '"type": "step"' in ln]
+load.load_model = lambda spec, **kw: QueuedModel().enqueue(*raws, *raws)
+from llmnav_local.cli.app import main
+sys.argv[0] = "llmnav-local"
+main()
+"""]
+
+
+def test_a_chat_is_one_bag_and_its_replay_replays_every_instruction(tmp_path):
+    r = subprocess.run([*TWICE_CLI, "chat", "--scene", "kitchen", "--reasoning", "off", "--out", str(tmp_path)],
+                       input="go to the fridge\ntake me to the fridge\nquit\n", capture_output=True, text=True,
+                       timeout=120, env=os.environ)
+    assert r.returncode == 0 and r.stdout.count("completed: Arrived at the fridge") == 2, r.stdout + r.stderr
+    (bag,) = tmp_path.glob("chat_kitchen_*/")
+    msgs, _ = read(bag)
+    assert [json.loads(m.data)["instruction"] for _, m in msgs["/agent/instruction"]] == \
+        ["go to the fridge", "take me to the fridge"]
+    steps = [json.loads(m.data) for _, m in msgs["/agent/steps"]]
+    assert [s["instruction_no"] for s in steps] == [0] * 7 + [1] * 7
+    assert [t for t, _ in msgs["/agent/instruction"]][1] == msgs["/agent/steps"][6][0]  # the second begins after the first
+    r2 = subprocess.run([*CLI, "replay", str(bag), "--out", str(tmp_path / "r")], capture_output=True, text=True,
+                        timeout=120, env=os.environ)
+    assert r2.returncode == 0, r2.stderr
+    robot_at = [ln for ln in r.stdout.splitlines() if "robot at" in ln]
+    assert len(robot_at) == 2 and robot_at == [ln for ln in r2.stdout.splitlines() if "robot at" in ln]
