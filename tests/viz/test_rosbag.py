@@ -349,3 +349,36 @@ def test_a_chat_is_one_bag_and_its_replay_replays_every_instruction(tmp_path):
     assert r2.returncode == 0, r2.stderr
     robot_at = [ln for ln in r.stdout.splitlines() if "robot at" in ln]
     assert len(robot_at) == 2 and robot_at == [ln for ln in r2.stdout.splitlines() if "robot at" in ln]
+
+
+AGENT_CALLS = ["<create_grid_map>\n</create_grid_map>",
+               "<plan_global_path>\n<map_id>map1</map_id>\n<goal>{goal}</goal>\n</plan_global_path>",
+               "<motion_control>\n<path_id>path1</path_id>\n</motion_control>",
+               "<attempt_completion>\n<result>Arrived.</result>\n</attempt_completion>"]
+
+
+def test_bench_record_of_agent_trials_holds_their_steps_and_final_pose(tmp_path):
+    from collections import deque
+
+    from llmnav_local.agent.config import AgentConfig
+    from llmnav_local.bench.runner import run_bench
+    from llmnav_local.llm.fakes import QueuedModel
+
+    model = QueuedModel(deque(), name="queued")
+    for goal in ("bed", "desk"):
+        model.enqueue(*(c.format(goal=goal) for c in AGENT_CALLS))
+    run = run_bench(tmp_path, scenes="bedroom", methods="agent", models="queued", agent_trials=2, families="object",
+                    model_factory=lambda name: model, progress=False, record=True,
+                    agent_config=AgentConfig(reasoning="off", guard=False, max_steps=6))
+    assert len(run.records) == 2
+    for rec in run.records:
+        msgs, _ = read(tmp_path / "bags" / f"{rec['id']}_agent_queued")
+        (_, instr), = msgs["/agent/instruction"]
+        assert json.loads(instr.data)["instruction"] == rec["instruction"]
+        assert [json.loads(m.data)["tool"] for _, m in msgs["/agent/steps"]] == \
+            ["create_grid_map", "plan_global_path", "motion_control", "attempt_completion"]
+        last = msgs["/odom"][-1][1].pose.pose
+        assert math.dist((last.position.x, last.position.y), rec["final"][:2]) < MM
+        assert yaw_error(last.orientation, rec["final"][2]) < 1e-3
+        first = msgs["/odom"][0][1].pose.pose.position
+        assert math.dist((first.x, first.y), rec["start"][:2]) < 0.02  # the start pose, settled on its wheels
