@@ -66,7 +66,7 @@ def _record(job: Job, final, traj, min_dist, collisions, wall_s, **extra) -> dic
 
 def run_conventional(nav, job: Job, rec=None) -> dict:
     """The reference workflow on the ground-truth goal(s): Navigator.go, leg by leg. `rec` (a
-    viz.bag.RunRecorder on nav.world) also gets each leg's start, map and plan."""
+    viz.recorder.RunRecorder on nav.world) also gets each leg's start, map and plan."""
     from llmnav_local.robotics.goals import Target
 
     t0 = time.perf_counter()
@@ -101,7 +101,7 @@ def run_conventional(nav, job: Job, rec=None) -> dict:
 
 def run_agent(nav, model, config, job: Job, rec=None) -> dict:
     """The LLM loop on the instruction, from the trial's start, in a fresh session. `rec` (a
-    viz.bag.RunRecorder on nav.world) also gets the start pose, the maps, plans and steps."""
+    viz.recorder.RunRecorder on nav.world) also gets the start pose, the maps, plans and steps."""
     from llmnav_local.agent.loop import Agent
     from llmnav_local.agent.session import Session
     from llmnav_local.agent.transcript import transcript_header
