@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 import typer
 
 from llmnav_local.cli.errors import friendly
-from llmnav_local.cli.outputs import check_out_dir
+from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
@@ -164,16 +164,15 @@ def same_targets(
     records: Annotated[Path, typer.Argument(help="A records.jsonl with agent records.")],
     model: Annotated[Optional[str], typer.Option("--model", "-m", help="Only this model's agent records.")] = None,
     planner: Annotated[str, typer.Option(help="The conventional method's planner: robust or paper.")] = "robust",
-    out: Annotated[Path, typer.Option("--out", "-o", help="JSONL file for the conventional records, one per agent record.")] = Path("runs/same_targets.jsonl"),
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="A new JSONL file for the conventional records, one per agent record (default: runs/same_targets_<time>.jsonl).")] = None,
     progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
 ) -> None:
     """The conventional method on the agent's own trials (same start, same true goal): SR of both by family."""
     from llmnav_local.bench.same_targets import same_targets as run
-    from llmnav_local.cli.outputs import check_new_file
     from llmnav_local.robotics.planners import check_planner
 
     check_planner(planner)
-    check_new_file(out, "--out")
+    out = check_new_file(out, "--out") if out is not None else unique_path(check_out_dir(Path("runs")), "same_targets", ".jsonl")
 
     def show(k: int, n: int) -> None:
         if progress:
@@ -197,7 +196,7 @@ def drive_both(
     gy: Annotated[float, typer.Argument(help="Goal y [m].")],
     zoom: Annotated[Optional[tuple[float, float, float, float]], typer.Option(
         help="Crop the picture to XMIN YMIN XMAX YMAX [m].")] = None,
-    out: Annotated[Path, typer.Option("--out", "-o", help="The picture (PNG).")] = Path("runs/drive_both.png"),
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="A new PNG file (default: runs/drive_both_<scene>_<time>.png).")] = None,
 ) -> None:
     """Drive one trial with both planners (paper, robust); one picture with both trajectories.
 
@@ -216,7 +215,7 @@ def drive_both(
     sc = load_scene(scene)
     check_in_room(sc, x, y, what="start")
     check_in_room(sc, gx, gy, what="goal")
-    check_out_dir(out.parent, "--out folder")
+    out = check_new_file(out, "--out") if out is not None else unique_path(check_out_dir(Path("runs")), f"drive_both_{sc.name}", ".png")
     results = {}
     for planner in ("paper", "robust"):
         with Navigator(sc, planner=planner) as nav:
