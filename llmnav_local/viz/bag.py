@@ -2,10 +2,9 @@
 folder (the `.mcap` and a `metadata.yaml`), so RViz, Foxglove, `ros2 bag info` and `ros2 bag play`
 open it without this package.
 
-    rec = RunRecorder(scene, world)          # viz.recorder: world.on_step feeds /odom, /tf, /cmd_vel, /collisions
+    rec = RunRecorder(scene, nav.world)  # viz.recorder: each World.step -> /odom, /tf, /cmd_vel, /collisions
     res = nav.go(target)
-    rec.add_map(nav.grid, t=0.0)
-    rec.add_plan(res.plan.waypoints, res.shortened, res.goal_xy, t=0.0)
+    rec.add_nav_result(res, nav.grid)    # the start pose, /map, /plan, /plan_shortened, /goal_pose
     write_bag(rec, "runs/navigate_kitchen_fridge")
 
 Topics (`TOPICS`): /map (nav_msgs/OccupancyGrid, latched: transient local), /scene (the furniture as
