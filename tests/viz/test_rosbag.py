@@ -187,6 +187,9 @@ def test_bench_record_writes_a_bag_per_trial_ending_at_the_records_pose(tmp_path
                     record=True)
     bags = sorted((tmp_path / "bags").iterdir())
     assert len(run.records) == 6 and len(bags) == 6
+    plain = run_bench(tmp_path / "plain", scenes="kitchen,bedroom", methods="conventional", trials=3, progress=False)
+    assert [{**r, "wall_s": 0} for r in plain.records] == [{**r, "wall_s": 0} for r in run.records]  # recording changes nothing
+    assert not (tmp_path / "plain" / "bags").exists()
     for rec in run.records:
         folder = tmp_path / "bags" / f"{rec['id']}_conventional"
         msgs, _ = read(folder)
