@@ -11,7 +11,7 @@ from typing import Annotated, Optional
 import typer
 
 from llmnav_local.cli.errors import friendly
-from llmnav_local.cli.outputs import check_out_dir
+from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
@@ -53,12 +53,15 @@ def bench(
                                                       "the names: sim/drive_settings.py, robotics/costgrid.py). "
                                                       "Repeatable; recorded in bench.json and in each record.")] = None,
     time_limit: Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")] = None,
+    record: Annotated[bool, typer.Option("--record", help="Write a ROS 2 bag (MCAP, rosbag2 folder) of each trial run now "
+                                                          "into --out/bags/ (needs pip install 'llmnav-local\\[ros]').")] = False,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2).
 
     Without a subcommand: run (or resume) the trials into --out/records.jsonl and write the report into --out/report.
 
-    `bench report --out DIR` rebuilds that report from the records alone (no simulation).
+    `bench report --out DIR` rebuilds that report from the records alone (no simulation);
+    `bench compare`, `bench same-targets` and `bench drive-both` compare planners and methods.
     """
     if ctx.invoked_subcommand is not None:
         return
@@ -98,7 +101,7 @@ def bench(
     run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
                     families=families, seed=seed, workers=workers, progress=progress,
                     time_limit_s=None if time_limit is None else time_limit * 60, planner=planner,
-                    backend=backend, address=address, settings=settings)
+                    backend=backend, address=address, settings=settings, record=record)
     if not run.records:
         if run.planned:
             raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
@@ -112,6 +115,8 @@ def bench(
                     "Rerun the same command to continue.", fg=typer.colors.YELLOW)
     typer.echo("unreachable targets: " + ", ".join(f"{sc} {100 * v:.1f}%" for sc, v in run.unreachable_share.items()))
     typer.echo(f"records   {run.records_path}")
+    if record:
+        typer.echo(f"bags      {out / 'bags'} ({run.new} trials run now)")
     _print_report(rep)
 
 
@@ -189,6 +194,94 @@ def decide(
     typer.echo(text)
 
 
+@bench_app.command("compare")
+@friendly
+def compare(
+    records: Annotated[list[Path], typer.Argument(help="One records.jsonl (or .jsonl.gz) per planner; with two, "
+                                                       "the paired SPL difference too.")],
+) -> None:
+    """Tables of the conventional bench per planner and scene, from records alone (no simulation).
+
+    SR on reachable targets (Wilson 95 %), collisions per trial, trials touching, SPL, SR on all targets, TL, NE; for robust records the share of trials with each recovery; with two files the SPL difference on the same trials (95 % paired bootstrap).
+    """
+    from llmnav_local.bench.compare import planner_tables
+
+    typer.echo(planner_tables(records), nl=False)
+
+
+@bench_app.command("same-targets")
+@friendly(interrupted="\ninterrupted; the conventional records written so far are in --out")
+def same_targets(
+    records: Annotated[Path, typer.Argument(help="A records.jsonl with agent records.")],
+    model: Annotated[Optional[str], typer.Option("--model", "-m", help="Only this model's agent records.")] = None,
+    planner: Annotated[str, typer.Option(help="The conventional method's planner: robust or paper.")] = "robust",
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="A new JSONL file for the conventional records, one per agent record (default: runs/same_targets_<time>.jsonl).")] = None,
+    progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
+) -> None:
+    """The conventional method on the agent's own trials (same start, same true goal): SR of both by family."""
+    from llmnav_local.bench.same_targets import same_targets as run
+    from llmnav_local.robotics.planners import check_planner
+
+    check_planner(planner)
+    out = check_new_file(out, "--out") if out is not None else unique_path(check_out_dir(Path("runs")), "same_targets", ".jsonl")
+
+    def show(k: int, n: int) -> None:
+        if progress:
+            typer.echo(f"\r{k}/{n}", nl=False, err=True)
+
+    table = run(records, out, model, planner, show)
+    if progress:
+        typer.echo("", err=True)
+    typer.echo(f"conventional records  {out}")
+    typer.echo(table, nl=False)
+
+
+@bench_app.command("drive-both", context_settings={"ignore_unknown_options": True})  # negative numbers
+@friendly
+def drive_both(
+    scene: Annotated[str, typer.Argument(help="Scene name.")],
+    x: Annotated[float, typer.Argument(help="Start x [m] (a trial's `start`).")],
+    y: Annotated[float, typer.Argument(help="Start y [m].")],
+    yaw: Annotated[float, typer.Argument(help="Start yaw [rad].")],
+    gx: Annotated[float, typer.Argument(help="Goal x [m].")],
+    gy: Annotated[float, typer.Argument(help="Goal y [m].")],
+    zoom: Annotated[Optional[tuple[float, float, float, float]], typer.Option(
+        help="Crop the picture to XMIN YMIN XMAX YMAX [m].")] = None,
+    out: Annotated[Optional[Path], typer.Option("--out", "-o", help="A new PNG file (default: runs/drive_both_<scene>_<time>.png).")] = None,
+) -> None:
+    """Drive one trial with both planners (paper, robust); one picture with both trajectories.
+
+    e.g. `bench drive-both kitchen -3.375 -2.625 -3.109 -2.18 0.11 --out kitchen.png`
+    """
+    import json
+
+    from llmnav_local.robotics.goals import Target, check_in_room
+    from llmnav_local.robotics.planners import cost_grid_of
+    from llmnav_local.robotics.scene import load_scene
+    from llmnav_local.sim.navigate import Navigator
+    from llmnav_local.viz.plot import plot_compare
+
+    if not all(math.isfinite(v) for v in (x, y, yaw, gx, gy, *(zoom or ()))):
+        raise LlmnavError("the start, goal and --zoom must be finite numbers")
+    sc = load_scene(scene)
+    check_in_room(sc, x, y, what="start")
+    check_in_room(sc, gx, gy, what="goal")
+    out = check_new_file(out, "--out") if out is not None else unique_path(check_out_dir(Path("runs")), f"drive_both_{sc.name}", ".png")
+    results = {}
+    for planner in ("paper", "robust"):
+        with Navigator(sc, planner=planner) as nav:
+            res = nav.go(Target(xy=(gx, gy)), start=(x, y, yaw))
+            results[planner] = res
+            grid = nav.grid
+            summary = res.summary()
+            typer.echo(f"{planner} " + json.dumps({k: summary[k] for k in ("success", "final_dist_m", "trajectory_m",
+                                                                          "collisions", "drive", "replans")})
+                       + f" {[e['kind'] for e in summary['recoveries']]}")
+    title = (f"{sc.title}: start ({x:.2f}, {y:.2f}, {yaw:.2f} rad) to ({gx:.2f}, {gy:.2f}); "
+             "orange: the robust planner's inflation cost")
+    typer.echo(plot_compare(out, sc, grid, results, title, zoom, cost_grid_of(grid).cost))
+
+
 def _interrupt_on_sigterm() -> None:
     def handler(signum, frame):
         raise KeyboardInterrupt
@@ -199,5 +292,5 @@ def _interrupt_on_sigterm() -> None:
 
 
 def register(app: typer.Typer) -> None:
-    """Add the `bench` command group (run, and `report`) to the `llmnav-local` app."""
+    """Add the `bench` command group (run, `report`, `compare`, `same-targets`, `drive-both`) to the app."""
     app.add_typer(bench_app, name="bench")
