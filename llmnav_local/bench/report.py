@@ -168,8 +168,8 @@ def _false_successes(records) -> str:
     if not checked:
         return ""
     bad = sum(false_success(r) for r in checked)
-    return (f"False successes: {bad} of {len(checked)} agent records claim arrival with the robot more than "
-            f"{SUCCESS_MARGIN_M:g} m from the goal point of its last drive. ")
+    return (f"False successes: {bad} of {len(checked)} agent records claim arrival while the robot did not reach "
+            f"the task's own target(s) within {SUCCESS_MARGIN_M:g} m. ")
 
 
 def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark",

@@ -51,7 +51,7 @@ def test_bench_compare_of_a_missing_file_is_one_error(tmp_path):
 
 
 def test_bench_same_targets_reproduces_the_committed_conventional_records(tmp_path):
-    agent = ROOT / "results" / "bench-agent-v8" / "qwen_records.jsonl"
+    agent = ROOT / "results" / "bench-agent-v8" / "qwen" / "records.jsonl"
     committed = ROOT / "results" / "bench-agent-v8" / "conventional_same_targets.jsonl"
     three = tmp_path / "agent.jsonl"
     three.write_text("".join(agent.read_text().splitlines(keepends=True)[:3]))

@@ -1,0 +1,46 @@
+"""Every committed results folder with a records file is a current result: `bench report` rebuilds its
+report from the records alone, and the rebuilt report is the committed one.
+
+Each folder takes about 3-5 s on 2 cores (1,800 records at most, no simulation, no model). The
+small folder (SmolLM2, 54 agent records) is compared file by file, pictures included; the others
+on their stable tables (table1.csv, families.csv, table2.csv where there is one, summary.md). The
+reports have no timing of the report itself: their s/trial columns are the records' own wall_s.
+"""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "results"
+CLI = [sys.executable, "-m", "llmnav_local.cli"]
+STABLE = ("table1.csv", "table2.csv", "families.csv", "summary.md")
+
+
+def _folders() -> list[Path]:
+    """The folders under results/ that hold a records.jsonl (a bench --out folder)."""
+    return sorted(p.parent for p in RESULTS.rglob("records.jsonl"))
+
+
+def test_the_committed_results_folders_are_the_ones_the_docs_cite():
+    names = [str(p.relative_to(RESULTS)) for p in _folders()]
+    assert names == ["bench-agent-v8/qwen", "bench-agent-v8/smollm2", "bench-conventional/format1/paper",
+                     "bench-conventional/format1/robust", "bench-conventional/paper", "bench-conventional/robust",
+                     "bench-conventional/robust-lookahead"]
+    assert (RESULTS / "archive" / "older-rounds.tar.gz").is_file()
+
+
+@pytest.mark.parametrize("folder", _folders(), ids=lambda p: str(p.relative_to(RESULTS)))
+def test_bench_report_regenerates_the_committed_report(folder, tmp_path):
+    out = tmp_path / "report"
+    r = subprocess.run([*CLI, "bench", "report", "--out", str(folder), "--report", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=180, env=os.environ)
+    assert r.returncode == 0 and not r.stderr, r.stderr
+    committed = folder / "report"
+    assert committed.is_dir()
+    assert sorted(p.name for p in out.iterdir()) == sorted(p.name for p in committed.iterdir())
+    names = [p.name for p in out.iterdir()] if folder.name == "smollm2" else [n for n in STABLE if (out / n).exists()]
+    for name in names:
+        assert (out / name).read_bytes() == (committed / name).read_bytes(), f"{folder.name}/report/{name} differs"
