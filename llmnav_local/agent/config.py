@@ -28,7 +28,7 @@ class AgentConfig:
     rank_goals: bool = True  # "goal" mode: pick the stated goal by full-sequence likelihood
     # an instruction naming nothing of the room: rank its meaning among the objects by PMI against
     # a content-free instruction, not by likelihood alone (agent/goals.py, MeaningRule; chosen on
-    # the out-of-vocabulary dev set, README "Understanding what people say")
+    # the out-of-vocabulary dev set, docs/results.md, "Understanding what people say")
     calibrate_needs: bool = True
     max_consecutive_errors: int = 4
     observation_chars: int = 1500  # longer tool results are cut

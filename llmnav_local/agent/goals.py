@@ -59,7 +59,7 @@ class Decision:
 @dataclass(frozen=True)
 class MeaningRule:
     """How the meaning step scores an instruction that names nothing of the room (chosen on the
-    out-of-vocabulary dev set; see README, "Understanding what people say").
+    out-of-vocabulary dev set; see docs/results.md, "Understanding what people say").
 
     score = log P(option | instruction) - prior * log P(option | content-free instruction)
             (+ need_weight * the object's best use, as a share of every use's probability)

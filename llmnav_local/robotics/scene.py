@@ -47,7 +47,7 @@ SHAPES = ("box", "cylinder")
 # Limits, checked when a scene is loaded, before any grid, simulator body or prompt is made.
 # The planner's grid has cells of GRID_CELL_M plus one wall cell on each side; its memory grows
 # with the cell count (about GRID_BYTES_PER_CELL while the map is rasterised and planned on), and
-# rasterising costs cells x objects, so both are bounded (see README, "Bad input").
+# rasterising costs cells x objects, so both are bounded (see docs/design.md, "Bad input, faults and limits").
 GRID_CELL_M = 0.05  # = robotics.grid.DEFAULT_RESOLUTION_M
 MAX_GRID_CELLS = 1_000_000  # e.g. 49 x 49 m, or 99 x 24 m
 GRID_BYTES_PER_CELL = 200  # rasterising (float64 coordinate arrays and temporaries) and A* (its dicts)
