@@ -15,6 +15,7 @@ from pathlib import Path
 
 from llmnav_local.bench.metrics import REQUIRED_KEYS
 from llmnav_local.errors import UserError
+from llmnav_local.fileio import disk_error, warn, write_atomic
 
 RECORDS_FILE = "records.jsonl"
 MANIFEST_FILE = "bench.json"
@@ -24,8 +25,9 @@ TIMING_FIELDS = ("wall_s", "model_s")  # the only fields that differ between ide
 
 
 def read_records(path: Path, repair: bool = True) -> dict[str, dict]:
-    """Records by key, in file order; a trailing partial line (a kill mid-write) is cut off the file
-    (`repair=False`: only left out, the file is not touched; for a reader while a run may be writing)."""
+    """Records by key, in file order; a trailing partial line (a kill mid-write) is cut off the file,
+    with a warning (`repair=False`: only left out, the file is not touched; for a reader while a run
+    may be writing)."""
     try:
         if not path.exists():
             return {}
@@ -55,8 +57,13 @@ def read_records(path: Path, repair: bool = True) -> dict[str, dict]:
             out[rec["key"]] = rec
         pos = good_end = nl + 1
     if repair and good_end < len(data):
-        with path.open("r+b") as f:
-            f.truncate(good_end)
+        warn(f"{path}: its last line was cut short ({len(data) - good_end} bytes, a run killed while "
+             f"writing it?); removed it, so that trial runs again")
+        try:
+            with path.open("r+b") as f:
+                f.truncate(good_end)
+        except OSError as exc:
+            raise disk_error(exc, path, kept="no record was changed") or exc
     return out
 
 
@@ -86,10 +93,7 @@ def write_manifest(out: Path, keys: list[str], unreachable: dict[str, float], pl
     """`out/bench.json`: the job order of this command and the unreachable shares (0..1), atomically."""
     path = Path(out) / MANIFEST_FILE
     data = {"format": MANIFEST_FORMAT, "planner": planner, "unreachable_share": unreachable, "keys": keys}
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=0) + "\n", encoding="utf-8")
-    tmp.replace(path)
-    return path
+    return write_atomic(path, json.dumps(data, indent=0) + "\n")
 
 
 def read_manifest(folder: Path) -> dict | None:

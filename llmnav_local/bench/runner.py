@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from llmnav_local.errors import UserError
+from llmnav_local.fileio import FolderLock, append_whole, disk_error
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
 from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
@@ -158,12 +159,28 @@ def agent_configs_for(models: list[str], override=None) -> dict:
     return out
 
 
-def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(), trials: int = 600,
+def run_bench(out: str | Path, *args, **kwargs) -> BenchRun:
+    """Run (or resume) a benchmark into `out`; see the module docstring. Arguments as `_run_bench`.
+
+    One process writes an `out` at a time: a second gets a UserError naming the first (pid, start)
+    and changes nothing there (fileio.FolderLock). A full or read-only disk is a DiskError that
+    says how many records are complete; the records file never ends in a torn line.
+    """
+    out = Path(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise disk_error(exc, out) or exc
+    with FolderLock(out, what="bench", advice="wait for it or choose another --out"):
+        return _run_bench(out, *args, **kwargs)
+
+
+def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(), trials: int = 600,
               agent_trials: int = 60, families=None, seed: int = 0, workers: int = 1,
               model_factory: ModelFactory | None = None, agent_config=None, progress: bool = True,
               time_limit_s: float | None = None, planner: str = DEFAULT_PLANNER, backend: str = "processes",
               address: str | None = None) -> BenchRun:
-    """Run (or resume) a benchmark into `out`; see the module docstring.
+    """The work of `run_bench`, with `out` locked.
 
     `model_factory(name)` replaces loading from models.toml (tests inject a queued fake); it must
     be picklable (a module-level function or class) when `workers > 1`. `agent_config` replaces
@@ -224,12 +241,18 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
         raise UserError(f"{path} holds records of the {', '.join(sorted(other))} planner; "
                         f"use a new --out folder for --planner {planner}")
     todo = [j for j in jobs if j.key not in done]
-    write_manifest(out, [j.key for j in jobs], shares, planner)
+    try:
+        write_manifest(out, [j.key for j in jobs], shares, planner)
+        f = path.open("ab", buffering=0)
+    except OSError as exc:
+        raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
     bar = Progress(len(jobs), len(jobs) - len(todo), progress)
-    with path.open("a", encoding="utf-8") as f:
+    with f:
         def write(rec: dict) -> None:
-            f.write(json.dumps(rec, ensure_ascii=False) + "\n")
-            f.flush()
+            try:
+                append_whole(f, (json.dumps(rec, ensure_ascii=False) + "\n").encode("utf-8"))
+            except OSError as exc:
+                raise disk_error(exc, path, kept=_kept(path, jobs, done)) or exc
             done[rec["key"]] = rec
             bar.step(rec)
 
@@ -255,6 +278,16 @@ def run_bench(out: str | Path, scenes="all", methods=("conventional",), models=(
     new = len(records) - (len(jobs) - len(todo))
     return BenchRun(out, path, records, new, len(jobs) - len(todo), time.perf_counter() - t0, shares,
                     planned=len(jobs))
+
+
+def _kept(path: Path, jobs: list[Job], done: dict) -> str:
+    """What a run stopped by the disk leaves: how many whole records, and how to go on."""
+    n = sum(1 for j in jobs if j.key in done)
+    if n == 0:
+        return f"no trial record was written to {path}; free some space and rerun the same command"
+    upto = all(j.key in done for j in jobs[:n])
+    what = f"records up to trial {n} of {len(jobs)}" if upto else f"records of {n} of {len(jobs)} trials"
+    return f"{what} are complete in {path}; free some space and rerun the same command to resume"
 
 
 def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,

@@ -41,6 +41,7 @@ from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid, build_occupancy
 from llmnav_local.robotics.scene import Scene, SceneObject
 from llmnav_local.bench.reference import ReferencePlanner
+from llmnav_local.fileio import write_atomic
 
 N_STARTS = 10
 N_TARGETS = 60
@@ -104,10 +105,7 @@ class SceneTrials:
     def save(self, path: str | Path) -> Path:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(self.to_json(), indent=1))
-        tmp.replace(path)  # never leave a half-written trial file behind
-        return path
+        return write_atomic(path, json.dumps(self.to_json(), indent=1))  # never a half-written trial file
 
     @classmethod
     def load(cls, path: str | Path) -> "SceneTrials":

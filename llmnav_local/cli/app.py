@@ -11,6 +11,7 @@ from typing import Annotated, Optional
 import typer
 
 from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
+from llmnav_local.cli.env import check_env
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
@@ -21,6 +22,14 @@ app = typer.Typer(
     no_args_is_help=True,
     help="Offline LLM navigation agent for a simulated Husky robot (PyBullet, llama.cpp, CPU only).",
 )
+
+@app.callback()
+@friendly
+def _settings() -> None:
+    """Every LLMNAV_* environment setting is checked before any command starts (cli.env)."""
+    if "--help" not in sys.argv[1:]:
+        check_env()
+
 
 SceneOpt = Annotated[str, typer.Option("--scene", "-s", help="Scene name (see `llmnav-local scenes`) or a .toml path.")]
 GuiOpt = Annotated[bool, typer.Option("--gui", help="Open the PyBullet window (needs a display).")]

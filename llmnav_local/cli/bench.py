@@ -13,6 +13,7 @@ import typer
 from llmnav_local.cli.errors import friendly
 from llmnav_local.cli.outputs import check_out_dir
 from llmnav_local.errors import LlmnavError
+from llmnav_local.fileio import FolderLock, disk_error
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
 QUICK_TRIALS = 12  # point trials per scene with --quick
@@ -85,18 +86,24 @@ def bench(
         require_ray()  # not installed: how to install it, before any work
         check_address(address)
     check_out_dir(out)  # a file in the way fails now, not after the trials
-    check_out_dir(out / "report", "--out report folder")
-    _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
-    run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
-                    families=families, seed=seed, workers=workers, progress=progress,
-                    time_limit_s=None if time_limit is None else time_limit * 60, planner=planner,
-                    backend=backend, address=address)
-    if not run.records:
-        if run.planned:
-            raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
-                              "give a longer --time-limit (the same command resumes)")
-        raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
-    rep = write_report(run.records, out / "report", unreachable=run.unreachable_share)
+    with FolderLock(out, what="bench", advice="wait for it or choose another --out"):  # one writer per --out
+        check_out_dir(out / "report", "--out report folder")
+        _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
+        run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
+                        families=families, seed=seed, workers=workers, progress=progress,
+                        time_limit_s=None if time_limit is None else time_limit * 60, planner=planner,
+                        backend=backend, address=address)
+        if not run.records:
+            if run.planned:
+                raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
+                                  "give a longer --time-limit (the same command resumes)")
+            raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
+        try:
+            rep = write_report(run.records, out / "report", unreachable=run.unreachable_share)
+        except OSError as exc:
+            kept = (f"all {len(run.records)} trial records are complete in {run.records_path}; free some space, "
+                    f"then `llmnav-local bench report --out {out}` writes the report")
+            raise disk_error(exc, kept=kept) or exc
     typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s, "
                f"planner {planner}")
     if not run.complete:

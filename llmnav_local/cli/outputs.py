@@ -9,6 +9,9 @@ from pathlib import Path
 from llmnav_local.errors import UserError
 
 
+CHECKED: list[Path] = []  # the output folders of this command, named by an error that names no file
+
+
 def _reason(exc: OSError) -> str:
     return exc.strerror or str(exc)
 
@@ -26,6 +29,8 @@ def check_out_dir(path: Path, flag: str = "--out") -> Path:
         raise UserError(f"{flag} {path!r}: not a usable path ({exc})") from None
     if not os.access(path, os.W_OK | os.X_OK):
         raise UserError(f"{flag} {path}: the folder is not writable")
+    if path not in CHECKED:
+        CHECKED.append(path)
     return path
 
 

@@ -189,3 +189,43 @@ def resolve_model(name_or_path: str) -> ModelSpec:
 def _os_reason(exc: BaseException) -> str:
     """The reason of a failed path operation, without Python's exception class."""
     return getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+
+
+# --- the model layer's environment settings (cli.env checks them all before anything starts) ----
+
+THREADS_ENV = "LLMNAV_LOCAL_THREADS"
+KV_DIR_ENV = "LLMNAV_LOCAL_KV_DIR"
+KV_MAX_ENV = "LLMNAV_LOCAL_KV_MAX_MB"
+DEFAULT_KV_MAX_BYTES = 2 * 1024**3
+MAX_THREADS = 1024
+
+
+def threads_from_env() -> int | None:
+    """$LLMNAV_LOCAL_THREADS as a number of threads, None when unset; anything else is a ModelError."""
+    text = os.environ.get(THREADS_ENV, "").strip()
+    if not text:
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= MAX_THREADS:
+        raise ModelError(f"{THREADS_ENV} must be a whole number in [1, {MAX_THREADS}], got {text!r}")
+    return n
+
+
+def kv_max_bytes_from_env() -> int:
+    """$LLMNAV_LOCAL_KV_MAX_MB in bytes (unset or empty: 2048 MB); not a number >= 0: a UserError."""
+    import math
+
+    text = os.environ.get(KV_MAX_ENV, "").strip()
+    if not text:
+        return DEFAULT_KV_MAX_BYTES
+    try:
+        mb = float(text)
+    except ValueError:
+        mb = math.nan
+    if not (math.isfinite(mb) and mb >= 0):
+        raise UserError(f"{KV_MAX_ENV} must be a number of megabytes >= 0 (unset: "
+                        f"{DEFAULT_KV_MAX_BYTES // 1024**2}), got {text!r}")
+    return int(mb * 1024**2)

@@ -16,6 +16,8 @@ Folder: `--cache-dir`, else $LLMNAV_LOCAL_KV_DIR, else ~/.cache/llmnav-local/kv.
 from __future__ import annotations
 
 import ctypes
+import errno
+import fcntl
 import hashlib
 import json
 import os
@@ -27,9 +29,11 @@ from typing import Sequence
 
 from llmnav_local.llm.llama.logs import llama_cpp
 
-ENV_DIR = "LLMNAV_LOCAL_KV_DIR"
-ENV_MAX = "LLMNAV_LOCAL_KV_MAX_MB"
-DEFAULT_MAX_BYTES = 2 * 1024**3
+from llmnav_local.llm.config import KV_DIR_ENV as ENV_DIR, KV_MAX_ENV as ENV_MAX, DEFAULT_KV_MAX_BYTES as DEFAULT_MAX_BYTES
+from llmnav_local.llm.config import kv_max_bytes_from_env
+from llmnav_local.fileio import fs_cause, pid_alive, warn, write_atomic
+
+LOCK_WAIT_S = 30.0  # a load waits this long for another process saving the same entry, then computes it
 FORMAT = 1  # of the .json side file
 _EDGE = 1024 * 1024  # bytes hashed at each end of the model file
 
@@ -39,10 +43,9 @@ def default_dir() -> Path:
 
 
 def default_max_bytes() -> int:
-    try:
-        return int(float(os.environ[ENV_MAX]) * 1024**2) if os.environ.get(ENV_MAX) else DEFAULT_MAX_BYTES
-    except ValueError:
-        return DEFAULT_MAX_BYTES
+    """$LLMNAV_LOCAL_KV_MAX_MB in bytes (unset: 2048 MB); a value that is not a number >= 0 is a
+    UserError (cli.env checks it before anything starts)."""
+    return kv_max_bytes_from_env()
 
 
 def model_identity(path: Path) -> dict:
@@ -82,6 +85,33 @@ class PromptCache:
         self.max_bytes = default_max_bytes() if max_bytes is None else max_bytes
         self.verbose = verbose
         self.notes: list[str] = []  # what happened, for --verbose and --profile
+        self.off: str | None = None  # why the cache is not used (said once, as a warning); None: in use
+        self.read_only = False  # entries are loaded, none saved (a read-only or full folder)
+        self._check_folder()
+
+    def _check_folder(self) -> None:
+        """A folder that is a file, or cannot be made: the cache is off for this process, said once."""
+        try:
+            if self.dir.exists() and not self.dir.is_dir():
+                return self._disable(f"{self.dir} is a file, not a folder")
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            return self._disable(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
+        if not os.access(self.dir, os.W_OK | os.X_OK):
+            self._read_only(f"{self.dir} is not writable")
+
+    def _disable(self, why: str) -> None:
+        if self.off is None:
+            self.off = why
+            warn(f"the KV prompt cache cannot be used ({why}); going on without it (the system prompt is "
+                 "evaluated in this process, as with --no-cache)")
+        self._note(f"off: {why}")
+
+    def _read_only(self, why: str) -> None:
+        if not self.read_only and self.off is None:
+            self.read_only = True
+            warn(f"the KV prompt cache cannot be written ({why}); its entries are still read, no new ones saved")
+        self._note(f"read-only: {why}")
 
     def _note(self, text: str) -> None:
         self.notes.append(text)
@@ -114,24 +144,46 @@ class PromptCache:
 
     def load(self, llama, fields: dict, tokens: Sequence[int]) -> bool:
         """Fill the (empty) context with the saved state of `tokens`; False (and an empty
-        context) when there is no valid entry."""
+        context) when there is no valid entry. An entry another process is writing is waited for
+        (LOCK_WAIT_S), never read half-written; a folder that cannot be read turns the cache off."""
+        if self.off is not None:
+            return False
         key = self.key_of(fields)
         kv, side = self._paths(key)
-        if not kv.exists() and not side.exists():
-            self._note(f"miss: no entry for {len(tokens)} tokens ({key[:12]})")
-            return False
-        problem = self._check(kv, side, fields)
-        if problem is None:
-            problem = self._load_state(llama, kv, tokens)
-        if problem is not None:
-            self._note(f"entry {key[:12]} unusable ({problem}); recomputing it")
-            self._drop(key)
+        try:
+            if not kv.exists() and not side.exists() and not self._lock_path(key).exists():
+                self._note(f"miss: no entry for {len(tokens)} tokens ({key[:12]})")
+                return False
+            with _EntryLock(self._lock_path(key), shared=True, wait_s=LOCK_WAIT_S) as lock:
+                if not lock.held:
+                    self._note(f"entry {key[:12]} is being written by another process; computing it here")
+                    return False
+                if not kv.exists() and not side.exists():
+                    self._note(f"miss: no entry for {len(tokens)} tokens ({key[:12]})")
+                    return False
+                problem = self._check(kv, side, fields)
+                if problem is None:
+                    problem = self._load_state(llama, kv, tokens)
+                if problem is not None:
+                    self._note(f"entry {key[:12]} unusable ({problem}); recomputing it")
+                    if lock.upgrade():  # no other process reads or writes it now
+                        self._drop(key)
+                    empty_context(llama)
+                    return False
+            now = time.time()
+            try:
+                os.utime(kv, (now, now))  # least recently used goes first
+            except OSError:
+                pass  # a read-only folder: the entry still loads
+        except OSError as exc:
             empty_context(llama)
+            self._disable(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
             return False
-        now = time.time()
-        os.utime(kv, (now, now))  # least recently used goes first
         self._note(f"hit: loaded {len(tokens)} tokens from {kv}")
         return True
+
+    def _lock_path(self, key: str) -> Path:
+        return self.dir / f"{key}.lock"
 
     def _check(self, kv: Path, side: Path, fields: dict) -> str | None:
         try:
@@ -166,24 +218,41 @@ class PromptCache:
         return None
 
     def save(self, llama, fields: dict, tokens: Sequence[int]) -> Path | None:
-        """Save the context's state, which must hold exactly `tokens`; None when it cannot be written."""
+        """Save the context's state, which must hold exactly `tokens`; None when it is not written
+        (the cache off or read-only, the disk full: one warning; another process writing the same
+        entry: skipped, that one's is as good). Both files are written under temporary names and
+        renamed, under the entry's lock, so a reader never sees half an entry."""
+        if self.off is not None or self.read_only:
+            return None
         key = self.key_of(fields)
         kv, side = self._paths(key)
         tmp = kv.with_suffix(f".tmp{os.getpid()}")
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
-            arr = (llama_cpp.llama_token * len(tokens))(*tokens)
-            if not llama_cpp.llama_state_save_file(llama._ctx.ctx, str(tmp).encode(), arr, len(tokens)):
-                raise OSError("llama_state_save_file failed")
-            meta = dict(fields, bytes=tmp.stat().st_size, sha256=_sha256(tmp), created=time.time())
-            os.replace(tmp, kv)
-            side.write_text(json.dumps(meta, indent=1))
+            with _EntryLock(self._lock_path(key), shared=False, wait_s=0) as lock:
+                if not lock.held:
+                    self._note(f"entry {key[:12]} is being saved by another process; not saved here")
+                    return None
+                if kv.exists() and self._check(kv, side, fields) is None:
+                    self._note(f"entry {key[:12]} was saved by another process meanwhile")
+                    return kv
+                arr = (llama_cpp.llama_token * len(tokens))(*tokens)
+                if not llama_cpp.llama_state_save_file(llama._ctx.ctx, str(tmp).encode(), arr, len(tokens)):
+                    _raise_from_disk(tmp)
+                meta = dict(fields, bytes=tmp.stat().st_size, sha256=_sha256(tmp), created=time.time())
+                side.unlink(missing_ok=True)  # no side file: a reader sees no entry, never a stale pair
+                os.replace(tmp, kv)
+                write_atomic(side, json.dumps(meta, indent=1))
         except OSError as exc:
             tmp.unlink(missing_ok=True)
-            self._note(f"cannot save to {self.dir}: {exc}")
+            self._drop(key)
+            self._read_only(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
             return None
         self._note(f"saved {len(tokens)} tokens to {kv} ({meta['bytes'] / 1e6:.1f} MB)")
-        self.evict(keep=key)
+        try:
+            self.evict(keep=key)
+        except OSError as exc:
+            self._note(f"eviction skipped: {exc}")
         return kv
 
     # -- housekeeping -------------------------------------------------------------------------
@@ -209,12 +278,17 @@ class PromptCache:
         return sorted(out, key=lambda e: -e.last_used)
 
     def evict(self, keep: str | None = None) -> list[str]:
-        """Drop least recently used entries until the folder fits `max_bytes`."""
+        """Drop least recently used entries until the folder fits `max_bytes` (not one another
+        process is reading or writing now), and the temporary files of processes that died mid-save."""
+        self._sweep()
         dropped, total = [], 0
         for entry in self.entries():
             total += entry.bytes
             if total > self.max_bytes and entry.key != keep:
-                self._drop(entry.key)
+                with _EntryLock(self._lock_path(entry.key), shared=False, wait_s=0) as lock:
+                    if not lock.held:
+                        continue
+                    self._drop(entry.key)
                 dropped.append(entry.key)
                 total -= entry.bytes
         if dropped:
@@ -225,9 +299,16 @@ class PromptCache:
         entries = self.entries()
         for entry in entries:
             self._drop(entry.key)
-        for stray in self.dir.glob("*.tmp*") if self.dir.is_dir() else []:
+        for stray in [*self.dir.glob("*.tmp*"), *self.dir.glob("*.lock")] if self.dir.is_dir() else []:
             stray.unlink(missing_ok=True)
         return len(entries)
+
+    def _sweep(self) -> None:
+        """Remove `<key>.tmp<pid>` files whose process is gone (a kill during a save)."""
+        for stray in self.dir.glob("*.tmp*"):
+            pid = stray.suffix[len(".tmp"):]
+            if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
+                stray.unlink(missing_ok=True)
 
     def _drop(self, key: str) -> None:
         for path in self._paths(key):
@@ -243,6 +324,66 @@ def _sha256(path: Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def _raise_from_disk(path: Path) -> None:
+    """llama_state_save_file says only "failed": ask the file system why (a full disk, mostly)."""
+    try:
+        st = os.statvfs(path.parent)
+        full = st.f_bavail * st.f_frsize < 1 << 20
+    except OSError:
+        full = False
+    if full:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    raise OSError(errno.EIO, "llama_state_save_file failed", str(path))
+
+
+class _EntryLock:
+    """flock on an entry's lock file: shared to read, exclusive to write; `held` says whether it
+    was got within `wait_s`. A folder where the lock file cannot be made (read-only) is read without it."""
+
+    def __init__(self, path: Path, shared: bool, wait_s: float):
+        self.path, self.shared, self.wait_s = path, shared, wait_s
+        self.fd: int | None = None
+        self.held = False
+
+    def __enter__(self) -> "_EntryLock":
+        try:
+            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError:
+            if not self.shared:
+                raise
+            try:
+                self.fd = os.open(self.path, os.O_RDONLY | os.O_CLOEXEC)
+            except OSError:
+                self.held = True  # no lock file and none can be made: nobody writes here either
+                return self
+        mode = fcntl.LOCK_SH if self.shared else fcntl.LOCK_EX
+        deadline = time.monotonic() + self.wait_s
+        while True:
+            try:
+                fcntl.flock(self.fd, mode | fcntl.LOCK_NB)
+                self.held = True
+                return self
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    return self
+                time.sleep(0.05)
+
+    def upgrade(self) -> bool:
+        """Shared -> exclusive, if no other process holds it now."""
+        if self.fd is None:
+            return True
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except OSError:
+            return False
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
 
 
 def empty_context(llama) -> None:

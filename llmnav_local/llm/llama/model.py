@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from llmnav_local.errors import ModelError
+from llmnav_local.llm.config import THREADS_ENV, threads_from_env  # noqa: F401 - THREADS_ENV: tests patch it here
 from llmnav_local.llm.base import Completion
 from llmnav_local.llm.gguf import check_gguf
 from llmnav_local.llm.llama.chat import chat_template, named_chat_formatter, render_chat
@@ -284,7 +285,6 @@ def _parallel_context(llama, n_seq: int) -> int:
     return n_seq
 
 
-THREADS_ENV = "LLMNAV_LOCAL_THREADS"
 
 
 def auto_threads() -> int:
@@ -293,12 +293,9 @@ def auto_threads() -> int:
     one). Measured on 2 cores, smollm2: idle, 2 threads evaluate prompts at 110-128 tok/s against
     64 with one and generate at 34-40 tok/s against 30; with another job on the cores, 2 threads
     fell to 4-7 tok/s generation against 12-18 with one (llama.cpp's threads wait on each other)."""
-    env = os.environ.get(THREADS_ENV, "").strip()
-    if env:
-        try:
-            return max(1, int(env))
-        except ValueError:
-            raise ModelError(f"${THREADS_ENV} must be a whole number, got {env!r}") from None
+    chosen = threads_from_env()
+    if chosen is not None:
+        return chosen
     cores = os.cpu_count() or 1
     return max(1, min(cores, int(cores - busy_cores() + 0.5)))
 
