@@ -12,6 +12,7 @@ in it is the trace of a holder that died (said once, as a warning, when the lock
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import json
@@ -100,17 +101,33 @@ def append_whole(f, data: bytes) -> None:
 
 def write_atomic(path: Path, data: bytes | str) -> Path:
     """Write a whole file under a temporary name, then rename it onto `path`: a reader sees the
-    old file or the new one, never a part."""
+    old file or the new one, never a part. An OSError names `path`."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     try:
-        with open(tmp, "wb") as f:
-            f.write(data.encode("utf-8") if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    except BaseException:
+        with writing(path):
+            with open(tmp, "wb") as f:
+                f.write(data.encode("utf-8") if isinstance(data, str) else data)
+            os.replace(tmp, path)
+    finally:
         tmp.unlink(missing_ok=True)
-        raise
     return path
+
+
+@contextlib.contextmanager
+def writing(path: Path | str):
+    """Around the writing of `path`: an OSError that names no file (a full disk found when the
+    file is closed) names it, and what was written of it is removed (no half file is left)."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.filename is None:
+            exc.filename = str(path)
+        try:
+            Path(path).unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
 
 
 def pid_alive(pid: int) -> bool:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from llmnav_local.fileio import write_atomic, writing
 from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records
 from llmnav_local.bench.metrics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, false_success,
                                         record_success, summarize)
@@ -135,7 +136,7 @@ def _table(groups, names: list[str], columns, intervals: str = "independent") ->
 
 
 def _write_csv(path: Path, rows: list[dict]) -> Path:
-    with path.open("w", newline="", encoding="utf-8") as f:
+    with writing(path), path.open("w", newline="", encoding="utf-8") as f:
         if rows:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
@@ -228,7 +229,7 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
     pngs += _plot_trajectories(records, out)
     parts += ["## Pictures", ""] + [f"![{p.stem}]({p.name})" for p in pngs] + [""]
     md = out / "summary.md"
-    md.write_text("\n".join(parts), encoding="utf-8")
+    write_atomic(md, "\n".join(parts))
     return Report(md, files, pngs, t1_md)
 
 
@@ -346,7 +347,8 @@ def _plot_rates(records, path: Path) -> Path:
     axes[0].legend(fontsize=8)
     fig.suptitle("SR and SPL per scene and method (95 % cluster-bootstrap CI over distinct trials)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path)
+    with writing(path):
+        fig.savefig(path)
     plt.close(fig)
     return path
 
@@ -380,7 +382,8 @@ def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
                          f"SR {100 * ok / len(mrecs):.0f}% of {len(mrecs)}", fontsize=8)
         fig.tight_layout()
         p = out / f"trajectories_{sc_name}.png"
-        fig.savefig(p)
+        with writing(p):
+            fig.savefig(p)
         plt.close(fig)
         paths.append(p)
     return paths

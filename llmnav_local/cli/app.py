@@ -15,6 +15,7 @@ from llmnav_local.cli.env import check_env
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
+from llmnav_local.fileio import disk_error
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
 app = typer.Typer(
@@ -245,7 +246,10 @@ def run(
         rates = agent.model.measure_rates() if profile and hasattr(agent.model, "measure_rates") else None
         shown = instruction if len(instruction) <= 300 else f"{instruction[:300]} ... ({len(instruction):,} characters)"
         typer.secho(f"[{agent.session.scene.title}] {shown}", bold=True)
-        res = agent.run(instruction, on_event=_printer())
+        try:
+            res = agent.run(instruction, on_event=_printer())
+        except OSError as exc:  # a map or a picture the disk would not take
+            raise disk_error(exc, exc.filename or out, kept="the run stopped there; no transcript was written") or exc
     finally:
         world.close()
     _report(res)
@@ -256,7 +260,12 @@ def run(
         typer.secho(f"  profile: {prof}", dim=True)
     if transcript is None:  # a new name every run: a previous run's transcript is never overwritten
         transcript = unique_path(out, f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}", ".jsonl")
-    path = save_transcript(transcript, res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
+    try:
+        path = save_transcript(transcript, res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
+    except OSError as exc:
+        transcript.unlink(missing_ok=True)  # never half a transcript
+        raise disk_error(exc, transcript, kept=f"the run itself ended ({res.stop}, arrived: {res.arrived}); "
+                                               "its transcript was not kept") or exc
     typer.secho(f"  transcript: {path}", dim=True)
     if not res.arrived:  # every goal of the instruction reached, or exit 2
         raise typer.Exit(2)

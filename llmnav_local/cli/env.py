@@ -81,7 +81,7 @@ def check_env(environ: dict | None = None) -> None:
     for name in sorted(n for n in environ if n.startswith("LLMNAV_")):
         check = SETTINGS.get(name)
         if check is None:
-            near = difflib.get_close_matches(name, SETTINGS, n=1)
+            near = difflib.get_close_matches(name, SETTINGS, n=1, cutoff=0.8)
             warn(f"{name} is not a setting of llmnav-local; ignored"
                  + (f" (did you mean {near[0]}?)" if near else f" (settings: {', '.join(SETTINGS)})"))
             continue

@@ -34,7 +34,7 @@ def friendly(fn=None, *, interrupted: str = "interrupted"):
             except KeyboardInterrupt:
                 typer.secho(interrupted, err=True)
                 raise typer.Exit(130) from None
-            except PASS_THROUGH:
+            except (*PASS_THROUGH, BrokenPipeError):  # `llmnav-local scenes | head`: main() ends quietly
                 raise
             except Exception as exc:  # noqa: BLE001 - the last resort: no traceback for the user
                 unexpected(exc)

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from llmnav_local.errors import UserError
+from llmnav_local.fileio import fs_cause
 
 
 CHECKED: list[Path] = []  # the output folders of this command, named by an error that names no file
@@ -24,14 +25,22 @@ def check_out_dir(path: Path, flag: str = "--out") -> Path:
             raise UserError(f"{flag} {path} is a file, not a folder; name a folder (it is made if missing)")
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UserError(f"{flag} {path}: cannot make the folder ({_reason(exc)})") from None
+        raise UserError(f"{flag} {path}: cannot make the folder ({fs_cause(exc, path) or _reason(exc)})") from None
     except ValueError as exc:  # a NUL byte
         raise UserError(f"{flag} {path!r}: not a usable path ({exc})") from None
     if not os.access(path, os.W_OK | os.X_OK):
-        raise UserError(f"{flag} {path}: the folder is not writable")
+        why = "a read-only file system" if _read_only(path) else "no permission"
+        raise UserError(f"{flag} {path}: the folder is not writable ({why})")
     if path not in CHECKED:
         CHECKED.append(path)
     return path
+
+
+def _read_only(path: Path) -> bool:
+    try:
+        return bool(os.statvfs(path).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
 
 
 def check_new_file(path: Path, flag: str) -> Path:

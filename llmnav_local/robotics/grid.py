@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from llmnav_local.errors import UserError
+from llmnav_local.fileio import write_atomic
 from llmnav_local.robotics.scene import Scene
 
 DEFAULT_RESOLUTION_M = 0.05
@@ -131,9 +132,7 @@ class OccupancyGrid:
             raise UserError(f"not a grid map JSON: {exc}") from None
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.to_json()))
-        return path
+        return write_atomic(Path(path), json.dumps(self.to_json()))  # whole or not at all, and named
 
     @classmethod
     def load(cls, path: str | Path) -> "OccupancyGrid":

@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
+from llmnav_local.fileio import writing  # noqa: E402
 from llmnav_local.robotics.grid import OccupancyGrid  # noqa: E402
 from llmnav_local.robotics.scene import Scene  # noqa: E402
 
@@ -63,7 +64,8 @@ def plot_run(path: str | Path, scene: Scene, grid: OccupancyGrid | None, *, asta
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    with writing(path):
+        fig.savefig(path)
     plt.close(fig)
     return path
 
@@ -124,6 +126,7 @@ def plot_compare(path, scene: Scene, grid: OccupancyGrid, results: dict, title: 
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, bbox_inches="tight")
+    with writing(path):
+        fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
