@@ -98,7 +98,8 @@ class PromptCache:
         except OSError as exc:
             return self._disable(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
         if not os.access(self.dir, os.W_OK | os.X_OK):
-            self._read_only(f"{self.dir} is not writable")
+            self._read_only(f"{self.dir} is on a read-only file system" if _on_read_only(self.dir)
+                            else f"no permission to write in {self.dir}")
 
     def _disable(self, why: str) -> None:
         if self.off is None:
@@ -237,16 +238,22 @@ class PromptCache:
                     self._note(f"entry {key[:12]} was saved by another process meanwhile")
                     return kv
                 arr = (llama_cpp.llama_token * len(tokens))(*tokens)
-                if not llama_cpp.llama_state_save_file(llama._ctx.ctx, str(tmp).encode(), arr, len(tokens)):
-                    _raise_from_disk(tmp)
-                meta = dict(fields, bytes=tmp.stat().st_size, sha256=_sha256(tmp), created=time.time())
-                side.unlink(missing_ok=True)  # no side file: a reader sees no entry, never a stale pair
-                os.replace(tmp, kv)
-                write_atomic(side, json.dumps(meta, indent=1))
+                try:
+                    if not llama_cpp.llama_state_save_file(llama._ctx.ctx, str(tmp).encode(), arr, len(tokens)):
+                        _raise_from_disk(tmp)
+                    meta = dict(fields, bytes=tmp.stat().st_size, sha256=_sha256(tmp), created=time.time())
+                    side.unlink(missing_ok=True)  # no side file: a reader sees no entry, never a stale pair
+                    os.replace(tmp, kv)
+                    write_atomic(side, json.dumps(meta, indent=1))
+                except OSError:
+                    self._drop(key)  # under the lock: nothing half-made is left
+                    raise
         except OSError as exc:
-            tmp.unlink(missing_ok=True)
-            self._drop(key)
-            self._read_only(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
+            _unlink(tmp)
+            if self.dir.exists() and not self.dir.is_dir():  # replaced by a file while in use
+                self._disable(f"{self.dir} is a file, not a folder")
+            else:
+                self._read_only(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
             return None
         self._note(f"saved {len(tokens)} tokens to {kv} ({meta['bytes'] / 1e6:.1f} MB)")
         try:
@@ -308,14 +315,19 @@ class PromptCache:
         for stray in self.dir.glob("*.tmp*"):
             pid = stray.suffix[len(".tmp"):]
             if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
-                stray.unlink(missing_ok=True)
+                _unlink(stray)
 
     def _drop(self, key: str) -> None:
         for path in self._paths(key):
-            try:
-                path.unlink(missing_ok=True)
-            except OSError:
-                pass
+            _unlink(path)
+
+
+def _unlink(path: Path) -> None:
+    """Remove a file if it is there; a folder that is gone or became a file is no error here."""
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:
+        pass
 
 
 def _sha256(path: Path) -> str:
@@ -324,6 +336,13 @@ def _sha256(path: Path) -> str:
         for block in iter(lambda: fh.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def _on_read_only(path: Path) -> bool:
+    try:
+        return bool(os.statvfs(path).f_flag & os.ST_RDONLY)
+    except OSError:
+        return False
 
 
 def _raise_from_disk(path: Path) -> None:
