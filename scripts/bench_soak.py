@@ -1,0 +1,147 @@
+"""Soak: does a long session hold its memory and its pace? Prints the resident memory (RSS) at the
+start, the middle and the end, and the time per item over the first and the last tenth.
+
+    .venv/bin/python scripts/bench_soak.py chat --n 200      # 200 instructions, one `chat` process
+    .venv/bin/python scripts/bench_soak.py bench --n 10000   # 10,000 conventional trials, one `bench`
+
+`chat`: one agent (the embedded SmolLM2-135M, the kitchen), as `llmnav-local chat` holds it, given
+`--n` instructions in a row after one warm-up instruction that is not counted (it evaluates the
+system prompt and calibrates): "take me to the <object>", cycling over the scene's objects, so the
+first and the last tenth hold the same instructions when n/10 is a multiple of their number.
+Per item: wall seconds per instruction, and per model turn (instructions differ in turns).
+
+`bench`: `llmnav-local bench --method conventional` in a subprocess, its RSS sampled from /proc
+as the records come in; per item: each record's own `wall_s`, over the first and the last tenth of
+each scene's block (scenes differ in trial length; the order is scene-major).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def rss_mb(pid: int | str = "self") -> float:
+    """Resident set size [MB] of a process, from /proc/<pid>/status."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def tenths(values: list[float]) -> tuple[float, float]:
+    k = max(1, len(values) // 10)
+    return statistics.mean(values[:k]), statistics.mean(values[-k:])
+
+
+def growth(a: float, b: float) -> str:
+    return f"{100 * (b - a) / a:+.1f}%" if a else "?"
+
+
+def soak_chat(n: int, scene: str, threads: int | None) -> None:
+    from llmnav_local.cli.app import _agent_setup
+    from llmnav_local.llm.config import EMBEDDED_MODEL
+
+    out = Path(tempfile.mkdtemp(prefix="soak-chat-"))
+    agent, spec, world = _agent_setup(EMBEDDED_MODEL, scene, False, out, None, None, None,
+                                      cache_dir=out / "kv", threads=threads)
+    objects = [o.name for o in agent.session.scene.objects]
+    per_item, per_turn, rss, arrived, turns = [], [], {}, 0, 0
+    rss["loaded"] = rss_mb()
+    t0 = time.perf_counter()
+    agent.run(f"take me to the {objects[-1]}")  # warm-up: evaluates the system prompt, calibrates; not counted
+    warm_s = time.perf_counter() - t0
+    rss["start"] = rss_mb()
+    try:
+        for i in range(n):
+            t0 = time.perf_counter()
+            res = agent.run(f"take me to the {objects[i % len(objects)]}")
+            dt = time.perf_counter() - t0
+            per_item.append(dt)
+            per_turn.append(dt / max(1, len(res.steps)))
+            arrived += bool(res.arrived)
+            turns += len(res.steps)
+            if i + 1 == n // 2:
+                rss["middle"] = rss_mb()
+            print(f"  {i + 1}/{n} {dt:6.2f} s {len(res.steps)} turns {'arrived' if res.arrived else res.stop} "
+                  f"rss {rss_mb():.0f} MB", file=sys.stderr, flush=True)
+    finally:
+        world.close()
+    rss["end"] = rss_mb()
+    a, b = tenths(per_item)
+    ta, tb = tenths(per_turn)
+    print(f"chat soak: {n} instructions in one process, {spec.name}, {scene} ({len(objects)} objects cycled), "
+          f"{arrived} arrived, {turns} model turns, {sum(per_item):.0f} s (after one warm-up instruction: "
+          f"{warm_s:.0f} s, RSS {rss['loaded']:.0f} MB loaded -> {rss['start']:.0f} MB)")
+    print(f"  RSS [MB]           start {rss['start']:.0f}  middle {rss.get('middle', float('nan')):.0f}  "
+          f"end {rss['end']:.0f}  ({growth(rss['start'], rss['end'])} start to end, "
+          f"{growth(rss.get('middle', rss['start']), rss['end'])} middle to end)")
+    print(f"  s per instruction  first tenth {a:.2f}  last tenth {b:.2f}  ({growth(a, b)})")
+    print(f"  s per model turn   first tenth {ta:.2f}  last tenth {tb:.2f}  ({growth(ta, tb)})")
+
+
+def soak_bench(n: int, scenes: str) -> None:
+    names = scenes.split(",")
+    per_scene = -(-n // len(names))
+    if per_scene > 600:
+        sys.exit(f"at most 600 trials per scene; {n} over {len(names)} scenes is {per_scene}")
+    out = Path(tempfile.mkdtemp(prefix="soak-bench-"))
+    cmd = [sys.executable, "-m", "llmnav_local.cli", "bench", "--method", "conventional", "--scene", scenes,
+           "--trials", str(per_scene), "--out", str(out), "--no-progress"]
+    records = out / "records.jsonl"
+    total = per_scene * len(names)
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    samples = []  # (records done, RSS MB)
+    while proc.poll() is None:
+        done = records.read_bytes().count(b"\n") if records.exists() else 0
+        try:
+            samples.append((done, rss_mb(proc.pid)))
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.25)
+    _, err = proc.communicate()
+    if proc.returncode != 0:
+        sys.exit(f"bench failed ({proc.returncode}): {err[-2000:]}")
+    wall = time.perf_counter() - t0
+    recs = [json.loads(line) for line in records.read_text().splitlines()]
+
+    def at(k: int) -> float:  # RSS when k records were done (the last sample at or before)
+        return max((s for s in samples if s[0] <= k), key=lambda s: s[0], default=samples[0])[1]
+
+    last = [s for s in samples if s[0] >= total]  # the first sample after the last record: before the report
+    start, middle, end = at(1), at(total // 2), (last[0] if last else samples[-1])[1]
+    print(f"bench soak: {len(recs)} conventional trials ({per_scene} per scene: {scenes}) in one process, "
+          f"{wall:.0f} s wall")
+    print(f"  RSS [MB]           start {start:.0f} (1st record)  middle {middle:.0f}  end {end:.0f} (last record)  "
+          f"({growth(start, end)} start to end, {growth(middle, end)} middle to end); then the report "
+          f"(matplotlib) peaks at {max(s[1] for s in samples):.0f}")
+    all_a, all_b = tenths([r["wall_s"] for r in recs])
+    print(f"  s per trial        first tenth {all_a:.3f}  last tenth {all_b:.3f}  ({growth(all_a, all_b)}; "
+          "the tenths are different scenes)")
+    for name in names:
+        a, b = tenths([r["wall_s"] for r in recs if r["scene"] == name])
+        print(f"    {name:<12}     first tenth {a:.3f}  last tenth {b:.3f}  ({growth(a, b)})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("what", choices=["chat", "bench"])
+    ap.add_argument("--n", type=int, required=True, help="instructions (chat) or trials (bench)")
+    ap.add_argument("--scene", default=None, help="chat: one scene (kitchen); bench: a comma list (all three)")
+    ap.add_argument("--threads", type=int, default=None, help="chat: llama.cpp threads")
+    args = ap.parse_args()
+    if args.what == "chat":
+        soak_chat(args.n, args.scene or "kitchen", args.threads)
+    else:
+        soak_bench(args.n, args.scene or "bedroom,kitchen,living_room")
+
+
+if __name__ == "__main__":
+    main()
