@@ -15,7 +15,7 @@ from llmnav_local.cli.env import check_env
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
-from llmnav_local.fileio import disk_error
+from llmnav_local.fileio import disk_error, write_atomic
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
 app = typer.Typer(
@@ -256,7 +256,7 @@ def run(
     if profile:
         print_profile(res, rates)
         prof = unique_path(out, f"profile_{agent.session.scene.name}", ".json")
-        prof.write_text(json.dumps(profile_dict(res, rates), indent=1))
+        write_atomic(prof, json.dumps(profile_dict(res, rates), indent=1))
         typer.secho(f"  profile: {prof}", dim=True)
     if transcript is None:  # a new name every run: a previous run's transcript is never overwritten
         transcript = unique_path(out, f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}", ".jsonl")
