@@ -29,6 +29,7 @@ import math
 import multiprocessing as mp
 import os
 import queue as queue_mod
+import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -271,7 +272,10 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                 finally:
                     runner.close()
             else:
-                _run_parallel(todo, workers, model_factory, configs, write, deadline, planner)
+                try:
+                    _run_parallel(todo, workers, model_factory, configs, write, deadline, planner)
+                except WorkerKilled as exc:
+                    raise UserError(f"{exc}; {_kept(path, jobs, done, fix='')}") from None
         finally:
             bar.close()
     records = [done[j.key] for j in jobs if j.key in done]
@@ -280,14 +284,18 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                     planned=len(jobs))
 
 
-def _kept(path: Path, jobs: list[Job], done: dict) -> str:
-    """What a run stopped by the disk leaves: how many whole records, and how to go on."""
+class WorkerKilled(Exception):
+    """A worker process ended by SIGKILL or SIGTERM: not our bug, and the records so far are whole."""
+
+
+def _kept(path: Path, jobs: list[Job], done: dict, fix: str = "free some space and ") -> str:
+    """What a stopped run leaves: how many whole records, and how to go on (`fix` first)."""
     n = sum(1 for j in jobs if j.key in done)
     if n == 0:
-        return f"no trial record was written to {path}; free some space and rerun the same command"
+        return f"no trial record was written to {path}; {fix}rerun the same command"
     upto = all(j.key in done for j in jobs[:n])
     what = f"records up to trial {n} of {len(jobs)}" if upto else f"records of {n} of {len(jobs)} trials"
-    return f"{what} are complete in {path}; free some space and rerun the same command to resume"
+    return f"{what} are complete in {path}; {fix}rerun the same command to resume"
 
 
 def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
@@ -309,6 +317,10 @@ def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, 
                 kind, payload = results.get(timeout=1.0)
             except queue_mod.Empty:
                 dead = [p for p in procs if not p.is_alive() and p.exitcode not in (0, None)]
+                if dead and -dead[0].exitcode in (signal.SIGKILL, signal.SIGTERM):
+                    raise WorkerKilled(f"a bench worker (pid {dead[0].pid}) was killed from outside "
+                                       f"({signal.Signals(-dead[0].exitcode).name}: the out-of-memory killer, "
+                                       "or someone)")
                 if dead:
                     raise RuntimeError(f"a bench worker died (exit code {dead[0].exitcode})")
                 continue

@@ -2,6 +2,7 @@
 killed with SIGKILL (its lock taken over and said, its torn last record cut and run again)."""
 import os
 import signal
+from pathlib import Path
 
 from faultkit import BENCH, TRIALS, cli, lines_of, lone, one_line, records, start, tree, wait_for_records  # noqa: F401 - lone: a fixture
 
@@ -73,3 +74,30 @@ def test_a_second_pull_of_the_same_file_refuses_and_touches_nothing(tmp_path):
                     "(it finds the file and stops)")
     assert "fetching" not in r.stderr  # refused before pip ran
     assert list(dest.iterdir()) == []  # the holder's lock file went with it
+
+
+def test_a_worker_killed_from_outside_is_said_as_such_and_the_records_are_kept(tmp_path, lone):
+    out = tmp_path / "b"
+    path = out / "records.jsonl"
+    run = start(*BENCH, "--workers", "2", "--out", out)
+    wait_for_records(run, path, 1)
+    kids = [int(p) for p in (Path(f"/proc/{run.pid}/task/{run.pid}/children").read_text().split())]
+    workers = [k for k in kids if b"spawn_main" in Path(f"/proc/{k}/cmdline").read_bytes()]
+    assert workers, kids
+    os.kill(workers[0], signal.SIGKILL)  # what the out-of-memory killer does
+    _, err = run.communicate(timeout=120)
+    n = lines_of(path)
+    if run.returncode == 0:  # the worker had finished its share already: nothing to say
+        assert n == TRIALS
+        return
+    assert run.returncode == 1
+    line = one_line(err, "error:")
+    assert line.startswith(f"error: a bench worker (pid {workers[0]}) was killed from outside (SIGKILL: the "
+                           "out-of-memory killer, or someone); ")
+    assert line.endswith(f" of {TRIALS} trials are complete in {path}; rerun the same command to resume") \
+        or line.endswith(f"of {TRIALS} are complete in {path}; rerun the same command to resume"), line
+    recs = records(path)  # whole lines only
+    assert len({r["key"] for r in recs}) == n
+    again = cli(*BENCH, "--out", out)
+    assert again.returncode == 0, again.stderr
+    assert sorted(records(path), key=lambda r: r["key"]) == sorted(lone, key=lambda r: r["key"])
