@@ -52,7 +52,7 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
     agent, spec, world = _agent_setup(EMBEDDED_MODEL, scene, False, out, None, None, None,
                                       cache_dir=out / "kv", threads=threads)
     objects = [o.name for o in agent.session.scene.objects]
-    per_item, per_turn, rss, arrived, turns = [], [], {}, 0, 0
+    per_item, per_turn, rss, grammars, arrived, turns = [], [], {}, {}, 0, 0
     rss["loaded"] = rss_mb()
     t0 = time.perf_counter()
     agent.run(f"take me to the {objects[-1]}")  # warm-up: evaluates the system prompt, calibrates; not counted
@@ -68,12 +68,13 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
             arrived += bool(res.arrived)
             turns += len(res.steps)
             if i + 1 == n // 2:
-                rss["middle"] = rss_mb()
+                rss["middle"], grammars["middle"] = rss_mb(), len(getattr(agent.model, "_grammars", ()))
+            if i + 1 == n:
+                rss["end"], grammars["end"] = rss_mb(), len(getattr(agent.model, "_grammars", ()))
             print(f"  {i + 1}/{n} {dt:6.2f} s {len(res.steps)} turns {'arrived' if res.arrived else res.stop} "
                   f"rss {rss_mb():.0f} MB", file=sys.stderr, flush=True)
     finally:
         world.close()
-    rss["end"] = rss_mb()
     a, b = tenths(per_item)
     ta, tb = tenths(per_turn)
     print(f"chat soak: {n} instructions in one process, {spec.name}, {scene} ({len(objects)} objects cycled), "
@@ -82,6 +83,8 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
     print(f"  RSS [MB]           start {rss['start']:.0f}  middle {rss.get('middle', float('nan')):.0f}  "
           f"end {rss['end']:.0f}  ({growth(rss['start'], rss['end'])} start to end, "
           f"{growth(rss.get('middle', rss['start']), rss['end'])} middle to end)")
+    print(f"  compiled grammars kept by the model: middle {grammars.get('middle', '?')}, end "
+          f"{grammars.get('end', '?')} (llm.llama.model.GRAMMAR_CACHE bounds them)")
     print(f"  s per instruction  first tenth {a:.2f}  last tenth {b:.2f}  ({growth(a, b)})")
     print(f"  s per model turn   first tenth {ta:.2f}  last tenth {tb:.2f}  ({growth(ta, tb)})")
 

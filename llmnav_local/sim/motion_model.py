@@ -13,6 +13,10 @@ from llmnav_local.sim.quiet import quiet_fds
 with quiet_fds():
     import pybullet as pb
 
+# PyBullet keeps every .bullet file it restored from (about 56 KB each on the bundled bedroom) until
+# its client disconnects: after this many the model's client is built afresh at the next sync
+# (a bench soak grew 0.35 MB a trial without it: 156 -> 525 MB over 1,000 trials)
+RECYCLE_FILES = 256
 MAKE_ROOM_BRAKE_TICKS = 4  # control ticks stopped after a straight move
 TURN_SAFE_M = 0.03  # [m] a tried motion that keeps this clearance is safe to make
 # the start escape's search (plan_escape; sim.robust decides when a start needs one)
@@ -104,6 +108,8 @@ class MotionModel:
         self._cache: dict = {}
         self._dir = scratch_dir()
         self._syncs = 0
+        self._files = 0  # .bullet files this client has read (and PyBullet keeps)
+        self.recycled = 0
 
     @classmethod
     def of(cls, world) -> "MotionModel | None":
@@ -128,6 +134,8 @@ class MotionModel:
         with bodies the map does not have (tests add obstacles) gets the hand copy."""
         from llmnav_local.sim.world import WHEEL_JOINTS
 
+        if self._files >= RECYCLE_FILES:
+            self._recycle()
         c, rc = self.client, real.client
         if pb.getNumBodies(physicsClientId=rc) == pb.getNumBodies(physicsClientId=c):
             # a new name every time: PyBullet keeps what it read from a file name and would
@@ -138,6 +146,7 @@ class MotionModel:
             path = os.path.join(self._dir, f"sync-{id(self)}-{self._syncs}.bullet")
             pb.saveBullet(path, physicsClientId=rc)
             pb.restoreState(fileName=path, physicsClientId=c)
+            self._files += 1
             os.unlink(path)
             return
         pos, orn = pb.getBasePositionAndOrientation(real.robot, physicsClientId=rc)
@@ -227,6 +236,7 @@ class MotionModel:
             path = os.path.join(folder, f"{len(states)}.bullet")
             pb.saveBullet(path, physicsClientId=c)
             states.append(path)
+            self._files += 1
             return path
 
         root = save()
@@ -367,6 +377,18 @@ class MotionModel:
         finally:
             self._near = None
         return worst
+
+    def _recycle(self) -> None:
+        """A fresh client for the model (what PyBullet kept of the files it read goes with the old
+        one). Every use starts with a full sync, so no answer depends on it; the search cache stays."""
+        from llmnav_local.sim.world import World
+
+        scene = self.w.scene
+        self.w.close()
+        self.w = World(scene, planner="paper")
+        self.client, self.robot = self.w.client, self.w.robot
+        self._near, self._files = None, 0
+        self.recycled += 1
 
     def close(self) -> None:
         self.w.close()

@@ -1,0 +1,26 @@
+"""A long bench holds its memory: PyBullet keeps every .bullet file the motion model restores from
+(sim.motion_model.RECYCLE_FILES), so the model's client is rebuilt now and then; the trials'
+records must not change for it. (The soak itself is scripts/bench_soak.py; tests never time.)"""
+from llmnav_local.bench.records import TIMING_FIELDS
+from llmnav_local.bench.runner import run_bench
+from llmnav_local.sim import motion_model
+
+
+def strip(records):
+    return [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in records]
+
+
+def test_recycling_the_motion_models_client_changes_no_record(tmp_path, monkeypatch):
+    made = []
+    real_recycle = motion_model.MotionModel._recycle
+
+    def counted(self):
+        made.append(self)
+        real_recycle(self)
+
+    plain = run_bench(tmp_path / "plain", scenes="bedroom", methods="conventional", trials=10, progress=False)
+    monkeypatch.setattr(motion_model, "RECYCLE_FILES", 2)
+    monkeypatch.setattr(motion_model.MotionModel, "_recycle", counted)
+    often = run_bench(tmp_path / "often", scenes="bedroom", methods="conventional", trials=10, progress=False)
+    assert len(made) >= 3  # rebuilt again and again during the run
+    assert strip(often.records) == strip(plain.records)
