@@ -259,3 +259,52 @@ def _describe(holder: dict | None) -> str:
     if not holder:
         return "pid unknown"
     return f"pid {holder.get('pid', '?')}, started {holder.get('started', '?')}"
+
+
+class FileLock:
+    """flock on a lock file (one KV cache entry's): shared to read, exclusive to write; `held` says
+    whether it was got within `wait_s`. Where the lock file cannot be made (a read-only folder) a
+    shared lock is held without it: nobody can write there either."""
+
+    def __init__(self, path: Path, shared: bool, wait_s: float):
+        self.path, self.shared, self.wait_s = path, shared, wait_s
+        self.fd: int | None = None
+        self.held = False
+
+    def __enter__(self) -> "FileLock":
+        try:
+            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        except OSError:
+            if not self.shared:
+                raise
+            try:
+                self.fd = os.open(self.path, os.O_RDONLY | os.O_CLOEXEC)
+            except OSError:
+                self.held = True  # no lock file and none can be made: nobody writes here either
+                return self
+        mode = fcntl.LOCK_SH if self.shared else fcntl.LOCK_EX
+        deadline = time.monotonic() + self.wait_s
+        while True:
+            try:
+                fcntl.flock(self.fd, mode | fcntl.LOCK_NB)
+                self.held = True
+                return self
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    return self
+                time.sleep(0.05)
+
+    def upgrade(self) -> bool:
+        """Shared -> exclusive, if no other process holds it now."""
+        if self.fd is None:
+            return True
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return True
+        except OSError:
+            return False
+
+    def __exit__(self, *exc) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None

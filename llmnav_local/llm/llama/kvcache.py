@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import ctypes
 import errno
-import fcntl
 import hashlib
 import json
 import os
@@ -31,7 +30,7 @@ from llmnav_local.llm.llama.logs import llama_cpp
 
 from llmnav_local.llm.config import KV_DIR_ENV as ENV_DIR, KV_MAX_ENV as ENV_MAX, DEFAULT_KV_MAX_BYTES as DEFAULT_MAX_BYTES
 from llmnav_local.llm.config import kv_max_bytes_from_env
-from llmnav_local.fileio import fs_cause, pid_alive, warn, write_atomic
+from llmnav_local.fileio import FileLock, fs_cause, pid_alive, warn, write_atomic
 
 LOCK_WAIT_S = 30.0  # a load waits this long for another process saving the same entry, then computes it
 FORMAT = 1  # of the .json side file
@@ -155,7 +154,7 @@ class PromptCache:
             if not kv.exists() and not side.exists() and not self._lock_path(key).exists():
                 self._note(f"miss: no entry for {len(tokens)} tokens ({key[:12]})")
                 return False
-            with _EntryLock(self._lock_path(key), shared=True, wait_s=LOCK_WAIT_S) as lock:
+            with FileLock(self._lock_path(key), shared=True, wait_s=LOCK_WAIT_S) as lock:
                 if not lock.held:
                     self._note(f"entry {key[:12]} is being written by another process; computing it here")
                     return False
@@ -230,7 +229,7 @@ class PromptCache:
         tmp = kv.with_suffix(f".tmp{os.getpid()}")
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
-            with _EntryLock(self._lock_path(key), shared=False, wait_s=0) as lock:
+            with FileLock(self._lock_path(key), shared=False, wait_s=0) as lock:
                 if not lock.held:
                     self._note(f"entry {key[:12]} is being saved by another process; not saved here")
                     return None
@@ -292,7 +291,7 @@ class PromptCache:
         for entry in self.entries():
             total += entry.bytes
             if total > self.max_bytes and entry.key != keep:
-                with _EntryLock(self._lock_path(entry.key), shared=False, wait_s=0) as lock:
+                with FileLock(self._lock_path(entry.key), shared=False, wait_s=0) as lock:
                     if not lock.held:
                         continue
                     self._drop(entry.key)
@@ -355,54 +354,6 @@ def _raise_from_disk(path: Path) -> None:
     if full:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
     raise OSError(errno.EIO, "llama_state_save_file failed", str(path))
-
-
-class _EntryLock:
-    """flock on an entry's lock file: shared to read, exclusive to write; `held` says whether it
-    was got within `wait_s`. A folder where the lock file cannot be made (read-only) is read without it."""
-
-    def __init__(self, path: Path, shared: bool, wait_s: float):
-        self.path, self.shared, self.wait_s = path, shared, wait_s
-        self.fd: int | None = None
-        self.held = False
-
-    def __enter__(self) -> "_EntryLock":
-        try:
-            self.fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        except OSError:
-            if not self.shared:
-                raise
-            try:
-                self.fd = os.open(self.path, os.O_RDONLY | os.O_CLOEXEC)
-            except OSError:
-                self.held = True  # no lock file and none can be made: nobody writes here either
-                return self
-        mode = fcntl.LOCK_SH if self.shared else fcntl.LOCK_EX
-        deadline = time.monotonic() + self.wait_s
-        while True:
-            try:
-                fcntl.flock(self.fd, mode | fcntl.LOCK_NB)
-                self.held = True
-                return self
-            except BlockingIOError:
-                if time.monotonic() >= deadline:
-                    return self
-                time.sleep(0.05)
-
-    def upgrade(self) -> bool:
-        """Shared -> exclusive, if no other process holds it now."""
-        if self.fd is None:
-            return True
-        try:
-            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            return True
-        except OSError:
-            return False
-
-    def __exit__(self, *exc) -> None:
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
 
 
 def empty_context(llama) -> None:
