@@ -128,9 +128,15 @@ def soak_bench(n: int, scenes: str) -> None:
     all_a, all_b = tenths([r["wall_s"] for r in recs])
     print(f"  s per trial        first tenth {all_a:.3f}  last tenth {all_b:.3f}  ({growth(all_a, all_b)}; "
           "the tenths are different scenes)")
+    first = 0
     for name in names:
         a, b = tenths([r["wall_s"] for r in recs if r["scene"] == name])
-        print(f"    {name:<12}     first tenth {a:.3f}  last tenth {b:.3f}  ({growth(a, b)})")
+        k = sum(1 for r in recs if r["scene"] == name)
+        # RSS over the scene's own block: a new scene adds its worlds and caches once
+        r0, r1 = at(first + max(1, k // 10)), at(first + k)
+        first += k
+        print(f"    {name:<12}     first tenth {a:.3f}  last tenth {b:.3f}  ({growth(a, b)});  RSS {r0:.0f} MB "
+              f"after its first tenth -> {r1:.0f} MB at its end ({growth(r0, r1)})")
 
 
 def main() -> None:
