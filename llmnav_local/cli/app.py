@@ -12,9 +12,11 @@ import typer
 
 from llmnav_local.cli import bags
 from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
+from llmnav_local.cli.env import check_env
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
+from llmnav_local.fileio import disk_error, write_atomic
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
 app = typer.Typer(
@@ -22,6 +24,14 @@ app = typer.Typer(
     no_args_is_help=True,
     help="Offline LLM navigation agent for a simulated Husky robot (PyBullet, llama.cpp, CPU only).",
 )
+
+@app.callback()
+@friendly
+def _settings() -> None:
+    """Every LLMNAV_* environment setting is checked before any command starts (cli.env)."""
+    if "--help" not in sys.argv[1:]:
+        check_env()
+
 
 SceneOpt = Annotated[str, typer.Option("--scene", "-s", help="Scene name (see `llmnav-local scenes`) or a .toml path.")]
 GuiOpt = Annotated[bool, typer.Option("--gui", help="Open the PyBullet window (needs a display).")]
@@ -281,18 +291,26 @@ def run(
         rates = agent.model.measure_rates() if profile and hasattr(agent.model, "measure_rates") else None
         shown = instruction if len(instruction) <= 300 else f"{instruction[:300]} ... ({len(instruction):,} characters)"
         typer.secho(f"[{agent.session.scene.title}] {shown}", bold=True)
-        res = agent.run(instruction, on_event=_events(rec, agent.session))
+        try:
+            res = agent.run(instruction, on_event=_events(rec, agent.session))
+        except OSError as exc:  # a map or a picture the disk would not take
+            raise disk_error(exc, exc.filename or out, kept="the run stopped there; no transcript was written") or exc
     finally:
         world.close()
     _report(res)
     if profile:
         print_profile(res, rates)
         prof = unique_path(out, f"profile_{agent.session.scene.name}", ".json")
-        prof.write_text(json.dumps(profile_dict(res, rates), indent=1))
+        write_atomic(prof, json.dumps(profile_dict(res, rates), indent=1))
         typer.secho(f"  profile: {prof}", dim=True)
     if transcript is None:  # a new name every run: a previous run's transcript is never overwritten
         transcript = unique_path(out, f"transcript_{agent.session.scene.name}_{_slug(instruction)[:40]}", ".jsonl")
-    path = save_transcript(transcript, res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
+    try:
+        path = save_transcript(transcript, res, scene=agent.session.scene.name, model=spec.name, config=agent.config)
+    except OSError as exc:
+        transcript.unlink(missing_ok=True)  # never half a transcript
+        raise disk_error(exc, transcript, kept=f"the run itself ended ({res.stop}, arrived: {res.arrived}); "
+                                               "its transcript was not kept") or exc
     typer.secho(f"  transcript: {path}", dim=True)
     _add_agent_run(rec, res, agent, spec.name)
     _save_bag(rec, path)

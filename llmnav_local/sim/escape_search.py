@@ -42,6 +42,7 @@ class EscapeSearch:
     def save(self) -> str:
         path = os.path.join(self.folder, f"{len(self.states)}.bullet")
         self.m.w.save_state(path)
+        self.m.files += 1  # restored later: one more file the model's client keeps
         self.states.append(path)
         return path
 

@@ -20,6 +20,10 @@ from llmnav_local.sim.settings import CONTROL_HZ, TICKS_PER_CONTROL
 with quiet_fds():
     import pybullet as pb
 
+# PyBullet keeps every .bullet file it restored from (about 56 KB each on the bundled bedroom) until
+# its client disconnects: after this many the model's world is built afresh at the next sync
+# (a bench soak grew 0.35 MB a trial without it: 156 -> 525 MB over 1,000 trials)
+RECYCLE_FILES = 256
 NEAR_M = 1.5  # [m] a tried motion checks the obstacles this close to where it starts
 CLEARANCE_CAP_M = 0.3  # [m] clearances are measured up to this
 
@@ -44,6 +48,8 @@ class MotionModel:
         self._cache: dict = {}
         self._dir = scratch_dir()
         self._syncs = 0
+        self.files = 0  # .bullet files this world's client has read (and PyBullet keeps)
+        self.recycled = 0  # times the model's world was built afresh (_recycle)
 
     @classmethod
     def of(cls, world, settings: RobustSettings | None = None) -> "MotionModel | None":
@@ -65,7 +71,10 @@ class MotionModel:
         file (World.save_state / restore_state), contact and solver caches included, so the
         model replays the world exactly (a hand copy of pose, velocities and joints does not:
         near a contact the first steps then differ by millimetres, and so does the outcome). A
-        world with bodies the map does not have (tests add obstacles) gets the hand copy."""
+        world with bodies the map does not have (tests add obstacles) gets the hand copy.
+        After RECYCLE_FILES files read, the model's world is built afresh first (_recycle)."""
+        if self.files >= RECYCLE_FILES:
+            self._recycle()
         if real.body_count() == self.w.body_count():
             # a new name every time: PyBullet keeps what it read from a file name and would
             # restore the first state again
@@ -73,6 +82,7 @@ class MotionModel:
             path = os.path.join(self._dir, f"sync-{id(self)}-{self._syncs}.bullet")
             real.save_state(path)
             self.w.restore_state(path)
+            self.files += 1
             os.unlink(path)
             return
         self.w.set_robot_state(real.robot_state())
@@ -236,6 +246,16 @@ class MotionModel:
         finally:
             self._near = None
         return worst
+
+    def _recycle(self) -> None:
+        """A fresh world for the model (what PyBullet kept of the files it read goes with the old
+        client). Every use starts with a full sync, so no answer depends on it; the search cache stays."""
+        old = self.w
+        self.w = old.twin()  # the same scene and robot, the paper drive (as MotionModel.of built it)
+        old.close()
+        self.client, self.robot = self.w.client, self.w.robot
+        self._near, self.files = None, 0
+        self.recycled += 1
 
     def close(self) -> None:
         self.w.close()
