@@ -114,7 +114,7 @@ def goals(spec, llm, per_family: int = 3, seed: int = 1) -> None:
     from llmnav_local.agent.grammar import POINT_WORD
     from llmnav_local.bench.instructions import TaskBuilder, load_families
     from llmnav_local.bench.reference import ReferencePlanner
-    from llmnav_local.bench.trials import load_or_generate
+    from llmnav_local.bench.trialset import load_or_generate
     from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
     from tempfile import mkdtemp
 

@@ -17,7 +17,7 @@ from collections import Counter
 from pathlib import Path
 
 from llmnav_local.bench.metrics import record_success, spl_term, wilson_ci
-from llmnav_local.bench.trials import START_MARGIN_M
+from llmnav_local.bench.trialset import START_MARGIN_M
 from llmnav_local.errors import UserError
 from llmnav_local.robotics import footprint
 from llmnav_local.robotics.scene import load_scene

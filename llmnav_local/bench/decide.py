@@ -54,7 +54,7 @@ def in_vocab_cases(split: str, scenes: list[str], families: tuple[str, ...] = IN
     """The benchmark's own agent tasks of these families (seed 0 by default), split by index."""
     from llmnav_local.bench.instructions import TaskBuilder, load_families
     from llmnav_local.bench.reference import ReferencePlanner
-    from llmnav_local.bench.trials import load_or_generate
+    from llmnav_local.bench.trialset import load_or_generate
     from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
     from llmnav_local.robotics.scene import load_scene
 

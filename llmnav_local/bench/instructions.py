@@ -48,7 +48,7 @@ from llmnav_local.robotics.grid import OccupancyGrid
 from llmnav_local.paths import data_path
 from llmnav_local.robotics.scene import Scene, normalize_word
 from llmnav_local.bench.reference import ReferencePlanner
-from llmnav_local.bench.trials import ApproachPoints, SceneTrials, scene_rng
+from llmnav_local.bench.trialset import ApproachPoints, SceneTrials, scene_rng
 
 KINDS: dict[str, frozenset[str]] = {
     "coordinates": frozenset({"x", "y"}),

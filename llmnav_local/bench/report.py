@@ -283,7 +283,7 @@ def job_order(records: list[dict]) -> list[dict]:
 def _saved_unreachable(folder: Path, records) -> dict[str, float] | None:
     """Without a manifest: the unreachable shares of the run's saved trial files (`trials/`), when
     every scene of the records has one; else None (counted over the records)."""
-    from llmnav_local.bench.trials import SceneTrials
+    from llmnav_local.bench.trialset import SceneTrials
 
     scenes = list(dict.fromkeys(r["scene"] for r in records))
     files = [folder / "trials" / f"trials_{sc}.json" for sc in scenes]

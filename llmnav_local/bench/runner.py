@@ -44,7 +44,7 @@ from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
 from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records, write_manifest
 from llmnav_local.bench.trial import DefaultModels, Job, JobQueue, ModelFactory, TrialRunner, record_key, worker_main
 from llmnav_local.bench.reference import ReferencePlanner
-from llmnav_local.bench.trials import load_or_generate
+from llmnav_local.bench.trialset import load_or_generate
 
 METHODS = ("conventional", "agent")
 BACKENDS = ("processes", "ray")

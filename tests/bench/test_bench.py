@@ -23,7 +23,7 @@ from llmnav_local.bench.metrics import record_goals_reached, record_success, und
 from llmnav_local.bench.trial import TRAJECTORY_EVERY, Job, _record
 from llmnav_local.bench.records import RECORDS_FILE, TIMING_FIELDS, read_records
 from llmnav_local.bench.runner import run_bench
-from llmnav_local.bench.trials import N_STARTS, N_TARGETS, START_MARGIN_M, SceneTrials, generate_trials
+from llmnav_local.bench.trialset import N_STARTS, N_TARGETS, START_MARGIN_M, SceneTrials, generate_trials
 from llmnav_local.robotics import footprint
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy

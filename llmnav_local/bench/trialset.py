@@ -1,4 +1,4 @@
-"""Benchmark trials: start poses and targets per scene, seeded and saved as JSON.
+"""The benchmark's trial set: start poses and targets per scene, seeded, and its trial file (JSON, `FORMAT`).
 
 The paper's protocol (Results, Implementation Details): per scene 10 start poses and 60 random
 target positions, every start with every target, 600 trials. Here:
