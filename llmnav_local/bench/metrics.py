@@ -108,7 +108,7 @@ def record_goals_reached(rec: dict, margin_m: float = SUCCESS_MARGIN_M) -> int:
 def record_success(rec: dict, margin_m: float = SUCCESS_MARGIN_M) -> bool:
     """A record's success under the in-order rule.
 
-    Records with ``goals_reached`` were judged by `trial._record` on the full trajectory: their
+    Records with ``goals_reached`` were judged by `run_trial._record` on the full trajectory: their
     ``success`` is used as it is (at the default margin). Older records lack it, and their
     ``success`` was judged at the last goal only, so it is recomputed (`record_goals_reached`,
     from the trajectory kept every 5th control step: a pass that came within the margin by less

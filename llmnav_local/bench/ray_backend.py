@@ -22,7 +22,7 @@ import signal
 import threading
 import time
 
-from llmnav_local.bench.trial import DefaultModels, Job, TrialRunner
+from llmnav_local.bench.run_trial import DefaultModels, Job, TrialRunner
 from llmnav_local.errors import LlmnavError, UserError
 
 INSTALL_HINT = "pip install 'llmnav-local[ray]'"

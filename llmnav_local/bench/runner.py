@@ -8,12 +8,12 @@ skips every trial whose key is already in `records.jsonl`; a half-written last l
 mid-write) is cut off first. Trials are deterministic (the world is restored to a snapshot before
 each one), so a resumed run ends with the same records as an uninterrupted one, timings aside.
 
-Methods (`trial.py`): `conventional` drives the ground-truth goal with `Navigator.go` (no language, su None);
+Methods (`run_trial.py`): `conventional` drives the ground-truth goal with `Navigator.go` (no language, su None);
 `agent` gives the instruction to the LLM loop (`agent.loop.Agent`) with a fresh `Session` on the
 trial's start pose, and checks from the goals it planned whether it understood (SU).
 
 With `workers > 1`, that many "spawn" processes take the trials from one shared queue
-(`trial.JobQueue`): each start pose's trials are one worker's (its caches stay warm), in job order,
+(`run_trial.JobQueue`): each start pose's trials are one worker's (its caches stay warm), in job order,
 and a worker whose own are done takes the last of the longest list left, so no worker idles while
 a trial is left; each builds its own Navigator per scene and loads each model once, and sends records back to this
 process, which alone writes the file (in the order they finish). `backend="ray"` runs the same
@@ -42,7 +42,7 @@ from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
 from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records, write_manifest
-from llmnav_local.bench.trial import DefaultModels, Job, JobQueue, ModelFactory, TrialRunner, record_key, worker_main
+from llmnav_local.bench.run_trial import DefaultModels, Job, JobQueue, ModelFactory, TrialRunner, record_key, worker_main
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trialset import load_or_generate
 
@@ -197,7 +197,7 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
     `settings`: the drives' and the planner's settings (sim.drive_settings; None: the defaults),
     all of them in bench.json, those not the defaults in every record; one `out` holds one
     setting's records.
-    `record`: a ROS 2 bag of each trial run now into `out/bags/` (trial.bag_name; with Ray on a
+    `record`: a ROS 2 bag of each trial run now into `out/bags/` (run_trial.bag_name; with Ray on a
     cluster, on the machine that ran it). Needs the `ros` extra.
     """
     planner = check_planner(planner)

@@ -15,7 +15,7 @@ from typing import Callable
 
 from llmnav_local.bench.instructions import Task
 from llmnav_local.bench.records import read_records
-from llmnav_local.bench.trial import Job, TrialRunner, record_key
+from llmnav_local.bench.run_trial import Job, TrialRunner, record_key
 from llmnav_local.errors import UserError
 
 

@@ -20,7 +20,7 @@ from llmnav_local.bench.instructions import TaskBuilder, load_families, parse_fa
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.report import write_report
 from llmnav_local.bench.metrics import record_goals_reached, record_success, understood
-from llmnav_local.bench.trial import TRAJECTORY_EVERY, Job, _record
+from llmnav_local.bench.run_trial import TRAJECTORY_EVERY, Job, _record
 from llmnav_local.bench.records import RECORDS_FILE, TIMING_FIELDS, read_records
 from llmnav_local.bench.runner import run_bench
 from llmnav_local.bench.trialset import N_STARTS, N_TARGETS, START_MARGIN_M, SceneTrials, generate_trials

@@ -1,4 +1,4 @@
-"""One benchmark trial, conventional or agent, and the per-process state that runs many of them."""
+"""Running benchmark trials: one trial, conventional or agent, and the per-process state that runs many of them."""
 from __future__ import annotations
 
 import math
