@@ -4,14 +4,12 @@ from __future__ import annotations
 import math
 import shutil
 import time
-import traceback
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
 from llmnav_local.bench.instructions import Task
 from llmnav_local.bench.metrics import goal_points, goals_reached, understood
-from llmnav_local.errors import LlmnavError
 from llmnav_local.robotics.scene import load_scene
 from llmnav_local.sim.drive_settings import DriveSettings
 
@@ -224,72 +222,3 @@ class TrialRunner:
             if close:
                 close()
         self.models.clear()
-
-
-def affinity(job: Job) -> tuple:
-    """Jobs that share this share a process's caches: the scene and the start pose (the robust
-    drive's escape from a trapped start is searched once per process and pose)."""
-    return job.task.scene, tuple(job.task.start)
-
-
-def home_lists(jobs: list, n: int, key=affinity) -> list[list[int]]:
-    """Indices of `jobs` for each of `n` workers, job order kept: all the jobs of one `key` go to
-    one worker, each key (in order of first appearance) to the worker with the fewest jobs so far."""
-    groups: dict = {}
-    for i, job in enumerate(jobs):
-        groups.setdefault(key(job), []).append(i)
-    load, owner = [0] * n, {}
-    for k, idx in groups.items():
-        w = min(range(n), key=lambda v: (load[v], v))
-        owner[k] = w
-        load[w] += len(idx)
-    homes: list[list[int]] = [[] for _ in range(n)]
-    for k, idx in groups.items():
-        homes[owner[k]] += idx
-    return [sorted(h) for h in homes]
-
-
-class JobQueue:
-    """The jobs of a parallel run, shared by `n` spawned workers: each takes the next job of its own
-    list (`home_lists`: a start pose stays with one worker, so its caches are reused), and when its
-    list is done it takes the last job of the longest list left. So no worker sits idle while a
-    job is left, and each job runs once. Pass it to the workers as a Process argument."""
-
-    def __init__(self, ctx, jobs: list, n: int, key=affinity):
-        self.jobs = jobs
-        self.homes = home_lists(jobs, n, key)
-        self.head = ctx.Array("l", [0] * n)  # next job of each list; its lock guards both arrays
-        self.tail = ctx.Array("l", [len(h) for h in self.homes], lock=False)
-
-    def take(self, w: int, deadline: float | None = None):
-        """Worker `w`'s next job, or None when every job is taken or the deadline has passed."""
-        if deadline is not None and time.time() >= deadline:
-            return None
-        head, tail = self.head, self.tail
-        with head.get_lock():
-            if head[w] < tail[w]:
-                head[w] += 1
-                return self.jobs[self.homes[w][head[w] - 1]]
-            v = max(range(len(self.homes)), key=lambda u: tail[u] - head[u])
-            if tail[v] <= head[v]:
-                return None
-            tail[v] -= 1
-            return self.jobs[self.homes[v][tail[v]]]
-
-
-def worker_main(jobs: JobQueue, w: int, results, model_factory, agent_configs, deadline: float | None = None,
-                planner: str = "robust", settings: DriveSettings | None = None,
-                record_dir: Path | None = None) -> None:
-    """Worker `w`: take jobs from the shared queue (`JobQueue.take`) until none is left, run each,
-    send its record back."""
-    runner = TrialRunner(model_factory, agent_configs, planner, settings, record_dir)
-    try:
-        while (job := jobs.take(w, deadline)) is not None:
-            results.put(("record", runner.run(job)))
-        results.put(("done", None))
-    except LlmnavError as exc:  # bad input (a model that does not load, a context too small): its message
-        results.put(("user_error", str(exc)))
-    except BaseException:  # noqa: BLE001 - the parent re-raises it with the traceback
-        results.put(("error", traceback.format_exc()))
-    finally:
-        runner.close()

@@ -13,7 +13,7 @@ Methods (`run_trial.py`): `conventional` drives the ground-truth goal with `Navi
 trial's start pose, and checks from the goals it planned whether it understood (SU).
 
 With `workers > 1`, that many "spawn" processes take the trials from one shared queue
-(`run_trial.JobQueue`): each start pose's trials are one worker's (its caches stay warm), in job order,
+(`workers.JobQueue`): each start pose's trials are one worker's (its caches stay warm), in job order,
 and a worker whose own are done takes the last of the longest list left, so no worker idles while
 a trial is left; each builds its own Navigator per scene and loads each model once, and sends records back to this
 process, which alone writes the file (in the order they finish). `backend="ray"` runs the same
@@ -26,10 +26,6 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing as mp
-import os
-import queue as queue_mod
-import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,9 +38,10 @@ from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
 from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records, write_manifest
-from llmnav_local.bench.run_trial import DefaultModels, Job, JobQueue, ModelFactory, TrialRunner, record_key, worker_main
+from llmnav_local.bench.run_trial import Job, ModelFactory, TrialRunner, record_key
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trialset import load_or_generate
+from llmnav_local.bench.workers import WorkerKilled, run_parallel
 
 METHODS = ("conventional", "agent")
 BACKENDS = ("processes", "ray")
@@ -297,8 +294,8 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                     runner.close()
             else:
                 try:
-                    _run_parallel(todo, workers, model_factory, configs, write, deadline, planner, settings,
-                                  record_dir)
+                    run_parallel(todo, workers, model_factory, configs, write, deadline, planner, settings,
+                                 record_dir)
                 except WorkerKilled as exc:
                     raise UserError(f"{exc}; {_kept(path, jobs, done, fix='')}") from None
         finally:
@@ -309,10 +306,6 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                     planned=len(jobs))
 
 
-class WorkerKilled(Exception):
-    """A worker process ended by SIGKILL or SIGTERM: not our bug, and the records so far are whole."""
-
-
 def _kept(path: Path, jobs: list[Job], done: dict, fix: str = "free some space and ") -> str:
     """What a stopped run leaves: how many whole records, and how to go on (`fix` first)."""
     n = sum(1 for j in jobs if j.key in done)
@@ -321,47 +314,3 @@ def _kept(path: Path, jobs: list[Job], done: dict, fix: str = "free some space a
     upto = all(j.key in done for j in jobs[:n])
     what = f"records up to trial {n} of {len(jobs)}" if upto else f"records of {n} of {len(jobs)} trials"
     return f"{what} are complete in {path}; {fix}rerun the same command to resume"
-
-
-def _run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
-                  planner: str = DEFAULT_PLANNER, settings: DriveSettings | None = None,
-                  record_dir: Path | None = None) -> None:
-    ctx = mp.get_context("spawn")
-    results = ctx.Queue()
-    n = min(workers, len(todo))
-    jobs = JobQueue(ctx, todo, n)  # shared: no worker idles while a trial is left
-    factory = model_factory or DefaultModels(max(1, (os.cpu_count() or 1) // n))
-    procs = [ctx.Process(target=worker_main,
-                         args=(jobs, w, results, factory, configs, deadline, planner, settings, record_dir),
-                         daemon=True)
-             for w in range(n)]
-    for p in procs:
-        p.start()
-    running = n
-    try:
-        while running:
-            try:
-                kind, payload = results.get(timeout=1.0)
-            except queue_mod.Empty:
-                dead = [p for p in procs if not p.is_alive() and p.exitcode not in (0, None)]
-                if dead and -dead[0].exitcode in (signal.SIGKILL, signal.SIGTERM):
-                    raise WorkerKilled(f"a bench worker (pid {dead[0].pid}) was killed from outside "
-                                       f"({signal.Signals(-dead[0].exitcode).name}: the out-of-memory killer, "
-                                       "or someone)")
-                if dead:
-                    raise RuntimeError(f"a bench worker died (exit code {dead[0].exitcode})")
-                continue
-            if kind == "record":
-                write(payload)
-            elif kind == "done":
-                running -= 1
-            elif kind == "user_error":
-                raise UserError(payload)
-            else:
-                raise RuntimeError(f"a bench worker failed:\n{payload}")
-    finally:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-        for p in procs:
-            p.join(timeout=5)

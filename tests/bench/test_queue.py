@@ -16,7 +16,7 @@ import pytest
 from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, TIMING_FIELDS, read_manifest, read_records
 from llmnav_local.bench.report import rebuild_report
 from llmnav_local.bench.runner import run_bench
-from llmnav_local.bench.run_trial import JobQueue
+from llmnav_local.bench.workers import JobQueue
 from llmnav_local.errors import UserError
 
 CLI = [sys.executable, "-m", "llmnav_local.cli"]
@@ -62,7 +62,7 @@ def test_workers_take_jobs_from_one_queue_so_none_idles():
 def test_a_start_pose_stays_with_one_worker_and_the_lists_are_balanced():
     from types import SimpleNamespace
 
-    from llmnav_local.bench.run_trial import affinity, home_lists
+    from llmnav_local.bench.workers import affinity, home_lists
 
     # 3 scenes x 20 point trials, round-robin over 10 starts, as the bench orders them
     jobs = [SimpleNamespace(task=SimpleNamespace(scene=sc, start=(k % 10, 0.0, 0.0)))
