@@ -18,7 +18,10 @@ os.environ["LLMNAV_LOCAL_KV_DIR"] = tempfile.mkdtemp(prefix="llmnav-kv-")
 
 
 class FakeWorld:
-    """Just enough of sim.World for the tools: a pose, and a drive that arrives at its goal."""
+    """Just enough of sim.World for the tools (agent.session.ToolWorld): a pose, the paper's
+    planner, and a drive that arrives at its goal."""
+
+    path_planner = "paper"
 
     def __init__(self, x: float, y: float, yaw: float = 0.0):
         self.pose = Pose(x, y, yaw, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))

@@ -147,9 +147,9 @@ def plan_global_path(session: Session,
     except ToolError as exc:
         session.goals.append({"object": None, "xy": None, "label": goal.strip(), "failed": str(exc)})
         raise
-    # the world's planner (sim.World.planner: "robust" by default, "paper"); a fake world: paper
-    planner = getattr(session.world, "planner", "paper")
-    p, cells = plan_and_shorten(grid, (pose.x, pose.y), xy, obj.distance_array if obj is not None else None, planner)
+    # the search its drive plans on (sim.World.path_planner: "robust" by default, "paper")
+    p, cells = plan_and_shorten(grid, (pose.x, pose.y), xy, obj.distance_array if obj is not None else None,
+                                session.world.path_planner)
     session.goals.append({"object": obj.name if obj else None, "xy": list(xy) if xy else None, "label": label})
     if not p.ok:
         session.goals[-1]["failed"] = p.reason

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Protocol
 
 from llmnav_local.errors import ToolError
 from llmnav_local.robotics.astar import Plan
@@ -12,6 +12,17 @@ from llmnav_local.robotics.control import ControllerParams
 from llmnav_local.robotics.grid import OccupancyGrid
 from llmnav_local.robotics.relations import RELATIONS
 from llmnav_local.robotics.scene import Scene, SceneObject
+from llmnav_local.robotics.state import DriveResult, Pose
+
+
+class ToolWorld(Protocol):
+    """What the tools need of a world: sim.world.World, or a test's fake (tests/conftest.FakeWorld)."""
+
+    path_planner: str  # the robotics.planners search its drive plans on ("paper", "robust")
+
+    def get_husky_position(self) -> Pose: ...
+
+    def drive(self, waypoints, params: ControllerParams, goal=None) -> DriveResult: ...
 
 
 @dataclass
@@ -28,7 +39,7 @@ class PathRecord:
 @dataclass
 class Session:
     scene: Scene
-    world: Any  # anything with get_husky_position() and drive(): sim.World, or a test's fake
+    world: ToolWorld  # sim.World, or a test's fake
     out_dir: Path | None = None
     maps: dict[str, OccupancyGrid] = field(default_factory=dict)
     paths: dict[str, PathRecord] = field(default_factory=dict)

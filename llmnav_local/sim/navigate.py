@@ -79,7 +79,7 @@ class Navigator:
         self.world = World(scene, gui=gui, planner=planner, settings=self.settings)
         self.planner = self.world.planner  # the drive's registered name
         # the search and shortening the drive drives on (robotics.planners), with their settings
-        self.search = planner_named(self.world.driver.planner, self.settings.planner)
+        self.search = planner_named(self.world.path_planner, self.settings.planner)
         self.world.driver.use_map(self.grid)
         self.params = params or self.world.driver.default_params()
 

@@ -261,6 +261,12 @@ class World:
         return (set(self.obstacles) - before).pop()
 
     # --- driving ----------------------------------------------------------------------
+    @property
+    def path_planner(self) -> str:
+        """The robotics.planners search and shortening this world's drive plans on ("paper",
+        "robust"): the registered drive class's `planner`, whatever the drive is called."""
+        return self.driver.planner
+
     def drive(self, waypoints, params: ControllerParams | None = None, timeout_s: float | None = None,
               goal=None) -> DriveResult:
         """Follow waypoints [m] toward `goal` (None: the last waypoint) with this world's drive

@@ -137,7 +137,7 @@ def test_a_third_drive_is_one_registered_class():
         {"name": "box", "category": "x", "centre_m": [2.8, 1.8], "size_m": [0.2, 0.2, 0.3]}]})
     try:
         with World(scene, start=(0.0, 0.0, 0.0), planner="stand") as w:
-            assert w.planner == "stand"
+            assert w.planner == "stand" and w.path_planner == "paper"  # the agent's tools plan with its search
             r = w.drive([(0.0, 0.0), (2.0, 0.0)])
         assert r.planner == "stand" and not r.arrived and r.distance_m < 0.01
         assert abs(r.sim_time_s - (1.0 + BRAKE_STEPS / (TICKS_PER_CONTROL * CONTROL_HZ))) < 1e-9
