@@ -1,138 +1,138 @@
-"""Scoring rules for the meaning step, compared offline on the raw scores of decide_eval.py.
+"""Compare meaning-step rules offline on the scores `scripts/decide_eval.py` recorded (dev only).
 
-    python scripts/decide_analyse.py runs/decide/dev.jsonl [--bias B ...]
+    python scripts/decide_analyse.py runs/decide-eval/dev.jsonl
+
+Per rule and kind: right goal (an absent object's right answer is a refusal), and the false
+refusals among instructions whose object is present. A rule is (how "none" is decided, how the
+objects are ranked); the scores are natural-log likelihoods from the eval rows.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
+import sys
 from collections import defaultdict
+
+KINDS = ("implicit", "paraphrase", "synonym", "typo", "negation", "absent")
 
 
 def lse(xs):
-    m = max(xs)
-    return m + math.log(sum(math.exp(x - m) for x in xs))
+    top = max(xs)
+    return top + math.log(sum(math.exp(x - top) for x in xs))
 
 
-def per_object(row, lead, how):
-    words = row["words"]
-    s = row["scores"][lead]
-    n = row["scores"][lead + "_null"]
-    k = row["ntok_" + lead]
-    vals = defaultdict(list)
-    for i, (obj, _) in enumerate(words):
-        if how == "sum":
-            v = s[i]
-        elif how == "mean":
-            v = s[i] / k[i]
-        elif how == "pmi":
-            v = s[i] - n[i]
-        elif how == "pmi_half":
-            v = s[i] - 0.5 * n[i]
-        vals[obj].append(v)
-    none = None
-    if len(s) > len(words):
-        i = len(words)
-        none = {"sum": s[i], "mean": s[i] / k[i], "pmi": s[i] - n[i], "pmi_half": s[i] - 0.5 * n[i]}[how]
-    return vals, none
+def norm(xs):
+    """log-softmax: a rule's scores as a distribution over its options."""
+    z = lse(xs)
+    return [x - z for x in xs]
 
 
-def need_objects(row):
-    vals = defaultdict(list)
-    for (obj, _), v in zip(row["uses"], row["scores"]["need"]):
-        vals[obj].append(v)
-    return {o: lse(v) for o, v in vals.items()}
+def pmi(r, name):
+    return [a - b for a, b in zip(r[name], r[name + "_null"])]
 
 
-def norm(d):
-    z = lse(list(d.values()))
-    return {o: v - z for o, v in d.items()}
+def means_pmi(r):
+    return pmi(r, "means")
 
 
-def decide(row, rule, agg, bias):
-    """(object or 'none', margin) for a row that names nothing."""
-    if rule.startswith("both:"):
-        how = rule.split(":")[1].split("+")[0]
-        va, na = per_object(row, "means", how)
-        vb, nb = per_object(row, "needs", how)
-        oa = {o: max(v) for o, v in va.items()}
-        ob = {o: max(v) for o, v in vb.items()}
-        za, zb = lse(list(oa.values()) + [na]), lse(list(ob.values()) + [nb])
-        objs = {o: (oa[o] - za) + (ob[o] - zb) for o in oa}
-        none = (na - za) + (nb - zb)
-        if "+need" in rule:
-            nd = norm(need_objects(row))
-            objs = {o: v + nd.get(o, -30.0) for o, v in objs.items()}
-        ranked = sorted(objs.items(), key=lambda kv: -kv[1])
-        if bias is not None and none + bias > ranked[0][1]:
-            return "none", none + bias - ranked[0][1], ranked
-        return ranked[0][0], ranked[0][1] - ranked[1][1], ranked
-    lead, how = rule.split("+")[0].split(":")
-    vals, none = per_object(row, lead, how)
-    objs = {o: (max(v) if agg == "max" else lse(v)) for o, v in vals.items()}
-    top = max(objs.values())
-    if none is not None and bias is not None and none + bias > top:
-        ranked = sorted(objs.items(), key=lambda kv: -kv[1])
-        return "none", none + bias - top, ranked
-    if "+need" in rule:
-        nd = norm(need_objects(row))
-        no = norm(objs)
-        objs = {o: no[o] + nd.get(o, -30.0) for o in objs}
-    ranked = sorted(objs.items(), key=lambda kv: -kv[1])
-    best, second = ranked[0], ranked[1]
-    return best[0], best[1] - second[1], ranked
+def listed_pmi(r):
+    return pmi(r, "listed")
 
 
-def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("files", nargs="+")
-    ap.add_argument("--bias", type=float, nargs="*", default=[None, -2, -1, 0, 1, 2, 3])
-    ap.add_argument("--show", default="")
-    a = ap.parse_args()
-    rows = [json.loads(l) for f in a.files for l in open(f) if l.strip()]
-    kinds = sorted({r["kind"] for r in rows})
-    print(f"{len(rows)} rows; named-nothing rows: {sum(1 for r in rows if not r['named'])}")
-    # today
-    line = {k: [0, 0] for k in kinds}
+def letters(r):
+    return norm(r["letters"])
+
+
+def letters_pmi(r):
+    return [a - b for a, b in zip(norm(r["letters"]), norm(r["letters_null"]))]
+
+
+def channel(r):
+    return r["channel"] + [r["channel_base"]]
+
+
+def plus(*fs, w=None):
+    w = w or [1.0] * len(fs)
+
+    def f(r):
+        parts = [g(r) for g in fs]
+        return [sum(wi * p[i] for wi, p in zip(w, parts)) for i in range(len(parts[0]))]
+    f.__name__ = "+".join(g.__name__ for g in fs) + (f" w{w}" if any(x != 1.0 for x in w) else "")
+    return f
+
+
+def with_need(f, weight=1.0):
+    """Objects ranked by f's object scores plus the need share; "none" as f decides it."""
+    def g(r):
+        s = f(r)
+        return [v + weight * n for v, n in zip(s[:-1], r["need"])] + [s[-1]]
+    g.__name__ = f"{f.__name__}+need" + (f"x{weight}" if weight != 1.0 else "")
+    return g
+
+
+def decide(rule, none_from, r, bias=0.0):
+    """(absent, object): "none" by `none_from`'s scale (its last entry against its best object),
+    the object by `rule`'s object scores."""
+    nz = none_from(r)
+    absent = nz[-1] + bias > max(nz[:-1])
+    s = rule(r)[:-1]
+    return absent, r["names"][max(range(len(s)), key=s.__getitem__)]
+
+
+def evaluate(rows, rule, none_from, bias=0.0):
+    got = defaultdict(lambda: [0, 0])
+    fr = [0, 0]
     for r in rows:
-        ok = (r["target"] == "none" and False) or (r["today"] is not None and r["today"].split(" ")[0] != "point"
-                                                    and _obj(r, r["today"]) == r["target"])
-        line[r["kind"]][0] += ok
-        line[r["kind"]][1] += 1
-    print("today".ljust(24), "  ".join(f"{k}:{v[0]}/{v[1]}" for k, v in line.items()))
-    rules = [f"{l}:{h}" for l in ("means", "needs") for h in ("sum", "mean", "pmi", "pmi_half")]
-    rules += [r + "+need" for r in rules if "pmi" in r or "sum" in r]
-    rules += ["both:pmi", "both:pmi+need", "both:pmi_half", "both:sum"]
-    for rule in rules:
-        for agg in ("max",):
-            for bias in a.bias:
-                line = {k: [0, 0] for k in kinds}
-                for r in rows:
-                    if r["named"] and not r.get("negation"):
-                        got = _obj(r, r["today"]) if r["today"] else None
-                    else:
-                        got, _, _ = decide(r, rule, agg, bias)
-                    line[r["kind"]][0] += got == r["target"]
-                    line[r["kind"]][1] += 1
-                print(f"{rule}/{agg}/b={bias}".ljust(24), "  ".join(f"{k}:{v[0]}/{v[1]}" for k, v in line.items()))
-    if a.show:
-        rule, agg, bias = a.show.split(",")
-        for r in rows:
-            if r["named"] and not r.get("negation"):
-                continue
-            got, margin, ranked = decide(r, rule, agg, float(bias))
-            mark = "OK " if got == r["target"] else "BAD"
-            print(mark, r["kind"], r["scene"], repr(r["text"]), "->", got, f"({margin:.2f})", "truth", r["target"],
-                  "top:", [(o, round(v, 1)) for o, v in ranked[:3]])
+        absent, obj = decide(rule, none_from, r, bias)
+        right = absent if r["target"] == "none" else (not absent and obj == r["target"])
+        k = r["kind"]
+        got[k][0] += right
+        got[k][1] += 1
+        if r["target"] != "none":
+            fr[0] += absent
+            fr[1] += 1
+    return got, fr
 
 
-def _obj(row, stated):
-    for o, w in row["words"]:
-        if w == stated:
-            return o
-    return stated
+def main(path: str) -> int:
+    rows = [json.loads(line) for line in open(path) if line.strip()]
+    rows = [{**r, **r["rules"]} for r in rows if r.get("meaning")]
+    today = defaultdict(lambda: [0, 0])
+    for r in rows:
+        today[r["kind"]][0] += r["right"]
+        today[r["kind"]][1] += 1
+    rules = [
+        ("means PMI (today without need)", means_pmi, means_pmi),
+        ("means PMI + need (today)", with_need(means_pmi), means_pmi),
+        ("listed PMI", listed_pmi, listed_pmi),
+        ("listed PMI + need", with_need(listed_pmi), listed_pmi),
+        ("letters", letters, letters),
+        ("letters PMI", letters_pmi, letters_pmi),
+        ("letters + need", with_need(letters), letters),
+        ("channel", channel, channel),
+        ("channel + need", with_need(channel), means_pmi),
+        ("channel, none by means PMI", channel, means_pmi),
+        ("means PMI + channel", plus(means_pmi, channel), means_pmi),
+        ("means PMI + channel + need", with_need(plus(means_pmi, channel)), means_pmi),
+        ("listed PMI + channel + need", with_need(plus(listed_pmi, channel)), listed_pmi),
+        ("means PMI + letters + need", with_need(plus(means_pmi, letters)), means_pmi),
+        ("means PMI + listed PMI + need", with_need(plus(means_pmi, listed_pmi)), means_pmi),
+        ("means+listed PMI + channel + need", with_need(plus(means_pmi, listed_pmi, channel)), means_pmi),
+        ("all four + need", with_need(plus(means_pmi, listed_pmi, channel, letters)), means_pmi),
+        ("means PMI + letters PMI + channel + need", with_need(plus(means_pmi, letters_pmi, channel)), means_pmi),
+    ]
+    head = "| rule (dev) | " + " | ".join(KINDS) + " | false refusals |"
+    print(head)
+    print("|---" * (len(KINDS) + 2) + "|")
+    cell = lambda d, k: f"{d[k][0]}/{d[k][1]}" if d[k][1] else "-"
+    fr_today = sum(r["absent"] for r in rows if r["target"] != "none")
+    print("| today's rows (bench decide) | " + " | ".join(cell(today, k) for k in KINDS)
+          + f" | {fr_today}/{sum(r['target'] != 'none' for r in rows)} |")
+    for label, rule, none_from in rules:
+        got, fr = evaluate(rows, rule, none_from)
+        print(f"| {label} | " + " | ".join(cell(got, k) for k in KINDS) + f" | {fr[0]}/{fr[1]} |")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main(sys.argv[1]))

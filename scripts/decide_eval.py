@@ -1,147 +1,119 @@
-"""Raw scores of the goal decision, no driving: for each instruction, the decision the agent makes
-today and the log-likelihood of every candidate under several leads (to compare scoring rules
-offline on the same numbers). Developer measurement for the out-of-vocabulary work.
+"""Raw scores of the meaning step on the dev set, no driving: for each instruction that names
+nothing of the room, today's decision and every object's score under several scoring rules, so
+that the rules can be compared offline on the same numbers (`scripts/decide_analyse.py`).
+Developer measurement for the out-of-vocabulary work; tune on `--split dev` only.
 
-    python scripts/decide_eval.py --model qwen2.5-coder-1.5b --split dev --out runs/decide/dev.jsonl
+    python scripts/decide_eval.py --model qwen2.5-coder-1.5b --split dev --out runs/decide-eval/dev.jsonl
+
+Rules scored (object names from the scene, "none of them" where the rule has one):
+- means:   the meaning lead today ("Of the objects in this room, that means: the X."), and the
+           same options after the content-free instruction (for PMI);
+- need:    the need lead's share of each object's own uses (today's second term);
+- listed:  the meaning lead with the room's object names written into it just before the choice;
+- channel: log P(instruction | "standing by the X") minus log P(instruction | "in this room"),
+           scored after the content-free instruction (the instruction itself is not in view);
+- letters: a lettered list (A. the sofa ...), the letter's probability (one distribution).
+Rows stream to --out (rerunning resumes).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import string
 import sys
 import time
 from pathlib import Path
 
+from llmnav_local.agent.goals import echo
+from llmnav_local.bench.decide import Decider, in_vocab_cases, oov_cases
 from llmnav_local.agent.config import agent_config
-from llmnav_local.agent.goals import GoalChooser, echo
-from llmnav_local.agent.loop import Agent
-from llmnav_local.agent.session import Session
 from llmnav_local.llm.config import resolve_model
 from llmnav_local.llm.load import load_model
-from llmnav_local.robotics.scene import load_scene
-from llmnav_local.agent import goals as goals_mod
-from llmnav_local.agent.language import load_language
-
-LANG = load_language("en")
-
-NULL = "I need something."
-FAMS = ("implicit",)  # named object/alias instructions keep their decision (grounding by name)
-VARIANTS = {
-    "means": ('<thinking>The user said: "{i}" Of the objects in this room, that means:', " the {w}.", " none of them."),
-    "needs": ('<thinking>The user said: "{i}" In this room, the user needs the', " {w}.", " nothing: it is not in this room."),
-}
-LEADS = {
-    # candidate text follows the lead; "{none}" is the no-such-object option
-    "means": ('<thinking>The user said: "{i}" Of the objects in this room, that means: ', "the {w}.", "none of them."),
-    "goes": ('<thinking>The user said: "{i}" The user wants to go to the ', "{w}.", None),
-}
 
 
-def in_vocab_cases(records: Path, per: int, offset: int = 0) -> list[dict]:
-    out, seen = [], {}
-    for line in records.read_text().splitlines():
-        r = json.loads(line)
-        if r["family"] not in FAMS:
-            continue
-        k = (r["scene"], r["family"])
-        seen[k] = seen.get(k, 0) + 1
-        if not offset < seen[k] <= offset + per:
-            continue
-        out.append({"scene": r["scene"], "kind": "iv-" + r["family"], "text": r["instruction"],
-                    "target": r["truth"][0]["object"], "v8": (r.get("goals") or [{}])[0].get("object")})
-    return out
+def null_prompt(prompt: str, instruction: str, null: str) -> str | None:
+    at = prompt.rfind(instruction)
+    return None if at < 0 else prompt[:at] + null + prompt[at + len(instruction):]
 
 
-def oov_cases(path: Path) -> list[dict]:
-    import tomllib
-    data = tomllib.loads(path.read_text())
-    return [dict(c) for c in data["cases"]]
+class Scorer:
+    def __init__(self, model, lang):
+        self.model, self.lang, self.cache = model, lang, {}
+
+    def cached(self, head: str, options: list[str]) -> list[float]:
+        key = (head, tuple(options))
+        if key not in self.cache:
+            self.cache[key] = self.model.score_options(head, options)
+        return self.cache[key]
+
+    def rules(self, prompt: str, text: str, names: list[str], chooser) -> dict:
+        lang, m = self.lang, self.model
+        null = lang.lead("null_instruction")
+        nprompt = null_prompt(prompt, text, null)
+        out: dict = {}
+        opts = [lang.lead("meaning_option", object=n) for n in names] + [lang.lead("meaning_none")]
+        out["means"] = m.score_options(prompt + lang.lead("meaning", instruction=echo(text)), opts)
+        out["means_null"] = self.cached(nprompt + lang.lead("meaning", instruction=null), opts)
+        out["need"] = chooser._need_shares(prompt, text, names)
+        listing = ", ".join(names)
+        lead = '<thinking>The user said: "{i}" The objects in this room: ' + listing + ". Of these, that means:"
+        out["listed"] = m.score_options(prompt + lead.format(i=echo(text)), opts)
+        out["listed_null"] = self.cached(nprompt + lead.format(i=null), opts)
+        parts = [f"{n}, the user might say:" for n in names]
+        head = nprompt + "<thinking>Standing by the "
+        part = self.cached(head, parts)
+        full = m.score_options(head, [p + " " + text for p in parts])
+        base = m.score_options(nprompt + "<thinking>Standing in this room, the user might say:", [" " + text])[0]
+        out["channel"] = [f - p for f, p in zip(full, part)]
+        out["channel_base"] = base
+        letters = string.ascii_uppercase[: len(names) + 1]
+        listed = "".join(f"{c}. the {n}\n" for c, n in zip(letters, names)) + f"{letters[-1]}. none of them\n"
+        mc = '<thinking>The user said: "{i}" Which of these does the user mean?\n' + listed + "Answer:"
+        out["letters"] = m.score_options(prompt + mc.format(i=echo(text)), [" " + c for c in letters])
+        out["letters_null"] = self.cached(nprompt + mc.format(i=null), [" " + c for c in letters])
+        return out
 
 
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default="qwen2.5-coder-1.5b")
-    ap.add_argument("--oov", type=Path, help="instructions/oov/<split>.toml")
-    ap.add_argument("--in-vocab", type=Path, help="an agent records.jsonl (object/alias/implicit taken)")
-    ap.add_argument("--per", type=int, default=4, help="in-vocabulary cases per scene and family")
-    ap.add_argument("--offset", type=int, default=0, help="skip this many in-vocabulary cases per scene and family")
+    ap.add_argument("--split", default="dev", choices=["dev"], help="dev only: the test set is not for tuning")
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--limit", type=int, default=0)
+    ap.add_argument("--limit", type=int, default=0, help="only the first N cases (a quick check)")
     a = ap.parse_args()
-    cases = []
-    if a.oov:
-        cases += oov_cases(a.oov)
-    cases.sort(key=lambda c: c["scene"])  # one scene's prompt at a time
-    if a.in_vocab:
-        cases = in_vocab_cases(a.in_vocab, a.per, a.offset) + cases  # the false-refusal rows first
-    if a.limit:
-        cases = cases[: a.limit]
+    # the benchmark's own scenes (as `bench decide`): their implicit family goes to the meaning step
+    cases = oov_cases(a.split) + in_vocab_cases(a.split, ["kitchen", "living_room", "bedroom"], families=("implicit",),
+                                                trials_dir=a.out.parent / "trials")
+    cases.sort(key=lambda c: c.scene)  # one scene's prompt at a time
+    cases = cases[: a.limit] if a.limit else cases
     spec = resolve_model(a.model)
     model = load_model(spec)
-    cfg = agent_config(spec)
+    decider = Decider(model, agent_config(spec))
     a.out.parent.mkdir(parents=True, exist_ok=True)
     done = set()
     if a.out.exists():
-        done = {json.loads(l)["text"] + "|" + json.loads(l)["scene"] for l in a.out.read_text().splitlines() if l.strip()}
-    null_cache: dict = {}
-    agents: dict = {}
+        done = {json.loads(line)["key"] for line in a.out.read_text().splitlines() if line.strip()}
+    scorer = None
     with a.out.open("a") as f:
         for n, c in enumerate(cases):
-            if c["text"] + "|" + c["scene"] in done:
+            if c.key in done:
                 continue
             t0 = time.perf_counter()
-            if c["scene"] not in agents:
-                scene = load_scene(c["scene"])
-                agents[c["scene"]] = Agent(model, Session(scene, None), cfg)
-            agent = agents[c["scene"]]
-            scene = agent.session.scene
-            agent.messages = agent.messages[:1] + [{"role": "user", "content": c["text"]}]
-            agent.instruction = c["text"]
-            prompt = agent._prompt()
-            agent._prime()
-            chooser = GoalChooser(model, agent.session, True, True, False)
-            kw = dict(max_tokens=cfg.max_tokens, temperature=0.0, seed=0, on_text=lambda t: None)
-            named = sorted(goals_mod.named_objects(c["text"], agent.session))
-            row = dict(c, named=named, negation=LANG.has_negation(c["text"]))
-            if named and not row["negation"]:  # grounding by name: the decision does not change
-                d = chooser.first(prompt, c["text"], [], kw)
-                row.update(today=d.stated, today_prefix=d.prefix)
+            row = decider(c)  # today's decision, exactly as `bench decide`
+            agent = decider.agents[c.scene]
+            chooser = agent.chooser
+            scorer = scorer or Scorer(model, chooser.lang)
+            if not chooser._names_nothing(c.text):
+                row["meaning"] = False  # grounded by name: no meaning step, nothing to compare
             else:
-                names = [o.name for o in scene.objects]
-                row["words"] = [(n_, n_) for n_ in names]
-                row["scores"] = {}
-                for lname, (lead, opt, none) in VARIANTS.items():
-                    options = [opt.format(w=n_) for n_ in names] + [none]
-                    head = prompt + lead.format(i=echo(c["text"]))
-                    row["scores"][lname] = model.score_options(head, options)
-                    key = (c["scene"], lname)
-                    if key not in null_cache:
-                        at = prompt.rfind(c["text"])
-                        nprompt = prompt[:at] + NULL + prompt[at + len(c["text"]):]
-                        null_cache[key] = model.score_options(nprompt + lead.format(i=NULL), options)
-                    row["scores"][lname + "_null"] = null_cache[key]
-                    row["ntok_" + lname] = [len(model.vocab.tokenize(o)) for o in options]
-                row["uses"] = [(o.name, u) for o in scene.objects for u in o.uses]
-                need_head = prompt + '<thinking>The user said: "{}" The need: '.format(echo(c["text"]))
-                need = model.score_options(need_head, [u + "." for _, u in row["uses"]])
-                row["scores"]["need"] = need
-                # today's need step, exactly: the likeliest use, then the likeliest of its owners' words
-                if goals_mod.GoalChooser._names_nothing(chooser, c["text"]):
-                    use = row["uses"][max(range(len(need)), key=need.__getitem__)][1]
-                    owners = [w for o in scene.objects if use in o.uses for w in o.words[:1]]
-                    if len(owners) > 1:
-                        lead = need_head + use + "." + goals_mod.NEED_GOAL
-                        owners = [owners[model.best_option(lead, [w + "." for w in owners])[0]]]
-                    row.update(today=owners[0], today_prefix="need")
-                else:
-                    d = chooser.first(prompt, c["text"], [], kw)
-                    row.update(today=d.stated, today_prefix=d.prefix)
-                row["words"] = [(n_, n_) for n_ in names]
-            row["s"] = round(time.perf_counter() - t0, 2)
+                prompt = agent._prompt()
+                names = list(dict.fromkeys(agent.session.scene.find(w).name for w in chooser._candidates([], c.text)))
+                row.update(meaning=True, names=names, rules=scorer.rules(prompt, c.text, names, chooser))
+            row["eval_s"] = round(time.perf_counter() - t0, 2)
             f.write(json.dumps(row) + "\n")
             f.flush()
-            print(f"[{n + 1}/{len(cases)}] {c['scene']} {c['kind']} {c['text'][:50]!r} -> today {row['today']} "
-                  f"(truth {c['target']}) {row['s']} s", file=sys.stderr, flush=True)
+            print(f"[{n + 1}/{len(cases)}] {c.scene} {c.vocab}/{c.kind} {c.text[:50]!r} -> {row['object']} "
+                  f"({'right' if row['right'] else 'WRONG'}, truth {c.target}) {row['eval_s']} s", file=sys.stderr, flush=True)
     return 0
 
 
