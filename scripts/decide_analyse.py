@@ -129,6 +129,8 @@ def main(path: str) -> int:
     print("| today's rows (bench decide) | " + " | ".join(cell(today, k) for k in KINDS)
           + f" | {fr_today}/{sum(r['target'] != 'none' for r in rows)} |")
     for label, rule, none_from in rules:
+        if "letters" in label and "letters" not in rows[0]:
+            continue
         got, fr = evaluate(rows, rule, none_from)
         print(f"| {label} | " + " | ".join(cell(got, k) for k in KINDS) + f" | {fr[0]}/{fr[1]} |")
     return 0

@@ -12,7 +12,7 @@ Rules scored (object names from the scene, "none of them" where the rule has one
 - listed:  the meaning lead with the room's object names written into it just before the choice;
 - channel: log P(instruction | "standing by the X") minus log P(instruction | "in this room"),
            scored after the content-free instruction (the instruction itself is not in view);
-- letters: a lettered list (A. the sofa ...), the letter's probability (one distribution).
+- letters (--letters): a lettered list (A. the sofa ...), the letter's probability (one distribution).
 Rows stream to --out (rerunning resumes).
 """
 from __future__ import annotations
@@ -37,8 +37,8 @@ def null_prompt(prompt: str, instruction: str, null: str) -> str | None:
 
 
 class Scorer:
-    def __init__(self, model, lang):
-        self.model, self.lang, self.cache = model, lang, {}
+    def __init__(self, model, lang, letters: bool = False):
+        self.model, self.lang, self.cache, self.letters = model, lang, {}, letters
 
     def cached(self, head: str, options: list[str]) -> list[float]:
         key = (head, tuple(options))
@@ -66,11 +66,12 @@ class Scorer:
         base = m.score_options(nprompt + "<thinking>Standing in this room, the user might say:", [" " + text])[0]
         out["channel"] = [f - p for f, p in zip(full, part)]
         out["channel_base"] = base
-        letters = string.ascii_uppercase[: len(names) + 1]
-        listed = "".join(f"{c}. the {n}\n" for c, n in zip(letters, names)) + f"{letters[-1]}. none of them\n"
-        mc = '<thinking>The user said: "{i}" Which of these does the user mean?\n' + listed + "Answer:"
-        out["letters"] = m.score_options(prompt + mc.format(i=echo(text)), [" " + c for c in letters])
-        out["letters_null"] = self.cached(nprompt + mc.format(i=null), [" " + c for c in letters])
+        if self.letters:
+            letters = string.ascii_uppercase[: len(names) + 1]
+            listed = "".join(f"{c}. the {n}\n" for c, n in zip(letters, names)) + f"{letters[-1]}. none of them\n"
+            mc = '<thinking>The user said: "{i}" Which of these does the user mean?\n' + listed + "Answer:"
+            out["letters"] = m.score_options(prompt + mc.format(i=echo(text)), [" " + c for c in letters])
+            out["letters_null"] = self.cached(nprompt + mc.format(i=null), [" " + c for c in letters])
         return out
 
 
@@ -79,6 +80,7 @@ def main() -> int:
     ap.add_argument("--model", default="qwen2.5-coder-1.5b")
     ap.add_argument("--split", default="dev", choices=["dev"], help="dev only: the test set is not for tuning")
     ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--letters", action="store_true", help="also the lettered list (a longer lead per case)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N cases (a quick check)")
     a = ap.parse_args()
     # the benchmark's own scenes (as `bench decide`): their implicit family goes to the meaning step
@@ -102,7 +104,7 @@ def main() -> int:
             row = decider(c)  # today's decision, exactly as `bench decide`
             agent = decider.agents[c.scene]
             chooser = agent.chooser
-            scorer = scorer or Scorer(model, chooser.lang)
+            scorer = scorer or Scorer(model, chooser.lang, a.letters)
             if not chooser._names_nothing(c.text):
                 row["meaning"] = False  # grounded by name: no meaning step, nothing to compare
             else:
