@@ -121,6 +121,12 @@ def main(path: str) -> int:
         ("all four + need", with_need(plus(means_pmi, listed_pmi, channel, letters)), means_pmi),
         ("means PMI + letters PMI + channel + need", with_need(plus(means_pmi, letters_pmi, channel)), means_pmi),
     ]
+    # the same sums deciding "none" too (as MeaningRule does: none's channel term is the room's)
+    for w in (0.25, 0.5, 1.0):
+        for label, f in (("means PMI + channel", plus(means_pmi, channel, w=[1.0, w])),
+                         ("means PMI + listed PMI", plus(means_pmi, listed_pmi, w=[1.0, w])),
+                         ("means+listed PMI + channel", plus(means_pmi, listed_pmi, channel, w=[1.0, 1.0, w]))):
+            rules.append((f"{label} w{w} + need, none by the sum", with_need(f), f))
     head = "| rule (dev) | " + " | ".join(KINDS) + " | false refusals |"
     print(head)
     print("|---" * (len(KINDS) + 2) + "|")
@@ -129,9 +135,10 @@ def main(path: str) -> int:
     print("| today's rows (bench decide) | " + " | ".join(cell(today, k) for k in KINDS)
           + f" | {fr_today}/{sum(r['target'] != 'none' for r in rows)} |")
     for label, rule, none_from in rules:
-        if "letters" in label and "letters" not in rows[0]:
+        try:
+            got, fr = evaluate(rows, rule, none_from)
+        except KeyError:  # a rule of scores these rows lack (--letters)
             continue
-        got, fr = evaluate(rows, rule, none_from)
         print(f"| {label} | " + " | ".join(cell(got, k) for k in KINDS) + f" | {fr[0]}/{fr[1]} |")
     return 0
 

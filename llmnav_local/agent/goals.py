@@ -62,14 +62,18 @@ class MeaningRule:
     out-of-vocabulary dev set; see docs/results.md, "Understanding what people say").
 
     score = log P(option | instruction) - prior * log P(option | content-free instruction)
+            + listed_weight * the same with the room's objects listed in the lead
+            + channel_weight * (log P(instruction | by the object) - log P(instruction | in the room))
             (+ need_weight * the object's best use, as a share of every use's probability)
-    "none of them" wins when its score + none_bias beats every object's; two objects closer than
-    unsure_margin are said to be close (chat asks which one)."""
+    "none of them" wins when its score + none_bias beats every object's (its channel term is 0:
+    the room itself); two objects closer than unsure_margin are said to be close (chat asks)."""
 
     prior: float = 1.0  # 1: PMI against the content-free instruction; 0: likelihood alone
     need_weight: float = 1.0  # the need lead's share of the object's uses, added (0: the meaning alone)
     none_bias: float = 0.0  # "none of them" competes as one more candidate
     unsure_margin: float = 1.0
+    listed_weight: float = 0.0  # the meaning lead that lists the room's objects (PMI like the first)
+    channel_weight: float = 0.0  # the instruction's likelihood said by each object (noisy channel)
 
 
 def instruction_point(instruction: str) -> str | None:
@@ -192,6 +196,10 @@ class GoalChooser:
         raw = self.model.score_options(prompt + lead, options)
         prior = self._null_scores(prompt, instruction, options, "meaning") if rule.prior else None
         scores = [r - rule.prior * n for r, n in zip(raw, prior)] if prior is not None else list(raw)
+        if rule.listed_weight:
+            scores = _combine(scores, self._listed(prompt, instruction, objects, options), rule.listed_weight)
+        if rule.channel_weight:
+            scores = _combine(scores, self._channel(prompt, instruction, objects) + [0.0], rule.channel_weight)
         obj_scores = scores[:-1]
         none_score = scores[-1] + rule.none_bias
         # "none of them" against the best object on the meaning's own (calibrated) scale
@@ -237,25 +245,63 @@ class GoalChooser:
         total = _logsumexp(got)
         return [(_logsumexp(v) - total) if v else -30.0 for v in per]
 
-    def _null_scores(self, prompt: str, instruction: str, options: list[str], lead: str = "need") -> list[float] | None:
-        """The options' log-likelihoods after a content-free instruction in the same place (the
-        same prompt with the language's null instruction): what the model expects whatever was
-        said. Short, generic options ("food.", "the tv.") are likely after any instruction;
-        calibrating by this prior (Holtzman et al. 2021, "Surface Form Competition") ranks what
-        this instruction adds. Cached per process: it depends on the scene and the model only."""
+    def _listed(self, prompt: str, instruction: str, objects: list[str], options: list[str]) -> list[float]:
+        """The meaning options after the lead that lists the room's objects, as PMI (MeaningRule.prior)."""
+        listing = ", ".join(objects)
+        raw = self.model.score_options(
+            prompt + self.lang.lead("meaning_listed", instruction=echo(instruction), objects=listing), options)
+        nprompt = self._null_prompt(prompt, instruction)
+        if nprompt is None or not self.rule.prior:
+            return list(raw)
+        null = self._cached(nprompt + self.lang.lead("meaning_listed", instruction=self.lang.lead("null_instruction"),
+                                                     objects=listing), options)
+        return [r - self.rule.prior * n for r, n in zip(raw, null)]
+
+    def _channel(self, prompt: str, instruction: str, objects: list[str]) -> list[float]:
+        """Per object, log P(instruction | said by it) - log P(instruction | said in the room), both
+        after the content-free instruction (so the instruction itself is not in view): the noisy
+        channel (Min et al. 2022), which a short or generic object name cannot win by its prior."""
+        nprompt = self._null_prompt(prompt, instruction)
+        if nprompt is None:
+            return [0.0] * len(objects)
+        said = " " + echo(instruction)
+        head = nprompt + self.lang.lead("channel_by")
+        parts = [self.lang.lead("channel_option", object=n) for n in objects]
+        part = self._cached(head, parts)
+        full = self.model.score_options(head, [p + said for p in parts])
+        room = self.model.score_options(nprompt + self.lang.lead("channel_room"), [said])[0]
+        return [f - p - room for f, p in zip(full, part)]
+
+    def _null_prompt(self, prompt: str, instruction: str) -> str | None:
+        """The same prompt with the content-free instruction in the instruction's place (None: the
+        chat template rewrote the instruction, so there is no clean counterfactual prompt)."""
         at = prompt.rfind(instruction)
         if at < 0 or not instruction:
-            return None  # the chat template rewrote the instruction: no clean counterfactual prompt
-        null = self.lang.lead("null_instruction")
-        null_prompt = prompt[:at] + null + prompt[at + len(instruction):]
-        head = null_prompt + (NEED_LEAD.format(instruction=null) if lead == "need"
-                              else self.lang.lead("meaning", instruction=null))
+            return None
+        return prompt[:at] + self.lang.lead("null_instruction") + prompt[at + len(instruction):]
+
+    def _cached(self, head: str, options: list[str]) -> list[float]:
+        """score_options of a head that does not depend on the instruction, cached per process."""
         key = (getattr(self.model, "name", ""), id(self.model), head, tuple(options))
         if key not in _NULL_CACHE:
             if len(_NULL_CACHE) >= NULL_CACHE_SIZE:
                 _NULL_CACHE.pop(next(iter(_NULL_CACHE)))
             _NULL_CACHE[key] = self.model.score_options(head, options)
         return _NULL_CACHE[key]
+
+    def _null_scores(self, prompt: str, instruction: str, options: list[str], lead: str = "need") -> list[float] | None:
+        """The options' log-likelihoods after a content-free instruction in the same place (the
+        same prompt with the language's null instruction): what the model expects whatever was
+        said. Short, generic options ("food.", "the tv.") are likely after any instruction;
+        calibrating by this prior (Holtzman et al. 2021, "Surface Form Competition") ranks what
+        this instruction adds. Cached per process: it depends on the scene and the model only."""
+        null_prompt = self._null_prompt(prompt, instruction)
+        if null_prompt is None:
+            return None
+        null = self.lang.lead("null_instruction")
+        head = null_prompt + (NEED_LEAD.format(instruction=null) if lead == "need"
+                              else self.lang.lead("meaning", instruction=null))
+        return self._cached(head, options)
 
     def _candidates(self, reached: list[str], instruction: str = "") -> list[str]:
         """Object words not reached yet for this instruction. With the guard, also:

@@ -25,7 +25,7 @@ from llmnav_local.paths import data_path
 from llmnav_local.robotics.relations import RELATIONS
 
 LEAD_KEYS = ("goal", "first_goal", "next_goal", "finished", "point", "meaning", "meaning_option",
-             "meaning_none", "meaning_alt", "meaning_alt_option", "meaning_alt_none", "null_instruction",
+             "meaning_none", "meaning_listed", "channel_by", "channel_option", "channel_room", "null_instruction",
              "absent", "unsure", "ask")
 MAX_PHRASES = 64
 MAX_CHARS = 200
@@ -97,7 +97,7 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
     if missing:
         raise UserError(f"{source}: [leads] needs text for {', '.join(missing)}")
     for key, fields in (("meaning", {"instruction": "x"}), ("meaning_option", {"object": "x"}),
-                        ("meaning_alt", {"instruction": "x"}), ("meaning_alt_option", {"object": "x"}),
+                        ("meaning_listed", {"instruction": "x", "objects": "x"}), ("channel_option", {"object": "x"}),
                         ("absent", {"instruction": "x", "objects": "x"}), ("unsure", {"first": "x", "second": "x"}),
                         ("ask", {"first": "x", "second": "x"})):
         try:

@@ -313,3 +313,57 @@ def test_the_need_lead_breaks_a_tie_between_meanings():
         order = sorted(["sink", "stove"], key=objects.index)
         d = chooser.first("PROMPT I feel grubby.", "I feel grubby.", [], {"on_text": lambda t: None})
         assert d.stated == (order[0] if weight == 0 else want), weight
+
+
+def _meaning_choice(model, rule, instruction, scene="kitchen"):
+    """The meaning step alone, on a chooser with `rule` (a fake prompt that holds the instruction)."""
+    chooser = goals_mod.GoalChooser(model, fake_session(scene), guard=True, rule=rule)
+    prompt = f"<system>rules</system><user>{instruction}</user>"
+    return chooser.first(prompt, instruction, [], dict(max_tokens=64, on_text=lambda t: None))
+
+
+def test_the_channel_term_ranks_by_how_likely_each_object_makes_the_instruction():
+    said = "My fingers are covered in ink."
+    by = lambda name: LANG.lead("channel_option", object=name) + " " + said  # noqa: E731
+    scores = {meaning("fridge"): -2.0, meaning("sink"): -3.0, NONE: -6.0,
+              by("sink"): -5.0, by("fridge"): -12.0, " " + said: -8.0}  # the room: -8
+    null = {meaning("fridge"): -3.0, meaning("sink"): -3.0, NONE: -3.0}
+    goals_mod._NULL_CACHE.clear()
+    plain = MeaningScorer(scores, null)
+    d = _meaning_choice(plain, goals_mod.MeaningRule(), said)
+    assert d.stated == "fridge"  # PMI alone: the fridge gains 1, the sink 0
+    assert not any(LANG.lead("channel_by") in p for p, _ in plain.calls)  # weight 0: not even scored
+    goals_mod._NULL_CACHE.clear()
+    model = MeaningScorer(scores, null)
+    d = _meaning_choice(model, goals_mod.MeaningRule(channel_weight=1.0, need_weight=0.0), said)
+    # channel: sink -5 - (-10) - (-8) = 13, fridge -12 + 10 + 8 = 6; none's channel term is 0
+    assert d.stated == "sink" and not d.absent
+    got = dict(d.candidates)
+    assert got["sink"] - got["fridge"] == pytest.approx((0 + 13) - (1 + 6), abs=1e-3)
+    assert got["fridge"] - got["none"] == pytest.approx(7 - (-3), abs=1e-3)  # none: its PMI -6 - (-3), plus 0
+
+
+def test_an_instruction_no_object_makes_likelier_than_the_room_is_refused_by_the_channel():
+    said = "Take me to the swimming pool."
+    by = lambda name: LANG.lead("channel_option", object=name) + " " + said  # noqa: E731
+    scene = fake_session("kitchen").scene
+    scores = {NONE: -4.0, **{meaning(o.name): -4.0 for o in scene.objects},
+              **{by(o.name): -32.0 for o in scene.objects}, " " + said: -20.0}
+    goals_mod._NULL_CACHE.clear()
+    d = _meaning_choice(MeaningScorer(scores, dict(scores)), goals_mod.MeaningRule(channel_weight=0.5), said)
+    assert d.absent and d.stated is None  # every object: PMI 0 + 0.5 * (-32 + 10 + 20) = -1, below none's 0
+    got = dict(d.candidates)
+    assert got["none"] - max(v for c, v in got.items() if c != "none") == pytest.approx(1.0, abs=1e-3)
+
+
+def test_the_listed_lead_names_the_rooms_objects_and_is_calibrated_like_the_first():
+    said = "Where's the chiller?"
+    scene = fake_session("kitchen").scene
+    names = ", ".join(o.name for o in scene.objects)
+    goals_mod._NULL_CACHE.clear()
+    model = MeaningScorer({meaning("fridge"): -3.0, meaning("sink"): -3.0, NONE: -6.0})
+    _meaning_choice(model, goals_mod.MeaningRule(listed_weight=1.0), said)
+    listed = [p for p, _ in model.calls if LANG.lead("meaning_listed", instruction=said, objects=names) in p]
+    assert len(listed) == 1
+    null_listed = LANG.lead("meaning_listed", instruction=NULL, objects=names)
+    assert any(p.endswith(null_listed) for p, _ in model.calls)  # its own content-free prior

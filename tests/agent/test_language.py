@@ -26,8 +26,8 @@ def test_sequence_and_negation_cues():
 def _minimal(**over):
     data = {"name": "xx", "cues": {"sequence": ["puis"], "negation": ["pas"], "relations": {"between": ["entre"]}},
             "leads": {k: "x" for k in LEAD_KEYS}}
-    data["leads"].update(meaning="{instruction}", meaning_option="{object}", meaning_alt="{instruction}",
-                         meaning_alt_option="{object}", absent="{instruction} {objects}",
+    data["leads"].update(meaning="{instruction}", meaning_option="{object}", meaning_listed="{instruction} {objects}",
+                         channel_option="{object}", absent="{instruction} {objects}",
                          unsure="{first} {second}", ask="{first} {second}")
     data.update(over)
     return data
