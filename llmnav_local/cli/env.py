@@ -50,7 +50,7 @@ def _kv_max(name: str) -> None:
 
 def _sim(name: str) -> None:
     if os.environ.get(name, "").strip():
-        from llmnav_local.sim.world import parse_sim  # raises at import for a bad value, with the same words
+        from llmnav_local.sim.settings import parse_sim  # raises at import for a bad value, with the same words
 
         parse_sim(os.environ[name])
 
