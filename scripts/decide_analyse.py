@@ -28,6 +28,8 @@ def norm(xs):
 
 
 def pmi(r, name):
+    if name + "_pmi" in r:  # rows of the current decide_eval.py: the agent's own PMI term
+        return r[name + "_pmi"]
     return [a - b for a, b in zip(r[name], r[name + "_null"])]
 
 

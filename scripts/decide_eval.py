@@ -13,7 +13,9 @@ Rules scored (object names from the scene, "none of them" where the rule has one
 - channel: log P(instruction | "standing by the X") minus log P(instruction | "in this room"),
            scored after the content-free instruction (the instruction itself is not in view);
 - letters (--letters): a lettered list (A. the sofa ...), the letter's probability (one distribution).
-Rows stream to --out (rerunning resumes).
+Rows stream to --out (rerunning resumes). The listed and channel terms are the agent's own
+(GoalChooser._listed, _channel); results/decide-dev/ holds rows of 1129312's copy of them, which
+put the instruction in the channel lead as written, not as `echo` cleans it.
 """
 from __future__ import annotations
 
@@ -52,20 +54,13 @@ class Scorer:
         nprompt = null_prompt(prompt, text, null)
         out: dict = {}
         opts = [lang.lead("meaning_option", object=n) for n in names] + [lang.lead("meaning_none")]
+        # the terms as the agent computes them (agent/goals.py), whatever their weights there
         out["means"] = m.score_options(prompt + lang.lead("meaning", instruction=echo(text)), opts)
-        out["means_null"] = self.cached(nprompt + lang.lead("meaning", instruction=null), opts)
+        out["means_null"] = chooser._null_scores(prompt, text, opts, "meaning")
         out["need"] = chooser._need_shares(prompt, text, names)
-        listing = ", ".join(names)
-        lead = '<thinking>The user said: "{i}" The objects in this room: ' + listing + ". Of these, that means:"
-        out["listed"] = m.score_options(prompt + lead.format(i=echo(text)), opts)
-        out["listed_null"] = self.cached(nprompt + lead.format(i=null), opts)
-        parts = [f"{n}, the user might say:" for n in names]
-        head = nprompt + "<thinking>Standing by the "
-        part = self.cached(head, parts)
-        full = m.score_options(head, [p + " " + text for p in parts])
-        base = m.score_options(nprompt + "<thinking>Standing in this room, the user might say:", [" " + text])[0]
-        out["channel"] = [f - p for f, p in zip(full, part)]
-        out["channel_base"] = base
+        out["listed_pmi"] = chooser._listed(prompt, text, names, opts)
+        out["channel"] = chooser._channel(prompt, text, names)  # already against the room
+        out["channel_base"] = 0.0
         if self.letters:
             letters = string.ascii_uppercase[: len(names) + 1]
             listed = "".join(f"{c}. the {n}\n" for c, n in zip(letters, names)) + f"{letters[-1]}. none of them\n"
