@@ -2,10 +2,18 @@
 
     .venv/bin/python scripts/bench_speed.py warm [--model NAME] [--runs 2]   # cold process vs warm processes
     .venv/bin/python scripts/bench_speed.py grammar [--model NAME]           # constrained vs unconstrained speed
+    .venv/bin/python scripts/bench_speed.py room [--model NAME]              # a room the cache has never seen
 
 `warm` runs the same task (`llmnav-local run --profile`) in fresh processes over one new KV
 cache folder: the first process evaluates the system prompt and saves its state, the later
 ones load it. It prints each process's per-turn profile and the ratio of their first turns.
+
+`room` writes a scene file of its own (a copy of the bedroom under another name and title, one
+object renamed, so no cache entry can match it) and runs one instruction in fresh processes over
+one KV folder: (1) the shipped bedroom into the empty folder (everything evaluated; the part of the
+system prompt before the room is saved on its own), (2) the new room (only its room section is
+evaluated), (3) the new room again (all loaded). It prints the first turn's model seconds of
+each and their ratios.
 
 `grammar` generates on one prompt with and without a grammar that constrains every token
 (free text of letters), greedy and sampled, our decoder and llama.cpp's grammar sampler, each
@@ -57,6 +65,49 @@ def warm(model: str, runs: int, instruction: str, scene: str) -> None:
               f"generation {rates['gen_tok_s']:.1f} tok/s")
 
 
+def _run_once(model: str, instruction: str, scene: str, kv: Path, label: str) -> dict:
+    out = Path(tempfile.mkdtemp(prefix="llmnav-speed-"))
+    cmd = [sys.executable, "-m", "llmnav_local.cli", "run", instruction, "--scene", scene, "--model", model,
+           "--out", str(out), "--cache-dir", str(kv), "--profile"]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    wall = time.perf_counter() - t0
+    found = sorted(out.glob("profile_*.json"))
+    if not found:
+        sys.exit(f"{label}: no profile (exit {proc.returncode}):\n{proc.stdout[-2000:]}\n{proc.stderr[-2000:]}")
+    prof = json.loads(found[0].read_text())
+    prof["wall_s"] = wall
+    prime = prof.get("prime") or {}
+    print(f"--- {label}: exit {proc.returncode}, {wall:.1f} s wall; prefix {prime.get('tokens')} tokens, "
+          f"{prime.get('source')} (shared part: {prime.get('shared_tokens')} tokens, {prime.get('shared_source')}), "
+          f"{prime.get('evaluated')} evaluated, {prime.get('seconds', 0):.2f} s; first turn {prof['steps'][0]['model_s']:.2f} s")
+    return prof
+
+
+def new_room(model: str, instruction: str) -> None:
+    import tomllib
+
+    src = (ROOT / "scenes" / "bedroom.toml").read_text(encoding="utf-8")
+    data = tomllib.loads(src)
+    first = data["objects"][0]["name"]
+    text = src.replace(f'name = "{data["name"]}"', 'name = "speed_test_room"', 1)
+    text = text.replace(f'title = "{data["title"]}"', f'title = "Guest room {int(time.time())}"', 1)
+    text = text.replace(f'name = "{first}"', f'name = "old {first}"', 1)
+    room = Path(tempfile.mkdtemp(prefix="llmnav-room-")) / "speed_test_room.toml"
+    room.write_text(text, encoding="utf-8")
+    kv = Path(tempfile.mkdtemp(prefix="llmnav-kv-room-"))
+    cold = _run_once(model, instruction, "bedroom", kv, "1. the shipped bedroom, empty cache")
+    new = _run_once(model, instruction, str(room), kv, f"2. a room never seen ({room.name})")
+    again = _run_once(model, instruction, str(room), kv, "3. the same room again")
+    c, n, a = (p["steps"][0]["model_s"] for p in (cold, new, again))
+    print(f"\n{model}, '{instruction}': first turn in the model: empty cache {c:.2f} s, a new room {n:.2f} s, "
+          f"that room again {a:.2f} s; new room / empty cache {n / c:.2f}x")
+    rates = again.get("rates") or {}
+    if rates:
+        print(f"  raw rates (last process): prompt {rates['prompt_tok_s']:.0f} tok/s, "
+              f"generation {rates['gen_tok_s']:.1f} tok/s")
+
+
 def grammar(model: str, repeats: int) -> None:
     from llmnav_local.llm.config import resolve_model
     from llmnav_local.llm.load import load_model
@@ -88,15 +139,18 @@ def grammar(model: str, repeats: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("what", choices=["warm", "grammar"])
+    ap.add_argument("what", choices=["warm", "grammar", "room"])
     ap.add_argument("--model", default="smollm2-135m")
     ap.add_argument("--runs", type=int, default=2, help="warm: processes (the first is cold)")
     ap.add_argument("--repeats", type=int, default=3, help="grammar: rounds over the cases")
-    ap.add_argument("--instruction", default="I'm thirsty, take me to the fridge")
+    ap.add_argument("--instruction", default=None,
+                    help="warm: default 'I'm thirsty, take me to the fridge'; room: 'Take me to the desk'")
     ap.add_argument("--scene", default="kitchen")
     a = ap.parse_args()
     if a.what == "warm":
-        warm(a.model, max(2, a.runs), a.instruction, a.scene)
+        warm(a.model, max(2, a.runs), a.instruction or "I'm thirsty, take me to the fridge", a.scene)
+    elif a.what == "room":
+        new_room(a.model, a.instruction or "Take me to the desk")
     else:
         grammar(a.model, a.repeats)
 

@@ -140,6 +140,7 @@ class GoalChooser:
         # the meaning step's calibration against a content-free instruction (PMI); off: likelihood alone
         self.rule = rule or (MeaningRule() if calibrate else MeaningRule(prior=0.0))
         self.lang = lang or load_language()
+        self.considered: list[list[str]] = []  # the candidate words of each goal decision, in order
 
     def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
         """Complete "<thinking>Goal: the " (the prompt ends before it). Ranked with the guard, an
@@ -163,11 +164,16 @@ class GoalChooser:
             emit(stated + GOAL_SUFFIX)
             return Decision(stated, out)
         words = self._candidates(reached, instruction)
+        self.considered.append(list(words))
         copied = instruction_point(instruction) if self.guard else None
         if copied is not None and POINT_WORD + copied in reached:
             copied = None
         relations = cued_relations(instruction)
         point = copied is not None or bool(relations) or not self.guard
+        only = None if point else self._only_object(words, instruction)
+        if only is not None:  # every candidate is one object: nothing for the model to decide
+            emit(only + GOAL_SUFFIX)
+            return Decision(only, Completion(text=only, seconds=time.perf_counter() - t0), prefix)
         best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point)
         extra = Completion.empty()
         if best < len(words):
@@ -177,6 +183,16 @@ class GoalChooser:
         emit(stated + GOAL_SUFFIX)
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra),
                         prefix)
+
+    def _only_object(self, words: list[str], instruction: str) -> str | None:
+        """When every candidate word names the same object ("fridge", "refrigerator"), the word
+        for it: the longest the instruction itself uses, else the first. None: several objects."""
+        find = self.session.scene.find
+        if not words or len({find(w).name for w in words}) > 1:
+            return None
+        text = _plain(instruction)
+        used = [w for w in words if f" {normalize_word(w)} " in text]
+        return max(used, key=len) if used else words[0]
 
     def _by_meaning(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
         """An instruction that names nothing of the room (a need, a synonym, a misspelling, or an

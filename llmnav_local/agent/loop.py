@@ -19,7 +19,7 @@ from llmnav_local.agent.goals import GoalChooser
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, TurnState, build_grammar, offered_tools,
                                         stated_goal_value)
 from llmnav_local.llm.base import Completion
-from llmnav_local.agent.prompt import system_prompt
+from llmnav_local.agent.prompt import shared_part, system_prompt
 from llmnav_local.agent.navtools import registry as default_registry
 from llmnav_local.agent.registry import Registry
 from llmnav_local.agent.session import Session
@@ -55,6 +55,9 @@ class RunResult:
     prime: dict | None = None  # the model's shared-prefix warm-up in this run (see LlamaModel.prime)
     # every ranked goal decision: {"stated", "candidates": [[candidate, score], ...], "unsure", "absent"}
     decisions: list[dict] = field(default_factory=list)
+    # what each goal decision cost: {"turn", "stated", "calls", "options", "scored", "tokens", "decodes",
+    # "seconds" (the decision's wall time), "scoring_s"} (the model's ScoringCost over the decision)
+    decision_costs: list[dict] = field(default_factory=list)
 
     @property
     def absent(self) -> bool:
@@ -107,6 +110,7 @@ class Agent:
         self.decisions: list[dict] = []
         self.ask = ask  # chat: asks the person which of two close goals was meant ("The sofa or the armchair?")
         self.refused: str | None = None  # the absent-object message of this instruction
+        self.decision_costs: list[dict] = []
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
         """Carry out one instruction. In a chat the world carries over from the previous ones; their
@@ -119,7 +123,7 @@ class Agent:
             self.messages, self.state = self.messages[:1], TurnState()  # the system prompt's KV state is kept
         self.state.new_goal()
         self.goal, self.reached = None, []
-        self.decisions, self.refused = [], None
+        self.decisions, self.refused, self.decision_costs = [], None, []
         self.instruction = instruction
         self.messages.append({"role": "user", "content": instruction})
         steps: list[Step] = []
@@ -187,15 +191,16 @@ class Agent:
             steps[0].model_s += primed["seconds"]
         return RunResult(instruction, steps, stop, session.result, goals,
                          [{k: v for k, v in d.items() if k != "trajectory"} for d in drives], session.arrived(),
-                         primed, list(self.decisions))
+                         primed, list(self.decisions), list(self.decision_costs))
 
     def _prime(self) -> dict | None:
         """Once per agent: a model that can (`prime`) puts the system prompt's KV state in place,
-        from its disk cache when an earlier process saved it."""
+        from its disk cache when an earlier process saved it; the part before the room is a cache
+        level of its own, so a room never seen costs only its own tokens."""
         prime = getattr(self.model, "prime", None)
         if self.prime_info is not None or prime is None:
             return None
-        self.prime_info = prime(self.messages[:1])
+        self.prime_info = prime(self.messages[:1], shared=shared_part(self.system))
         return self.prime_info
 
     def _generate(self, prompt: str, index: int, emit: Event) -> Completion:
@@ -216,7 +221,13 @@ class Agent:
         first = Completion.empty()
         if self.goal is None:  # decided at the start of an instruction, again after each arrival
             decide = self.chooser.next_or_finish if self.reached else self.chooser.first
+            cost = getattr(self.model, "cost", None)
+            before, t0 = (cost.snapshot() if cost is not None else None), time.perf_counter()
             decision = decide(prompt, self.instruction, self.reached, kw)
+            spent = cost.since(before) if cost is not None else {}
+            spent["scoring_s"] = spent.pop("seconds", 0.0)
+            self.decision_costs.append({"turn": index, "stated": decision.stated, **spent,
+                                        "seconds": round(time.perf_counter() - t0, 4)})
             first = decision.completion
             if decision.unsure and self.ask is not None and not self.reached:
                 answer = self.ask(self.chooser.lang.lead("ask", first=decision.unsure[0], second=decision.unsure[1]),

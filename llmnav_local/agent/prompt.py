@@ -42,6 +42,16 @@ def tool_section(reg: Registry | None = None) -> str:
     return "\n\n".join(blocks)
 
 
+ROOM_SECTION = "<room>"  # the template's last section: everything before it is the same in every room
+
+
+def shared_part(system: str) -> str:
+    """The part of a system prompt that does not depend on the room (rules, tools, protocol,
+    example): the text before its room section; "" when it has none (a template of one's own)."""
+    at = system.find(ROOM_SECTION)
+    return system[:at] if at > 0 else ""
+
+
 def system_prompt(scene: Scene, reasoning: str = "off", reg: Registry | None = None,
                   template: str = "system.md") -> str:
     """The full system prompt; byte-identical for the same scene, reasoning mode and registry."""

@@ -153,10 +153,15 @@ class Decider:
         prompt = agent._prompt()
         if prompt is None:
             raise UserError(f"the instruction does not fit the context: {case.text[:60]!r}")
-        agent._prime()
+        primed = agent._prime()  # once per scene: not the decision's time ("prime_s")
         kw = dict(max_tokens=self.config.max_tokens, temperature=0.0, seed=self.config.seed, on_text=lambda t: None)
+        cost = getattr(self.model, "cost", None)
+        before, t0 = (cost.snapshot() if cost is not None else None), time.perf_counter()
         d = agent.chooser.first(prompt, case.text, [], kw)
-        return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0)
+        spent = cost.since(before) if cost is not None else {}
+        spent.pop("seconds", None)
+        return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent,
+                         prime_s=round(primed["seconds"], 3) if primed else 0.0)
 
     def _row(self, case, scene, stated, absent, unsure, candidates, t0, **extra) -> dict:
         obj = scene.find(stated) if stated else None

@@ -21,7 +21,8 @@ RECORDS_FILE = "records.jsonl"
 MANIFEST_FILE = "bench.json"
 MANIFEST_FORMAT = 1
 RECORD_STR_KEYS = ("key", "scene", "method")  # with metrics.REQUIRED_KEYS, what every trial record holds
-TIMING_FIELDS = ("wall_s", "model_s")  # the only fields that differ between identical runs
+TIMING_FIELDS = ("wall_s", "model_s", "prime", "decide_s")  # the only fields that differ between identical runs
+# (prime: whether the system prompt was kept, loaded or evaluated depends on what ran before in the worker)
 
 
 def read_records(path: Path, repair: bool = True) -> dict[str, dict]:

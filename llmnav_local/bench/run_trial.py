@@ -139,7 +139,19 @@ def run_agent(nav, model, config, job: Job, rec=None) -> dict:
                    su=understood(task.goals, goals), steps=len(res.steps), tokens=res.tokens,
                    model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result, planner=nav.planner,
                    **_settings_field(nav),
-                   claims_arrival=res.arrived, claim_dist_m=None if claim_dist is None else round(claim_dist, 4))
+                   claims_arrival=res.arrived, claim_dist_m=None if claim_dist is None else round(claim_dist, 4),
+                   **_model_cost(res))
+
+
+def _model_cost(res) -> dict:
+    """Where the trial's model time went: the system prompt's warm-up (kept in the worker's
+    context, loaded, or evaluated; how many tokens) and the goal decisions' tokens and seconds."""
+    prime = res.prime or {}
+    costs = res.decision_costs
+    return {"prime": {"source": prime.get("source"), "shared": prime.get("shared_source"),
+                      "evaluated": prime.get("evaluated", 0), "seconds": round(prime.get("seconds", 0.0), 3)},
+            "decide_tokens": sum(c.get("tokens", 0) for c in costs),
+            "decide_s": round(sum(c["seconds"] for c in costs), 3)}
 
 
 def bag_name(job: Job) -> str:

@@ -50,8 +50,13 @@ def print_profile(res, rates: dict | None) -> None:
     prime = res.prime
     typer.echo("\nprofile (per turn; 'evaluated' = prompt tokens not reused from the KV cache)")
     if prime:
-        typer.echo(f"  system prompt prefix: {prime['tokens']} tokens, {prime['source']}"
-                   f"{' and saved' if prime.get('saved') else ''}, {prime['seconds']:.2f} s")
+        shared = ""
+        if prime.get("shared_tokens"):
+            shared = f" (the first {prime['shared_tokens']}, before the room, shared by every room"
+            shared += f": {prime['shared_source']})" if prime.get("shared_source") else ")"
+        typer.echo(f"  system prompt prefix: {prime['tokens']} tokens{shared}, {prime['source']}"
+                   f"{' and saved' if prime.get('saved') else ''}, {prime.get('evaluated', 0)} evaluated here, "
+                   f"{prime['seconds']:.2f} s")
     typer.echo(f"  {'turn':>4} {'tool':<20} {'prompt':>7} {'reused':>7} {'evaluated':>9} {'generated':>9} "
                f"{'forced':>7} {'model s':>8} {'tool s':>7}")
     for s in res.steps:
@@ -65,6 +70,14 @@ def print_profile(res, rates: dict | None) -> None:
                f"{sum(s.prompt_tokens - s.cached_tokens for s in res.steps):>9} "
                f"{sum(s.completion_tokens for s in res.steps):>9} {sum(s.forced_tokens for s in res.steps):>7} "
                f"{model_s:>8.2f} {tool_s:>7.2f}")
+    for c in getattr(res, "decision_costs", []):
+        goal = c.get("stated") or "all goals reached"
+        if "tokens" in c:
+            typer.echo(f"  goal decision (turn {c['turn']}, the {goal}): {c['options']} options in {c['calls']} "
+                       f"scorings ({c['scored']} scored to the end), {c['tokens']} tokens evaluated in "
+                       f"{c['decodes']} decodes, {c['seconds']:.2f} s")
+        else:
+            typer.echo(f"  goal decision (turn {c['turn']}, the {goal}): {c['seconds']:.2f} s")
     if rates:
         typer.echo(f"  raw rates in this process: prompt {rates['prompt_tok_s']:.0f} tok/s, generation "
                    f"{rates['gen_tok_s']:.1f} tok/s (threads {rates['n_threads']}, batch threads "
@@ -73,7 +86,7 @@ def print_profile(res, rates: dict | None) -> None:
 
 def profile_dict(res, rates: dict | None) -> dict:
     """The same numbers as JSON (written next to the transcript with --profile)."""
-    return {"prime": res.prime, "rates": rates,
+    return {"prime": res.prime, "rates": rates, "decisions": getattr(res, "decision_costs", []),
             "steps": [{"index": s.index, "tool": (s.call or {}).get("tool"), "prompt_tokens": s.prompt_tokens,
                        "cached_tokens": s.cached_tokens, "completion_tokens": s.completion_tokens,
                        "forced_tokens": s.forced_tokens, "model_s": round(s.model_s, 4), "tool_s": round(s.tool_s, 4)}

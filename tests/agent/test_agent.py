@@ -422,7 +422,7 @@ def test_guarded_ranking_offers_no_point_without_two_usable_numbers(kitchen, ins
     model = RankingModel("fridge.")
     res, model, _, _ = run([GRID], kitchen, AgentConfig(reasoning="goal", guard=True, max_steps=1),
                            instruction=instruction, model=model)
-    assert "point " not in model.option_lists[0]
+    assert all("point " not in options for options in model.option_lists)  # none ranked: the fridge alone
     assert res.steps[0].raw.startswith(GOAL_PREFIX + "fridge" + GOAL_SUFFIX)
 
 

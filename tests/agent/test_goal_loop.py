@@ -61,8 +61,8 @@ def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
     assert res.steps[0].raw.startswith(FIRST_GOAL + "fridge" + GOAL_SUFFIX)  # the order is said where it is chosen
     assert res.steps[3].raw.startswith(NEXT_GOAL + "sink" + GOAL_SUFFIX)
     assert res.steps[5].raw.startswith(f"<thinking>{FINISHED}</thinking>\n")
-    assert "fridge." not in model.option_lists[1]  # a goal just reached is not a candidate again
-    assert len(model.option_lists) == 2  # after the last named goal: finished, no question asked
+    assert "fridge" not in agent.chooser.considered[1]  # a goal just reached is not a candidate again
+    assert len(model.option_lists) == 1  # the sink alone is left: stated unranked; then finished, no question
     assert "<attempt_completion>" not in model.grammars[3]  # the second goal is not driven yet
 
 
@@ -82,7 +82,7 @@ def test_a_single_goal_instruction_finishes_without_asking_the_model():
     model = ScriptedRanker(["fridge."])
     model.enqueue(GRID, plan("fridge"), DRIVE1, DONE)
     res = goal_agent(model).run("Take me to the fridge.")
-    assert res.stop == "completed" and res.arrived and len(model.option_lists) == 1
+    assert res.stop == "completed" and res.arrived and model.option_lists == []  # one object named: no ranking
 
 
 def test_a_second_chat_instruction_cannot_complete_before_its_own_drive():
@@ -102,16 +102,16 @@ def test_a_second_chat_instruction_cannot_complete_before_its_own_drive():
 
 def test_the_object_the_robot_stands_at_is_not_a_candidate_of_the_next_instruction():
     # a small model re-stated the previous goal and completed without a drive (seen in CI)
-    model = ScriptedRanker(["fridge.", "sink.", meaning("fridge")])
+    model = ScriptedRanker([meaning("fridge")])
     model.enqueue(GRID, plan("fridge"), DRIVE1, DONE, plan("sink"), DRIVE2, DONE,
                   plan("fridge"), "<motion_control>\n<path_id>path3</path_id>\n</motion_control>", DONE)
     agent = goal_agent(model)
     assert agent.run("Take me to the fridge.").arrived
     second = agent.run("Now the sink.")
-    assert "fridge." in model.option_lists[0] and "fridge." not in model.option_lists[1]
+    assert "fridge" in agent.chooser.considered[0] and "fridge" not in agent.chooser.considered[1]
     assert second.arrived and [d["goal"] for d in second.drives] == ["sink"]
     third = agent.run("Now the other one.")  # names nothing: every object but the sink, here
-    assert meaning("fridge") in model.option_lists[2] and meaning("sink") not in model.option_lists[2]
+    assert meaning("fridge") in model.option_lists[0] and meaning("sink") not in model.option_lists[0]
     assert third.arrived and [d["goal"] for d in third.drives] == ["fridge"]
 
 
@@ -121,9 +121,9 @@ def test_named_objects_are_the_candidates_when_the_instruction_names_any():
     agent = goal_agent(model)
     scene = agent.session.scene
     assert agent.run("Go to the refrigerator, then the sink.").arrived
-    first, second = model.option_lists[0], model.option_lists[1]
+    first, second = model.option_lists[0], agent.chooser.considered[1]
     assert {scene.find(o[:-1]).name for o in first} == {"fridge", "sink"}  # named (an alias counts), in any order
-    assert {scene.find(o[:-1]).name for o in second} == {"sink"}  # the one named and not reached yet
+    assert {scene.find(o).name for o in second} == {"sink"}  # the one named and not reached yet
     model = ScriptedRanker([meaning("fridge")])
     model.enqueue(GRID, plan("fridge"), DRIVE1, DONE)
     goal_agent(model).run("I'm thirsty.")  # names nothing: every object is a candidate, and "none of them"
@@ -367,3 +367,28 @@ def test_the_listed_lead_names_the_rooms_objects_and_is_calibrated_like_the_firs
     assert len(listed) == 1
     null_listed = LANG.lead("meaning_listed", instruction=NULL, objects=names)
     assert any(p.endswith(null_listed) for p, _ in model.calls)  # its own content-free prior
+
+
+class NoRanking(ScriptedRanker):
+    """A ranker that fails the test if it is asked to rank."""
+
+    def best_option(self, prompt, options):
+        raise AssertionError(f"ranked {options} although every candidate is one object")
+
+
+def test_one_object_named_is_stated_without_ranking_in_the_instructions_own_word():
+    model = NoRanking([])
+    model.enqueue(GRID, plan("refrigerator"), DRIVE1, DONE)
+    agent = goal_agent(model)
+    res = agent.run("Please take me to the refrigerator.")
+    assert [d["goal"] for d in res.drives] == ["fridge"] and res.arrived
+    assert res.steps[0].raw.startswith(GOAL_PREFIX + "refrigerator" + GOAL_SUFFIX)
+    assert res.decision_costs[0]["stated"] == "refrigerator" and {"fridge"} == {
+        agent.session.scene.find(w).name for w in agent.chooser.considered[0]}
+
+
+def test_two_objects_named_are_still_ranked():
+    model = ScriptedRanker(["sink.", FINISHED])
+    model.enqueue(GRID, plan("sink"), DRIVE1, DONE)
+    res = goal_agent(model).run("Take me to the sink or the fridge, whichever.")
+    assert len(model.option_lists[0]) >= 2 and [d["goal"] for d in res.drives] == ["sink"]

@@ -117,13 +117,27 @@ def test_prompt_and_grammar_agree_on_tags():
 def test_system_prompt_example_uses_only_registered_tags():
     """Every tag of the system prompt is a paper section, the syntax placeholder, or a real tool/parameter."""
     sections = {"tool_use", "syntax", "protocol", "tools", "task_execution", "physical_constraints", "tool_chain",
-                "feedback_loop", "dynamic_adjustment", "example", "tool_name", "parameter_name", "thinking"}
+                "feedback_loop", "dynamic_adjustment", "example", "tool_name", "parameter_name", "thinking", "room"}
     text = system_prompt(load_scene("kitchen"), "goal")
     real = set(TOOLS) | {p for ps in PARAMS.values() for p in ps}
     assert tags(text) - sections <= real
     assert {"get_scene_info", "create_grid_map", "plan_global_path", "motion_control", "attempt_completion",
             "map_id", "goal", "path_id"} <= tags(text)  # the reference workflow is shown
     assert "1.0" not in text.split("<example>")[1] and "sofa" not in text  # no number or object to copy
+
+
+def test_the_room_comes_last_and_everything_before_it_is_the_same_in_every_room(any_scene):
+    """The shared part is cached once per model; a room of one's own evaluates only its room section."""
+    from llmnav_local.agent.prompt import shared_part
+
+    text = system_prompt(any_scene, "goal")
+    shared = shared_part(text)
+    assert shared and text.startswith(shared) and shared == shared_part(system_prompt(load_scene("kitchen"), "goal"))
+    room = text[len(shared):]
+    assert room.startswith("<room>") and room.rstrip().endswith("</room>")
+    words = {w for o in any_scene.objects for w in [o.name, *o.words]}
+    assert not {w for w in words if re.search(rf"\b{re.escape(w)}\b", shared)}, "the room's objects in the shared part"
+    assert all(o.name in room for o in any_scene.objects) and any_scene.title.lower() in room
 
 
 # --- (b) enumeration from the live state ---------------------------------------------------

@@ -142,3 +142,66 @@ def test_the_folder_is_bounded_least_recently_used_first(tmp_path):
     assert dropped == ["k1"]  # the oldest use goes; the two newest fit
     assert sorted(e.key for e in cache.entries()) == ["k0", "k2"]
     assert cache.clear() == 2 and not list(tmp_path.iterdir())
+
+
+# --- two levels: the part every room shares, then the room ----------------------------------
+
+RULES = ("You are a robot. Answer in one short sentence which object the person should go to, then stop. "
+         "Never name an object that is not listed. Say only the object's name. ") * 2
+ROOMS = {"kitchen": "Room: kitchen. Objects: fridge, sink, stove, dining table.",
+         "garage": "Room: garage. Objects: workbench, car, bicycle, shelves, freezer."}
+
+
+def room(name: str) -> list[dict]:
+    return [{"role": "system", "content": RULES + ROOMS[name]}]
+
+
+def room_answer(m: LlamaModel, name: str) -> str:
+    return m.complete(m.format_chat(room(name) + [{"role": "user", "content": "I am thirsty."}]), None,
+                      max_tokens=12).text
+
+
+def test_a_new_room_evaluates_only_its_own_tokens_after_the_shared_part(tmp_path):
+    m = load(tmp_path)
+    try:
+        first = m.prime(room("kitchen"), shared=RULES)
+        assert first["source"] == "computed" and first["shared_source"] == "computed" and first["saved"]
+        assert 32 <= first["shared_tokens"] < first["tokens"] and first["evaluated"] == first["tokens"]
+        assert len(list(tmp_path.glob("*.kv"))) == 2  # the shared part and the kitchen's whole prefix
+        kitchen = room_answer(m, "kitchen")
+        # another room in the same process: the shared part is still in the context
+        second = m.prime(room("garage"), shared=RULES)
+        assert second["shared_source"] == "kept" and second["evaluated"] == second["tokens"] - second["shared_tokens"]
+        assert second["shared_tokens"] == first["shared_tokens"]
+        garage = room_answer(m, "garage")
+        # a fresh process (empty context) and a third room: the shared part comes from the disk
+        forget(m)
+        ROOMS["hall"] = "Room: hall. Objects: coat rack, door, mirror."
+        third = m.prime(room("hall"), shared=RULES)
+        assert third["shared_source"] == "disk" and third["evaluated"] == third["tokens"] - third["shared_tokens"]
+        forget(m)
+        assert m.prime(room("garage"), shared=RULES)["source"] == "disk"  # the whole garage prefix was saved
+        assert room_answer(m, "garage") == garage
+    finally:
+        ROOMS.pop("hall", None)
+        m.close()
+    # the same greedy answers as a model with no cache, which evaluates both parts itself
+    plain = load(None)
+    try:
+        info = plain.prime(room("garage"), shared=RULES)
+        assert info["source"] == "computed" and info["shared_source"] == "computed"
+        assert room_answer(plain, "garage") == garage
+        plain.prime(room("kitchen"), shared=RULES)
+        assert room_answer(plain, "kitchen") == kitchen
+    finally:
+        plain.close()
+
+
+def test_a_shared_text_that_is_not_the_prompts_start_is_not_a_level(tmp_path):
+    m = load(tmp_path)
+    try:
+        info = m.prime(room("kitchen"), shared="Something else entirely. " * 10)
+        assert info["shared_tokens"] == 0 and info["shared_source"] is None and info["source"] == "computed"
+        assert len(list(tmp_path.glob("*.kv"))) == 1
+    finally:
+        m.close()

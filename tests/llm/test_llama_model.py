@@ -328,6 +328,27 @@ def test_scores_do_not_depend_on_what_the_cache_held(model):
     assert c.text in options
 
 
+def test_options_that_share_a_prefix_are_scored_once_as_a_trie(model):
+    """Options sharing their first tokens ("kitchen island." / "kitchen counter.") are one batch
+    entry of several sequences: fewer tokens evaluated, the same scores as each option alone."""
+    prompt = model.format_chat([{"role": "user", "content": "Where do I chop the onions?"}]) + "Goal: the"
+    options = [" kitchen island.", " kitchen counter.", " kitchen sink.", " dining table.", " dining chair."]
+    alone = [model.score_options(prompt, [o])[0] for o in options]
+    lengths = [len(model._option_tokens(model.tokenize_prompt(prompt), prompt, o)) for o in options]
+    before = model.cost.snapshot()
+    together = model.score_options(prompt, options)
+    spent = model.cost.since(before)
+    # within the batch-composition noise of llama.cpp's CPU kernels (measured 0.08 nats for one
+    # option here, the same with one sequence per option and no sharing)
+    assert together == pytest.approx(alone, abs=0.15)
+    assert [sorted(together).index(v) for v in together] == [sorted(alone).index(v) for v in alone]
+    # the trie's entries: each option's tokens but its last, shared prefixes once
+    per_option = sum(n - 1 for n in lengths)
+    assert spent["calls"] == 1 and spent["options"] == 5 and spent["scored"] == 5
+    assert 0 < spent["tokens"] - 1 < per_option  # 1: the prompt's last token, evaluated again
+    assert spent["decodes"] == 2 and spent["seconds"] > 0
+
+
 def alternative_grammar(options):
     from llmnav_local.llm.gbnf import alternatives
 

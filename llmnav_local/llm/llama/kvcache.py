@@ -142,6 +142,20 @@ class PromptCache:
 
     # -- load / save --------------------------------------------------------------------------
 
+    def has(self, fields: dict) -> bool:
+        """An entry for these fields is on disk, or being written (not checked: `load` checks it)."""
+        if self.off is not None:
+            return False
+        key = self.key_of(fields)
+        kv, side = self._paths(key)
+        try:
+            found = kv.exists() or side.exists() or self._lock_path(key).exists()
+        except OSError:
+            return True  # let `load` meet the error and say it
+        if not found:
+            self._note(f"miss: no entry for {fields.get('n_tokens')} tokens ({key[:12]})")
+        return found
+
     def load(self, llama, fields: dict, tokens: Sequence[int]) -> bool:
         """Fill the (empty) context with the saved state of `tokens`; False (and an empty
         context) when there is no valid entry. An entry another process is writing is waited for

@@ -147,36 +147,92 @@ class LlamaModel(OptionScoring):
         b = self.tokenize_prompt(self.format_chat(messages + [{"role": "user", "content": "Go on."}]))
         return a[: max(0, Llama.longest_token_prefix(a, b) - 1)]
 
-    def prime(self, messages: list[dict]) -> dict:
+    def shared_cut(self, messages: list[dict], tokens: Sequence[int], shared: str | None) -> int:
+        """How many of `tokens` (the prefix of `messages`) are the text `shared` that the system
+        message starts with: where the tokens of two prompts that differ right after `shared`
+        part from these, less one token (the boundary token may merge with what follows). 0 when
+        `shared` is empty or not where the system message starts."""
+        if not shared or not messages or not str(messages[0].get("content", "")).startswith(shared):
+            return 0
+        cut = len(tokens)
+        for tail in ("A", "Z"):
+            other = [dict(messages[0], content=shared + tail), {"role": "user", "content": "x"}]
+            cut = min(cut, Llama.longest_token_prefix(tokens, self.tokenize_prompt(self.format_chat(other))))
+        return max(0, cut - 1)
+
+    def prime(self, messages: list[dict], shared: str | None = None) -> dict:
         """Make the KV cache hold the shared prefix of prompts starting with `messages`:
         kept when it is already there, else loaded from the disk cache, else evaluated from
         position 0 (and saved). Always the same state as a fresh context evaluating it, so a
         warm start gives the same greedy output as a cold one.
-        Returns {"tokens", "source": kept|disk|computed|short, "seconds", "saved"}."""
+
+        `shared`: the text the system message starts with that other prompts share (the rules
+        and tools, before the room). It is a cache level of its own: a prompt whose whole prefix
+        is not cached evaluates only what follows the shared part when that part is in the
+        context or on disk. The shared part is always evaluated on its own (then the rest), so
+        the state does not depend on which level was found.
+        Returns {"tokens", "source": kept|disk|computed|short, "seconds", "saved", "shared_tokens",
+        "shared_source": kept|disk|computed|None, "evaluated": tokens evaluated here}."""
         start = time.perf_counter()
         tokens = self.prefix_tokens(messages)
-        info = {"tokens": len(tokens), "source": "short", "seconds": 0.0, "saved": False}
+        info = {"tokens": len(tokens), "source": "short", "seconds": 0.0, "saved": False, "shared_tokens": 0,
+                "shared_source": None, "evaluated": 0}
         if len(tokens) < MIN_PRIME_TOKENS or len(tokens) >= self.n_ctx:
             return info
         llama = self._llama
-        if llama.n_tokens >= len(tokens) and llama._input_ids[: len(tokens)].tolist() == tokens:
+        cut = self.shared_cut(messages, tokens, shared)
+        if cut < MIN_PRIME_TOKENS or cut >= len(tokens):
+            cut = 0
+        info["shared_tokens"] = cut
+        if self._holds(tokens):
             info["source"] = "kept"
+        elif self._from_disk(tokens):
+            info["source"] = "disk"
         else:
-            empty_context(llama)
-            fields = None
-            if self.prompt_cache is not None:
-                if self._identity is None:
-                    self._identity = model_identity(self.path)
-                fields = self.prompt_cache.key_fields(self._identity, llama, tokens)
-            if fields is not None and self.prompt_cache.load(llama, fields, tokens):
-                info["source"] = "disk"
+            info["source"] = "computed"
+            if cut:
+                if self._holds(tokens[:cut]):
+                    _keep_first(llama, cut)
+                    info["shared_source"] = "kept"
+                elif self._from_disk(tokens[:cut]):
+                    info["shared_source"] = "disk"
+                else:
+                    empty_context(llama)
+                    llama.eval(tokens[:cut])
+                    info["evaluated"] += cut
+                    info["shared_source"] = "computed"
+                    self._save(tokens[:cut])
             else:
-                llama.eval(tokens)
-                info["source"] = "computed"
-                if fields is not None:
-                    info["saved"] = self.prompt_cache.save(llama, fields, tokens) is not None
+                empty_context(llama)
+            llama.eval(tokens[cut:])
+            info["evaluated"] += len(tokens) - cut
+            info["saved"] = self._save(tokens)
         info["seconds"] = time.perf_counter() - start
         return info
+
+    def _holds(self, tokens: Sequence[int]) -> bool:
+        llama = self._llama
+        return llama.n_tokens >= len(tokens) and llama._input_ids[: len(tokens)].tolist() == list(tokens)
+
+    def _cache_fields(self, tokens: Sequence[int]) -> dict | None:
+        if self.prompt_cache is None:
+            return None
+        if self._identity is None:
+            self._identity = model_identity(self.path)
+        return self.prompt_cache.key_fields(self._identity, self._llama, tokens)
+
+    def _from_disk(self, tokens: Sequence[int]) -> bool:
+        """Load the saved state of `tokens` into the emptied context; False on a miss (the
+        context untouched when there is no entry at all, else empty)."""
+        fields = self._cache_fields(tokens)
+        if fields is None or not self.prompt_cache.has(fields):
+            return False
+        empty_context(self._llama)
+        return self.prompt_cache.load(self._llama, fields, tokens)
+
+    def _save(self, tokens: Sequence[int]) -> bool:
+        fields = self._cache_fields(tokens)
+        return fields is not None and self.prompt_cache.save(self._llama, fields, tokens) is not None
 
     # -- generation ---------------------------------------------------------------------------
 
@@ -267,6 +323,13 @@ class LlamaModel(OptionScoring):
         finally:
             generator.close()
         return n_out, "length"
+
+
+def _keep_first(llama, n: int) -> None:
+    """Keep the first `n` tokens of the context (every sequence's later cells dropped)."""
+    llama_cpp.llama_memory_seq_rm(llama._ctx.memory, -1, n, -1)
+    llama.n_tokens = n
+    llama._requires_eval = True
 
 
 def _parallel_context(llama, n_seq: int) -> int:

@@ -1,18 +1,41 @@
 """Scoring fixed continuations of a prompt by their log-likelihood (`ScoringModel` on llama.cpp)."""
 from __future__ import annotations
 
+import contextlib
+import time
+from dataclasses import dataclass, fields
 from typing import Sequence
 
 import numpy as np
 
 from llmnav_local.errors import ModelError
-from llmnav_local.llm.llama.logs import Llama, llama_cpp
+from llmnav_local.llm.llama.logs import Llama, llama_cpp, llama_internals
 
 
 def _log_softmax(logits: np.ndarray) -> np.ndarray:
     x = logits.astype(np.float64)
     top = x.max(axis=1, keepdims=True)
     return x - (np.log(np.exp(x - top).sum(axis=1, keepdims=True)) + top)
+
+
+@dataclass
+class ScoringCost:
+    """What scoring has cost a model so far (subtract two snapshots for one decision)."""
+
+    calls: int = 0  # score_options / best_option calls
+    options: int = 0  # options offered
+    scored: int = 0  # options scored to the end (best_option stops early)
+    tokens: int = 0  # tokens evaluated: the prompt's new part and the options' trie nodes
+    decodes: int = 0  # llama_decode calls
+    seconds: float = 0.0
+
+    def snapshot(self) -> ScoringCost:
+        return ScoringCost(**{f.name: getattr(self, f.name) for f in fields(self)})
+
+    def since(self, before: ScoringCost) -> dict:
+        out = {f.name: getattr(self, f.name) - getattr(before, f.name) for f in fields(self)}
+        out["seconds"] = round(out["seconds"], 4)
+        return out
 
 
 class OptionScoring:
@@ -22,6 +45,13 @@ class OptionScoring:
 
     parallel = 1
 
+    @property
+    def cost(self) -> ScoringCost:
+        """The running total of what scoring cost this model (see ScoringCost)."""
+        if "_cost" not in self.__dict__:
+            self._cost = ScoringCost()
+        return self._cost
+
     def _decode_logits(self, tokens: Sequence[int], n_past: int) -> np.ndarray:
         """Evaluate `tokens` at positions n_past.. and return their logits, one row per token."""
         llama = self._llama
@@ -30,6 +60,8 @@ class OptionScoring:
             chunk = list(tokens[i : i + llama.n_batch])
             llama._batch.set_batch(batch=chunk, n_past=n_past + i, logits_all=True)
             llama._ctx.decode(llama._batch)
+            self.cost.decodes += 1
+            self.cost.tokens += len(chunk)
             logits = np.ctypeslib.as_array(llama._ctx.get_logits(), shape=(len(chunk), llama.n_vocab()))
             rows.append(logits.copy())
         return np.concatenate(rows)
@@ -62,6 +94,15 @@ class OptionScoring:
     def _score(self, prompt: str, options: list[str], best_only: bool) -> tuple[int, list[float | None]]:
         if not options:
             raise ValueError("no options to score")
+        t0, cost = time.perf_counter(), self.cost
+        cost.calls += 1
+        cost.options += len(options)
+        try:
+            return self._score_timed(prompt, options, best_only)
+        finally:
+            cost.seconds += time.perf_counter() - t0
+
+    def _score_timed(self, prompt: str, options: list[str], best_only: bool) -> tuple[int, list[float | None]]:
         llama = self._llama
         prompt_tokens = self.tokenize_prompt(prompt)
         if not prompt_tokens:
@@ -77,6 +118,8 @@ class OptionScoring:
         llama.n_tokens = keep
         if keep < last:
             llama.eval(prompt_tokens[keep:last])
+            self.cost.tokens += last - keep
+            self.cost.decodes += -(-(last - keep) // llama.n_batch)
         try:
             first = _log_softmax(self._decode_logits([prompt_tokens[-1]], n_past=last))[0]
             bound = [float(first[tokens[0]]) if tokens else 0.0 for tokens in option_tokens]
@@ -90,6 +133,7 @@ class OptionScoring:
                 batch, order = order[:group], order[group:]
                 for i, rest in zip(batch, self._continue(last, [option_tokens[i] for i in batch])):
                     scores[i] = bound[i] + rest
+                self.cost.scored += len(batch)
                 for i in batch:
                     if best < 0 or scores[i] > scores[best] or (scores[i] == scores[best] and i < best):
                         best = i
@@ -103,7 +147,9 @@ class OptionScoring:
     def _continue(self, last: int, options: list[list[int]]) -> list[float]:
         """Log-likelihood of each option's tokens after its first, given the prompt through
         position `last`: every option in its own sequence sharing the prompt's KV cells, all in
-        as few decode calls as the batch size allows (one, usually)."""
+        as few decode calls as the batch size allows (one, usually). The options are a trie: a
+        prefix that several share ("kitchen island." / "kitchen counter.") is one batch entry that
+        belongs to all their sequences, evaluated once."""
         llama = self._llama
         out = [0.0] * len(options)
         todo = [k for k, tokens in enumerate(options) if len(tokens) > 1]
@@ -112,32 +158,53 @@ class OptionScoring:
             while todo and (not chunk or size + len(options[todo[0]]) - 1 <= llama.n_batch):
                 size += len(options[todo[0]]) - 1
                 chunk.append(todo.pop(0))
-            entries = []
+            nodes: dict[tuple[int, ...], int] = {}  # an option's prefix -> its entry
+            entries: list[tuple[int, int, list[int]]] = []  # (token, position, sequences)
             for seq, k in enumerate(chunk, start=1):
                 llama._ctx.kv_cache_seq_cp(0, seq, 0, last + 1)
-                entries += [(t, last + 1 + j, seq) for j, t in enumerate(options[k][:-1])]
+                tokens = options[k]
+                for j in range(len(tokens) - 1):
+                    at = nodes.setdefault(tuple(tokens[: j + 1]), len(entries))
+                    if at == len(entries):
+                        entries.append((tokens[j], last + 1 + j, [seq]))
+                    else:
+                        entries[at][2].append(seq)
             try:
                 rows = _log_softmax(self._decode_entries(entries))
             finally:
                 for seq in range(1, len(chunk) + 1):
                     llama_cpp.llama_memory_seq_rm(llama._ctx.memory, seq, -1, -1)
-            at = 0
             for k in chunk:
-                following = options[k][1:]
-                out[k] = float(sum(rows[at + j, t] for j, t in enumerate(following)))
-                at += len(following)
+                tokens = options[k]
+                out[k] = float(sum(rows[nodes[tuple(tokens[:j])], tokens[j]] for j in range(1, len(tokens))))
         return out
 
-    def _decode_entries(self, entries: list[tuple[int, int, int]]) -> np.ndarray:
-        """One decode of (token, position, sequence) entries; the logits of every entry."""
+    def _decode_entries(self, entries: list[tuple[int, int, list[int]]]) -> np.ndarray:
+        """One decode of (token, position, sequences) entries; the logits of every entry. A
+        token of several sequences is one KV cell that all of them see (the context's KV cache
+        is unified); llama.cpp masks its attention by its first sequence, whose cells are
+        exactly the token's prefix in the trie."""
         llama = self._llama
-        batch = llama._batch.batch
+        batch = self._trie_batch()
         batch.n_tokens = len(entries)
-        for i, (token, pos, seq) in enumerate(entries):
-            batch.token[i], batch.pos[i] = token, pos
-            batch.seq_id[i][0], batch.n_seq_id[i], batch.logits[i] = seq, 1, True
-        llama._ctx.decode(llama._batch)
+        for i, (token, pos, seqs) in enumerate(entries):
+            batch.token[i], batch.pos[i], batch.logits[i] = token, pos, True
+            batch.n_seq_id[i] = len(seqs)
+            for n, seq in enumerate(seqs):
+                batch.seq_id[i][n] = seq
+        llama._ctx.decode(self._trie_batch_owner)
+        self.cost.decodes += 1
+        self.cost.tokens += len(entries)
         return np.ctypeslib.as_array(llama._ctx.get_logits(), shape=(len(entries), llama.n_vocab())).copy()
+
+    def _trie_batch(self):
+        """A batch whose tokens may each belong to every sequence of the context (llama-cpp-python's
+        own batch holds one sequence per token)."""
+        if "_trie_batch_owner" not in self.__dict__:
+            llama = self._llama
+            self._trie_batch_owner = llama._stack.enter_context(contextlib.closing(llama_internals.LlamaBatch(
+                n_tokens=llama.n_batch, embd=0, n_seq_max=max(1, self.parallel), verbose=False)))
+        return self._trie_batch_owner.batch
 
 
 def _forget(llama, p0: int) -> None:
