@@ -297,7 +297,11 @@ class GoalChooser:
         return prompt[:at] + self.lang.lead("null_instruction") + prompt[at + len(instruction):]
 
     def _cached(self, head: str, options: list[str]) -> list[float]:
-        """score_options of a head that does not depend on the instruction, cached per process."""
+        """score_options of a head that does not depend on the instruction: the model's own cache
+        when it has one (llama.cpp: in the process and on disk), else kept in this process."""
+        cached = getattr(self.model, "score_options_cached", None)
+        if cached is not None:
+            return cached(head, options)
         key = (getattr(self.model, "name", ""), id(self.model), head, tuple(options))
         if key not in _NULL_CACHE:
             if len(_NULL_CACHE) >= NULL_CACHE_SIZE:

@@ -71,13 +71,13 @@ def print_profile(res, rates: dict | None) -> None:
                f"{sum(s.completion_tokens for s in res.steps):>9} {sum(s.forced_tokens for s in res.steps):>7} "
                f"{model_s:>8.2f} {tool_s:>7.2f}")
     for c in getattr(res, "decision_costs", []):
-        goal = c.get("stated") or "all goals reached"
-        if "tokens" in c:
-            typer.echo(f"  goal decision (turn {c['turn']}, the {goal}): {c['options']} options in {c['calls']} "
+        goal = f"the {c['stated']}" if c.get("stated") else "all goals reached"
+        if c.get("calls"):
+            typer.echo(f"  goal decision (turn {c['turn']}, {goal}): {c['options']} options in {c['calls']} "
                        f"scorings ({c['scored']} scored to the end), {c['tokens']} tokens evaluated in "
                        f"{c['decodes']} decodes, {c['seconds']:.2f} s")
         else:
-            typer.echo(f"  goal decision (turn {c['turn']}, the {goal}): {c['seconds']:.2f} s")
+            typer.echo(f"  goal decision (turn {c['turn']}, {goal}): nothing to rank, {c['seconds']:.2f} s")
     if rates:
         typer.echo(f"  raw rates in this process: prompt {rates['prompt_tok_s']:.0f} tok/s, generation "
                    f"{rates['gen_tok_s']:.1f} tok/s (threads {rates['n_threads']}, batch threads "

@@ -320,6 +320,8 @@ def test_agent_records_carry_su(conventional_run, builders, tmp_path):
     assert a["success"] and a["final_dist_m"] <= 0.5 and not b["success"]
     assert a["steps"] == b["steps"] == 4 and a["stop"] == "completed" and a["tokens"] > 0
     assert a["model"] == "queued" and a["family"] == "object" and a["path_length_m"] > 0
+    # a queued model has no prefix to warm and ranks nothing: said as such, not left out
+    assert a["prime"] == {"source": None, "shared": None, "evaluated": 0, "seconds": 0.0} and a["decide_tokens"] == 0
     # the report: one Table-1 row per scene x method
     rep = write_report(conventional_run.records + run.records, tmp_path / "report")
     for p in [rep.markdown, *rep.csv, *rep.png]:

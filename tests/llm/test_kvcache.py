@@ -205,3 +205,32 @@ def test_a_shared_text_that_is_not_the_prompts_start_is_not_a_level(tmp_path):
         assert len(list(tmp_path.glob("*.kv"))) == 1
     finally:
         m.close()
+
+
+def test_calibration_scores_are_kept_on_disk_for_the_next_process(tmp_path):
+    options = [" fridge.", " sink.", " stove."]
+    first = load(tmp_path)
+    head = first.format_chat(SYSTEM + [{"role": "user", "content": "I need something."}]) + "Goal: the"
+    try:
+        scores = first.score_options_cached(head, options)
+        assert first.cost.calls == 1
+        assert first.score_options_cached(head, options) == scores and first.cost.calls == 1  # this process
+    finally:
+        first.close()
+    files = list((tmp_path / "scores").glob("*.json"))
+    assert len(files) == 1
+    fresh = load(tmp_path)  # a new process: read from the disk, nothing scored
+    try:
+        assert fresh.score_options_cached(head, options) == scores and fresh.cost.calls == 0
+        fresh.score_options_cached(head, options[:2])
+        assert fresh.cost.calls == 1  # other options: another key, scored
+        files[0].write_text('{"scores": [1, 2')  # damaged: scored again, not an error
+        other = load(tmp_path)
+        try:
+            assert other.score_options_cached(head, options) == pytest.approx(scores, abs=1e-6)
+            assert other.cost.calls == 1 and any("unreadable" in n for n in other.prompt_cache.notes)
+        finally:
+            other.close()
+        assert PromptCache(tmp_path).clear() >= 0 and not list((tmp_path / "scores").glob("*.json"))
+    finally:
+        fresh.close()

@@ -34,6 +34,7 @@ from llmnav_local.fileio import FileLock, fs_cause, pid_alive, warn, write_atomi
 
 LOCK_WAIT_S = 30.0  # a load waits this long for another process saving the same entry, then computes it
 FORMAT = 1  # of the .json side file
+SCORES_DIR = "scores"  # calibration scores (a few hundred bytes each), beside the entries
 _EDGE = 1024 * 1024  # bytes hashed at each end of the model file
 
 
@@ -315,10 +316,48 @@ class PromptCache:
             self._note(f"evicted {len(dropped)} entries (bound {self.max_bytes / 1e6:.0f} MB)")
         return dropped
 
+    # -- option scores that depend on no instruction (the meaning step's calibration) --------
+
+    def _scores_path(self, fields: dict) -> Path:
+        return self.dir / SCORES_DIR / f"{self.key_of(fields)}.json"
+
+    def load_scores(self, fields: dict, n: int) -> list[float] | None:
+        """The `n` scores saved for these fields, or None (no file, another key, a damaged file:
+        computed again and the file replaced; never an error)."""
+        if self.off is not None:
+            return None
+        path = self._scores_path(fields)
+        try:
+            meta = json.loads(path.read_text())
+        except FileNotFoundError:
+            return None
+        except (OSError, ValueError) as exc:
+            self._note(f"scores {path.name} unreadable ({exc}); computing them")
+            return None
+        scores = meta.get("scores") if isinstance(meta, dict) else None
+        if ({k: meta.get(k) for k in fields} != fields or not isinstance(scores, list) or len(scores) != n
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in scores)):
+            self._note(f"scores {path.name} made for another prompt or damaged; computing them")
+            return None
+        return [float(v) for v in scores]
+
+    def save_scores(self, fields: dict, scores: list[float]) -> None:
+        if self.off is not None or self.read_only:
+            return
+        path = self._scores_path(fields)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(path, json.dumps(dict(fields, scores=scores)))
+        except OSError as exc:
+            self._read_only(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
+
     def clear(self) -> int:
         entries = self.entries()
         for entry in entries:
             self._drop(entry.key)
+        scores = self.dir / SCORES_DIR
+        for f in scores.glob("*.json") if scores.is_dir() else []:
+            _unlink(f)
         for stray in [*self.dir.glob("*.tmp*"), *self.dir.glob("*.lock")] if self.dir.is_dir() else []:
             stray.unlink(missing_ok=True)
         return len(entries)

@@ -11,6 +11,8 @@ Traps in llama-cpp-python 0.3.36 guarded against here (the grammar traps: see `v
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import os
 import time
 from collections import OrderedDict
@@ -31,6 +33,7 @@ from llmnav_local.llm.llama.scoring import OptionScoring
 from llmnav_local.llm.llama.vocab import Vocab, check_grammar
 
 GRAMMAR_CACHE = 64  # compiled grammars kept per model
+SCORE_MEMO = 64  # calibration scores kept per model (score_options_cached)
 MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
 PARALLEL_SEQUENCES = 16  # the context's sequences: the prompt + 15 options scored in one decode
 MIN_PARALLEL_CTX = 512  # below this, one sequence (scored one option at a time)
@@ -209,6 +212,30 @@ class LlamaModel(OptionScoring):
             info["saved"] = self._save(tokens)
         info["seconds"] = time.perf_counter() - start
         return info
+
+    def score_options_cached(self, prompt: str, options: list[str]) -> list[float]:
+        """`score_options` of a prompt that depends on no instruction (the meaning step's
+        content-free calibration): kept in this process and, with a prompt cache, on disk under
+        the same key as a KV entry (model identity, context, tokens) plus the options, so a fresh
+        process does not score it again."""
+        key = (prompt, tuple(options))
+        memo = self.__dict__.setdefault("_score_memo", OrderedDict())
+        if key in memo:
+            memo.move_to_end(key)
+            return list(memo[key])
+        fields = self._cache_fields(self.tokenize_prompt(prompt))
+        if fields is not None:
+            fields = dict(fields, kind="scores",
+                          options_sha256=hashlib.sha256(json.dumps(options).encode()).hexdigest())
+        scores = self.prompt_cache.load_scores(fields, len(options)) if fields is not None else None
+        if scores is None:
+            scores = self.score_options(prompt, options)
+            if fields is not None:
+                self.prompt_cache.save_scores(fields, scores)
+        memo[key] = list(scores)
+        if len(memo) > SCORE_MEMO:
+            memo.popitem(last=False)
+        return list(scores)
 
     def _holds(self, tokens: Sequence[int]) -> bool:
         llama = self._llama
