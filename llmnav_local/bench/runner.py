@@ -42,6 +42,7 @@ from llmnav_local.bench.run_trial import Job, ModelFactory, TrialRunner, record_
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trialset import load_or_generate
 from llmnav_local.bench.workers import WorkerKilled, run_parallel
+from llmnav_local.sim.profile import PROFILE, bench_profile
 
 METHODS = ("conventional", "agent")
 BACKENDS = ("processes", "ray")
@@ -57,6 +58,9 @@ class BenchRun:
     wall_s: float
     unreachable_share: dict = field(default_factory=dict)  # scene -> share of point targets
     planned: int = 0  # trials the command asks for
+    # where the time went (sim.profile.bench_profile: wall, physics floor, sections); None with Ray
+    # or when no trial ran now
+    profile: dict | None = None
 
     @property
     def complete(self) -> bool:
@@ -268,6 +272,8 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
     except OSError as exc:
         raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
     bar = Progress(len(jobs), len(jobs) - len(todo), progress)
+    profiles: list[dict] = []
+    n_workers = 1
     with f:
         def write(rec: dict) -> None:
             try:
@@ -284,26 +290,38 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                 run_ray(todo, workers, model_factory, configs, write, deadline, planner, address, settings,
                         record_dir)
             elif workers == 1 or len(todo) <= 1:
+                PROFILE.reset()  # this process is the one worker: its profile from here
                 runner = TrialRunner(model_factory, configs, planner, settings, record_dir)
                 try:
                     for job in todo:
                         if deadline is not None and time.time() >= deadline:
                             break
-                        write(runner.run(job))
+                        rec = runner.run(job)
+                        with PROFILE.section("queue"):
+                            write(rec)
                 finally:
                     runner.close()
+                    profiles.append(PROFILE.snapshot())
             else:
+                n_workers = min(workers, len(todo))
                 try:
                     run_parallel(todo, workers, model_factory, configs, write, deadline, planner, settings,
-                                 record_dir)
+                                 record_dir, profiles)
                 except WorkerKilled as exc:
                     raise UserError(f"{exc}; {_kept(path, jobs, done, fix='')}") from None
         finally:
             bar.close()
     records = [done[j.key] for j in jobs if j.key in done]
     new = len(records) - (len(jobs) - len(todo))
-    return BenchRun(out, path, records, new, len(jobs) - len(todo), time.perf_counter() - t0, shares,
-                    planned=len(jobs))
+    wall = time.perf_counter() - t0
+    prof = bench_profile(profiles, wall, n_workers, new) if profiles and new else None
+    if prof is not None:
+        try:
+            write_manifest(out, [j.key for j in jobs], shares, planner, settings.as_dict(), prof)
+        except OSError as exc:
+            raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
+    return BenchRun(out, path, records, new, len(jobs) - len(todo), wall, shares,
+                    planned=len(jobs), profile=prof)
 
 
 def _kept(path: Path, jobs: list[Job], done: dict, fix: str = "free some space and ") -> str:

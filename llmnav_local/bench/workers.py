@@ -21,6 +21,7 @@ from llmnav_local.bench.run_trial import DefaultModels, Job, TrialRunner
 from llmnav_local.errors import LlmnavError, UserError
 from llmnav_local.robotics.planners import DEFAULT_PLANNER
 from llmnav_local.sim.drive_settings import DriveSettings
+from llmnav_local.sim.profile import PROFILE
 
 
 class WorkerKilled(Exception):
@@ -82,11 +83,21 @@ def worker_main(jobs: JobQueue, w: int, results, model_factory, agent_configs, d
                 planner: str = "robust", settings: DriveSettings | None = None,
                 record_dir: Path | None = None) -> None:
     """Worker `w`: take jobs from the shared queue (`JobQueue.take`) until none is left, run each,
-    send its record back."""
+    send its record back; at the end its profile (sim.profile, from its start), then "done"."""
+    PROFILE.reset()
     runner = TrialRunner(model_factory, agent_configs, planner, settings, record_dir)
     try:
-        while (job := jobs.take(w, deadline)) is not None:
-            results.put(("record", runner.run(job)))
+        while True:
+            prev = PROFILE.switch("queue")
+            job = jobs.take(w, deadline)
+            PROFILE.switch(prev)
+            if job is None:
+                break
+            rec = runner.run(job)
+            prev = PROFILE.switch("queue")
+            results.put(("record", rec))
+            PROFILE.switch(prev)
+        results.put(("profile", PROFILE.snapshot()))
         results.put(("done", None))
     except LlmnavError as exc:  # bad input (a model that does not load, a context too small): its message
         results.put(("user_error", str(exc)))
@@ -98,9 +109,10 @@ def worker_main(jobs: JobQueue, w: int, results, model_factory, agent_configs, d
 
 def run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
                  planner: str = DEFAULT_PLANNER, settings: DriveSettings | None = None,
-                 record_dir: Path | None = None) -> None:
+                 record_dir: Path | None = None, profiles: list | None = None) -> None:
     """Run `todo` on `workers` spawned processes (at most one per job); `write(record)` each record
-    here as it comes back. A worker's UserError is raised here, a worker killed from outside is
+    here as it comes back; each worker's profile (sim.profile.Profile.snapshot) is appended to
+    `profiles` when given. A worker's UserError is raised here, a worker killed from outside is
     WorkerKilled, any other failure a RuntimeError with the worker's traceback."""
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
@@ -129,6 +141,9 @@ def run_parallel(todo: list[Job], workers: int, model_factory, configs, write, d
                 continue
             if kind == "record":
                 write(payload)
+            elif kind == "profile":
+                if profiles is not None:
+                    profiles.append(payload)
             elif kind == "done":
                 running -= 1
             elif kind == "user_error":

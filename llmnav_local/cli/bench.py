@@ -56,6 +56,14 @@ def bench(
     time_limit: Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")] = None,
     record: Annotated[bool, typer.Option("--record", help="Write a ROS 2 bag (MCAP, rosbag2 folder) of each trial run now "
                                                           "into --out/bags/ (needs pip install 'llmnav-local\\[ros]').")] = False,
+    profile: Annotated[bool, typer.Option("--profile", help="After the run, print where the workers' time went, "
+                                                            "section by section (physics, motion model, range scan, "
+                                                            "controller, checks, planning, the rest). Every run "
+                                                            "writes this profile into --out/bench.json and prints its "
+                                                            "yardstick: wall / physics floor, where the physics floor "
+                                                            "is the seconds all workers spent in the world's PyBullet "
+                                                            "stepSimulation divided by the number of workers "
+                                                            "(docs/results.md, Speed).")] = False,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2).
 
@@ -125,6 +133,24 @@ def bench(
     if record:
         typer.echo(f"bags      {out / 'bags'} ({run.new} trials run now)")
     _print_report(rep)
+    _print_profile(run.profile, profile)
+
+
+def _print_profile(prof: dict | None, full: bool) -> None:
+    """The run's yardstick (always) and, with --profile, every section."""
+    if prof is None:
+        if full:
+            typer.echo("\nprofile: none (no trial ran now, or --backend ray)")
+        return
+    from llmnav_local.sim.profile import format_profile
+
+    typer.echo("")
+    if full:
+        typer.echo(format_profile(prof))
+    else:
+        ratio = prof["wall_over_physics"]
+        typer.echo(f"wall {prof['wall_s']:.1f} s, physics {prof['physics_s']:.1f} s over {prof['workers']} worker(s): "
+                   f"wall / physics floor = {ratio:.2f}x" if ratio else f"wall {prof['wall_s']:.1f} s, no physics")
 
 
 def _print_report(rep) -> None:

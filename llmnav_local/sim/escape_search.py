@@ -11,6 +11,7 @@ import os
 import shutil
 import tempfile
 
+from llmnav_local.sim.profile import PROFILE
 from llmnav_local.sim.scratch import scratch_dir
 
 # (left, right) wheel speeds [m/s]: straight, in-place spins, pivots on one wheel, gentle arcs
@@ -41,7 +42,8 @@ class EscapeSearch:
 
     def save(self) -> str:
         path = os.path.join(self.folder, f"{len(self.states)}.bullet")
-        self.m.w.save_state(path)
+        with PROFILE.section("model_sync"):
+            self.m.w.save_state(path)
         self.m.files += 1  # restored later: one more file the model's client keeps
         self.states.append(path)
         return path
@@ -63,7 +65,8 @@ class EscapeSearch:
         cand = []
         for n0, _r, _cl, seq, st, tch in frontier:
             for name, (left, right) in PRIMITIVES.items():
-                self.m.w.restore_state(st)
+                with PROFILE.section("model_sync"):
+                    self.m.w.restore_state(st)
                 worst, end, new, tch_end = self.m.rollout(left, right, tch)
                 n = n0 + new
                 if n > allowed or (allowed == 0 and worst < floor):

@@ -13,6 +13,7 @@ import weakref
 from llmnav_local.robotics.control import wrap_angle
 from llmnav_local.sim.drive_settings import RobustSettings
 from llmnav_local.sim.escape_search import EscapeSearch
+from llmnav_local.sim.profile import PROFILE, in_section
 from llmnav_local.sim.quiet import quiet_fds
 from llmnav_local.sim.scratch import scratch_dir
 from llmnav_local.sim.settings import CONTROL_HZ, TICKS_PER_CONTROL
@@ -73,6 +74,10 @@ class MotionModel:
         near a contact the first steps then differ by millimetres, and so does the outcome). A
         world with bodies the map does not have (tests add obstacles) gets the hand copy.
         After RECYCLE_FILES files read, the model's world is built afresh first (_recycle)."""
+        with PROFILE.section("model_sync"):
+            self._sync(real)
+
+    def _sync(self, real) -> None:
         if self.files >= RECYCLE_FILES:
             self._recycle()
         if real.body_count() == self.w.body_count():
@@ -90,27 +95,38 @@ class MotionModel:
     def clearance(self, limit: float = CLEARANCE_CAP_M) -> float:
         """Least distance [m] between the robot's collision shapes and any wall or furniture
         (negative: overlapping), capped at `limit`."""
+        prev = PROFILE.switch("model_clearance")
         best = limit
         for b in self._near if self._near is not None else self.w.obstacles:
             for pt in pb.getClosestPoints(self.robot, b, limit, physicsClientId=self.client):
                 best = min(best, pt[8])
+        PROFILE.switch(prev)
         return best
 
     def touching(self) -> frozenset:
         """The walls and furniture the robot touches now (as World counts contacts)."""
-        return frozenset(pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
-                         if pt[2] in self.w.obstacles)
+        prev = PROFILE.switch("model_clearance")
+        out = frozenset(pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
+                        if pt[2] in self.w.obstacles)
+        PROFILE.switch(prev)
+        return out
 
     def _near_obstacles(self) -> list[int]:
         """The obstacles within NEAR_M of the robot now (what a tried motion checks)."""
-        return [b for b in self.w.obstacles
-                if pb.getClosestPoints(self.robot, b, NEAR_M, physicsClientId=self.client)]
+        prev = PROFILE.switch("model_clearance")
+        out = [b for b in self.w.obstacles
+               if pb.getClosestPoints(self.robot, b, NEAR_M, physicsClientId=self.client)]
+        PROFILE.switch(prev)
+        return out
 
     def _tick(self) -> None:
         """One control tick of physics (the wheels as last set)."""
+        prev = PROFILE.switch("model_physics")
         for _ in range(TICKS_PER_CONTROL):
             pb.stepSimulation(physicsClientId=self.client)
+        PROFILE.switch(prev)
 
+    @in_section("model_other")
     def rollout(self, left: float, right: float, touching: frozenset = frozenset(), on_s: float | None = None,
                 brake_s: float | None = None) -> tuple[float, float, int, frozenset]:
         """Apply (left, right) for on_s, then stop for brake_s (None: the primitive's times).
@@ -142,6 +158,7 @@ class MotionModel:
         vel = pb.getBaseVelocity(self.robot, physicsClientId=c)
         return tuple(round(v, 9) for v in (*pos, *orn, *vel[0], *vel[1]))
 
+    @in_section("model_other")
     def plan_escape(self, openness=None, target_m: float | None = None, depth: int | None = None,
                     beam: int | None = None, touching: frozenset = frozenset()) -> tuple[list[str], float, int]:
         """Beam search over PRIMITIVES from the synced state for a sequence that ends with at
@@ -175,6 +192,7 @@ class MotionModel:
         self._cache[key] = result
         return result
 
+    @in_section("model_other")
     def follow(self, follower, first, max_s: float, done) -> float:
         """Run `follower` (a copy: its PID state changes) in the model from the synced state,
         starting with the wheel speeds `first`, until `done(command)` or max_s; the least
@@ -198,6 +216,7 @@ class MotionModel:
             self._near = None
         return worst
 
+    @in_section("model_other")
     def straight(self, v: float, d: float) -> tuple[float, int]:
         """Wheels at (v, v) until d [m] driven (at most 2 d / |v| + 1 s), then
         settings.make_room_brake_ticks stopped, from the synced state: (least clearance,
@@ -223,6 +242,7 @@ class MotionModel:
             self._near = None
         return worst, n_on
 
+    @in_section("model_other")
     def spin(self, angle: float, s: float, max_s: float) -> float:
         """In-place turn by `angle` [rad] at wheel speeds (-s, +s) (as the careful turn makes it:
         until settings.spin_stop_short_rad short of it, then one stopped tick) from the synced

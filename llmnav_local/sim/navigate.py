@@ -20,6 +20,7 @@ from llmnav_local.robotics.scene import Scene
 from llmnav_local.robotics.shortcut import reduction
 from llmnav_local.robotics.state import DriveResult
 from llmnav_local.sim.drive_settings import DriveSettings
+from llmnav_local.sim.profile import PROFILE
 from llmnav_local.sim.world import World
 
 OBJECT_APPROACH_SLACK_M = 0.15  # an object goal farther than inflation + this from the object: moved
@@ -73,6 +74,7 @@ class Navigator:
                  inflation_m: float = DEFAULT_INFLATION_M, gui: bool = False,
                  params: ControllerParams | None = None, planner: str = DEFAULT_PLANNER,
                  settings: DriveSettings | None = None):
+        prev = PROFILE.switch("setup")
         self.scene = scene
         self.settings = settings or DriveSettings()
         self.grid: OccupancyGrid = build_occupancy(scene, resolution, inflation_m)
@@ -82,6 +84,7 @@ class Navigator:
         self.search = planner_named(self.world.path_planner, self.settings.planner)
         self.world.driver.use_map(self.grid)
         self.params = params or self.world.driver.default_params()
+        PROFILE.switch(prev)
 
     def plan_to(self, target: Target, start_xy) -> tuple[Plan, tuple[float, float]]:
         """A* plan and the point success is judged against.
@@ -116,7 +119,9 @@ class Navigator:
         if start is not None:
             self.world.reset_pose(*start)
         pose = self.world.get_husky_position()
+        prev = PROFILE.switch("planning")
         p, goal_xy = self.plan_to(target, (pose.x, pose.y))
+        PROFILE.switch(prev)
         plan_s = time.perf_counter() - t0
         notes = list(p.notes)
         moved = self.goal_moved(target, p)
@@ -127,7 +132,9 @@ class Navigator:
             return NavResult(self.scene.name, target.label, (pose.x, pose.y, pose.yaw), p, [], 0.0, None,
                              goal_xy, dist, False, plan_s, time.perf_counter() - t0, notes + [p.reason],
                              self.planner, moved)
+        prev = PROFILE.switch("planning")
         short_cells = self.search.shorten(p.cells, self.grid)
+        PROFILE.switch(prev)
         waypoints = [(pose.x, pose.y)] + [self.grid.to_world(c) for c in short_cells[1:]]
         drive = self.world.drive(waypoints, self.params, goal=goal_xy)
         final = math.dist((drive.final.x, drive.final.y), goal_xy)

@@ -24,6 +24,7 @@ from llmnav_local.robotics.state import DriveResult, Pose
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.sim.drives import make_drive
 from llmnav_local.sim.husky import lumped_urdf
+from llmnav_local.sim.profile import PROFILE
 from llmnav_local.sim.settings import BRAKE_STEPS, PHYSICS_HZ, SETTLE_STEPS, SIM, WHEEL_FORCE_N, WHEEL_JOINTS
 
 _WHEEL_FORCES = [WHEEL_FORCE_N] * 4
@@ -39,6 +40,9 @@ class World:
     def __init__(self, scene: Scene, gui: bool = False, start=None, planner: str = DEFAULT_PLANNER,
                  settings: DriveSettings | None = None):
         self.scene = scene
+        # the profile's sections (sim.profile) for this world's steps and its pose, wheel and
+        # contact calls; the motion model's twin has its own
+        self.physics_label, self.io_label = "physics", "world_io"
         # the drive `drive` runs, by its registered name (sim.drives: "paper", "robust", ...);
         # with `settings` (sim.drive_settings.DriveSettings; None: the defaults)
         self.driver = make_drive(planner, settings)
@@ -125,14 +129,18 @@ class World:
     # --- state ------------------------------------------------------------------------
     def get_husky_position(self) -> Pose:
         """Pose of the base frame (base_footprint: on the ground, between the wheels)."""
+        prev = PROFILE.switch(self.io_label)
         pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
         if self._com_inv is not None:  # PyBullet reports the base's centre-of-mass frame
             pos, orn = pb.multiplyTransforms(pos, orn, *self._com_inv)
         yaw = pb.getEulerFromQuaternion(orn)[2]
+        PROFILE.switch(prev)
         return Pose(pos[0], pos[1], yaw, tuple(orn))
 
     def speed(self) -> float:
+        prev = PROFILE.switch(self.io_label)
         lin, ang = pb.getBaseVelocity(self.robot, physicsClientId=self.client)
+        PROFILE.switch(prev)
         if self._com_inv is not None:  # velocity of the base frame origin: v_com + w x (origin - com)
             pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
             o = pb.multiplyTransforms(pos, orn, *self._com_inv)[0]
@@ -142,16 +150,21 @@ class World:
 
     def set_wheels(self, left: float, right: float) -> None:
         """Wheel surface speeds [m/s] -> joint velocity targets [rad/s] (one call for the four motors)."""
+        prev = PROFILE.switch(self.io_label)
         self.wheels = (left, right)
         l, r = left / HUSKY_WHEEL_RADIUS_M, right / HUSKY_WHEEL_RADIUS_M
         pb.setJointMotorControlArray(self.robot, WHEEL_JOINTS, pb.VELOCITY_CONTROL, targetVelocities=[l, r, l, r],
                                      forces=_WHEEL_FORCES, physicsClientId=self.client)
+        PROFILE.switch(prev)
 
     def step(self, n: int = 1) -> None:
+        prev = PROFILE.switch(self.physics_label)
         for _ in range(n):
             pb.stepSimulation(physicsClientId=self.client)
             self.sim_time += 1.0 / PHYSICS_HZ
+        PROFILE.switch(self.io_label)
         new = self._count_contacts()
+        PROFILE.switch(prev)
         if self.on_step is not None:
             self.on_step(self, new)
         if self.gui:
@@ -184,6 +197,7 @@ class World:
         the same numbers as an uninterrupted one.
         """
         c = self.client
+        prev = PROFILE.switch("world_reset")
         pb.restoreState(stateId=self._initial_state, physicsClientId=c)
         pos, orn = [x, y, 0.15], pb.getQuaternionFromEuler([0, 0, yaw])
         if self._com_inv is not None:  # place the base frame there, PyBullet takes its centre of mass
@@ -193,8 +207,10 @@ class World:
         for j in WHEEL_JOINTS:
             pb.resetJointState(self.robot, j, 0.0, 0.0, physicsClientId=c)
         self.set_wheels(0, 0)
+        PROFILE.switch(self.physics_label)
         for _ in range(SETTLE_STEPS):
             pb.stepSimulation(physicsClientId=c)
+        PROFILE.switch(prev)
         self._touching = set()
         self.driver.reset()  # a new trial: what the drive sensed in an earlier one is forgotten
 
@@ -238,11 +254,17 @@ class World:
 
     def twin(self) -> "World":
         """A second world of the same scene and robot, driven by the paper drive (the motion model's)."""
-        return World(self.scene, planner="paper")
+        twin = World(self.scene, planner="paper")
+        twin.physics_label, twin.io_label = "model_physics", "model_other"
+        return twin
 
     # --- the range sensor -------------------------------------------------------------
     def scan(self) -> list[tuple[float, float]]:
         """A 2-D range scan: world (x, y) [m] of every ray hit on a wall or furniture."""
+        with PROFILE.section("scan"):
+            return self._scan()
+
+    def _scan(self) -> list[tuple[float, float]]:
         p = self.get_husky_position()
         starts, ends = [], []
         for k in range(SCAN_RAYS):

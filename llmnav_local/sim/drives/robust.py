@@ -46,6 +46,7 @@ from llmnav_local.sim.drives.behaviours import BEHAVIOURS
 from llmnav_local.sim.drives.recorder import DriveRecorder
 from llmnav_local.sim.drives.registry import register_drive
 from llmnav_local.sim.motion_model import MotionModel
+from llmnav_local.sim.profile import PROFILE
 from llmnav_local.sim.settings import CONTROL_HZ
 
 @register_drive("robust")
@@ -142,7 +143,11 @@ class RobustDrive:
         return float(self.cg.dist[c]) if self.cg.in_bounds(c) else 0.0
 
     def replan(self, why: str) -> bool:
-        return self.b["replan"].run(why)
+        prev = PROFILE.switch("planning")
+        try:
+            return self.b["replan"].run(why)
+        finally:
+            PROFILE.switch(prev)
 
     def set_path(self, waypoints) -> None:
         # waypoints within prune_m of the robot would make it turn on the spot toward a point it
@@ -186,6 +191,10 @@ class RobustDrive:
         """Range scan; hits far from every mapped obstacle are marked lethal. Returns new cells."""
         if not self.scan:
             return 0
+        with PROFILE.section("scan"):
+            return self._mark_scan()
+
+    def _mark_scan(self) -> int:
         pts = self.w.scan()
         if not pts:
             return 0
@@ -268,7 +277,10 @@ class RobustDrive:
             touching_prev = w.touching()
         while self.t() < self.timeout_s:
             x, y = self.pose.x, self.pose.y
-            cmd = self.follower.step(x, y, self.pose.yaw, w.speed(), dt)
+            speed = w.speed()
+            prev = PROFILE.switch("controller")
+            cmd = self.follower.step(x, y, self.pose.yaw, speed, dt)
+            PROFILE.switch(prev)
             if cmd.done:
                 if math.dist((x, y), self.target) <= self.params.goal_tol + self.s.arrive_slack_m:
                     return "arrived"
@@ -278,13 +290,18 @@ class RobustDrive:
             if self._sharp_turn_handled(cmd, x, y):
                 continue
             self.tick(cmd.left, cmd.right)
+            prev = PROFILE.switch("checks")
             trigger = self._trigger(touching_prev)
+            PROFILE.switch(prev)
             touching_prev = w.touching()
             if trigger is not None:
                 if not self.recover(trigger):
                     return "stuck"
                 touching_prev = w.touching()
                 continue
-            if not self._replan_if_needed():
+            prev = PROFILE.switch("checks")
+            ok = self._replan_if_needed()
+            PROFILE.switch(prev)
+            if not ok:
                 return "stuck"
         return "timeout"
