@@ -35,7 +35,7 @@ import numpy as np
 
 from llmnav_local.robotics.astar import Plan, plan, search_tree, tree_path
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid
-from llmnav_local.robotics.shortcut import segment_cells, segment_samples
+from llmnav_local.robotics.shortcut import segment_cells
 
 LETHAL = 254
 INSCRIBED = 253
@@ -253,44 +253,91 @@ def shorten_any_angle(path, cg: CostGrid, lookahead: int | None = None, max_cost
         return list(path)
     lookahead, max_cost, cost_penalty = _settings(cg, lookahead, max_cost, cost_penalty)
     cost = cg.cost
-    rows, cols = cost.shape
     P = np.asarray(path, dtype=np.int64)
     pc = cost[P[:, 0], P[:, 1]].astype(np.int64)
     mult = 1.0 + cost_penalty * pc / (INSCRIBED - 1)
     step = np.hypot(*np.diff(P, axis=0).T)
     objective = np.concatenate([[0.0], np.cumsum(step * 0.5 * (mult[:-1] + mult[1:]))])
 
-    def ok(k: int, m: int, limit: int) -> bool:
-        (ci, cj), (ei, ej) = segment_samples(path[k], path[m])
-        ii, jj = np.concatenate([ci[1:], ei]), np.concatenate([cj[1:], ej])
-        keep = (ii != path[k][0]) | (jj != path[k][1])
-        ii, jj = ii[keep], jj[keep]
-        if ii.size and (ii.min() < 0 or jj.min() < 0 or ii.max() >= rows or jj.max() >= cols):
-            return False
-        c = cost[ii, jj]
-        if c.size and (c.max() >= INSCRIBED or c.max() > limit):
-            return False
-        if m - k <= lookahead:
-            return True
-        f = 1.0 + cost_penalty * cost[ci, cj] / (INSCRIBED - 1)
-        seg = math.hypot(path[m][0] - path[k][0], path[m][1] - path[k][1]) * (f.sum() - 0.5 * (f[0] + f[-1])) / (f.size - 1)
-        return seg <= objective[m] - objective[k] + 1e-9
-
     out = [tuple(path[0])]
     k, last = 0, len(path) - 1
     while k < last:
         nxt, m = k + 1, k + 1
-        w = int(pc[m])  # the worst cell of path[k+1..m]
-        while m < last:
-            m += 1
-            w = max(w, int(pc[m]))
-            if ok(k, m, max(max_cost, w)):
-                nxt = m
-            elif m - nxt > 2 * lookahead:
-                break
+        worst = np.maximum.accumulate(pc[k + 1:])  # worst[m - k - 1]: the worst cell of path[k+1..m]
+        block = _FIRST_BLOCK
+        stop = False
+        while m < last and not stop:
+            ms = np.arange(m + 1, min(last, m + block) + 1)
+            limits = np.maximum(max_cost, worst[ms - k - 1])
+            oks = _shortcuts_ok(P, k, ms, limits, cost, lookahead, cost_penalty, objective)
+            for m, good in zip(ms.tolist(), oks.tolist()):
+                if good:
+                    nxt = m
+                elif m - nxt > 2 * lookahead:
+                    stop = True
+                    break
+            block = min(2 * block, _MAX_BLOCK)
         out.append(tuple(path[nxt]))
         k = nxt
     return out
+
+
+_FIRST_BLOCK, _MAX_BLOCK = 24, 96  # shortcuts tried at once from a kept cell (24, 48, 96, 96, ...): past 2 x lookahead + 2 a miss may stop the scan
+
+
+def _shortcuts_ok(P: np.ndarray, k: int, ms: np.ndarray, limits: np.ndarray, cost: np.ndarray, lookahead: int,
+                  cost_penalty: float, objective: np.ndarray) -> np.ndarray:
+    """shorten_any_angle's test of the shortcuts P[k] -> P[m] for every m of `ms` at once: the
+    same samples as shortcut.segment_samples (the same float operations, element by element),
+    the same cells, and the objective's integral summed per shortcut by numpy's own sum of
+    that shortcut's samples, so every answer equals the one-by-one test's."""
+    rows, cols = cost.shape
+    i0, j0 = int(P[k, 0]), int(P[k, 1])
+    di, dj = P[ms, 0] - i0, P[ms, 1] - j0
+    steps = 4 * np.maximum(np.maximum(np.abs(di), np.abs(dj)), 1)
+    n = steps + 1  # samples per shortcut
+    first = np.concatenate([[0], np.cumsum(n)[:-1]])  # where each shortcut's samples start
+    seg = np.repeat(np.arange(ms.size), n)
+    idx = np.arange(int(n.sum())) - first[seg]
+    t = idx / steps[seg]
+    fi, fj = (i0 + 0.5) + di[seg] * t, (j0 + 0.5) + dj[seg] * t
+    ci, cj = np.floor(fi).astype(np.int64), np.floor(fj).astype(np.int64)
+    ri, rj = np.round(fi), np.round(fj)
+    on_i, on_j = np.abs(fi - ri) < 1e-9, np.abs(fj - rj) < 1e-9
+    # the cells each shortcut enters: its samples but the first (its start), and the extra cells
+    # where it runs along a cell boundary; none counts that is the start cell itself
+    later = idx > 0
+    ii = np.concatenate([ci[later], ri[on_i].astype(np.int64) - 1, ci[on_j]])
+    jj = np.concatenate([cj[later], cj[on_i], rj[on_j].astype(np.int64) - 1])
+    owner = np.concatenate([seg[later], seg[on_i], seg[on_j]])
+    keep = (ii != i0) | (jj != j0)
+    ii, jj, owner = ii[keep], jj[keep], owner[keep]
+    inside = (ii >= 0) & (jj >= 0) & (ii < rows) & (jj < cols)
+    c = np.where(inside, cost[np.clip(ii, 0, rows - 1), np.clip(jj, 0, cols - 1)], 0).astype(np.int64)
+    bad = np.zeros(ms.size, dtype=bool)
+    bad[owner[~inside]] = True
+    most = np.full(ms.size, -1, dtype=np.int64)
+    np.maximum.at(most, owner, c)
+    ok = ~bad & (most < INSCRIBED) & (most <= limits)
+    far = ok & (ms - k > lookahead)
+    if far.any():
+        f = 1.0 + cost_penalty * cost[np.clip(ci, 0, rows - 1), np.clip(cj, 0, cols - 1)] / (INSCRIBED - 1)
+        ends = first + n
+        bound = objective[ms] - objective[k] + 1e-9
+        # each shortcut's integral from running sums first (off by far less than _SUM_BAND from
+        # numpy's sum of its samples); only a shortcut that close to its bound is summed again as
+        # the one-by-one test summed it, so every answer is that test's
+        run = np.concatenate([[0.0], np.cumsum(f)])
+        quick = np.hypot(di, dj) * (run[ends] - run[first] - 0.5 * (f[first] + f[ends - 1])) / (n - 1)
+        ok &= ~far | (quick <= bound + _SUM_BAND)
+        for s in np.flatnonzero(far & ok & (quick > bound - _SUM_BAND)).tolist():
+            fs = f[first[s]:ends[s]]
+            length = math.hypot(int(di[s]), int(dj[s])) * (fs.sum() - 0.5 * (fs[0] + fs[-1])) / (fs.size - 1)
+            ok[s] = length <= bound[s]
+    return ok
+
+
+_SUM_BAND = 1e-5  # [cells] a block's running sums (<= 96 shortcuts, ~10^5 samples of 1..3) are off by < 1e-6
 
 
 def shorten_lookahead(path, cg: CostGrid, lookahead: int | None = None,

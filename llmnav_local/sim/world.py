@@ -275,6 +275,24 @@ class World:
         hits = pb.rayTestBatch(starts, ends, physicsClientId=self.client)
         return [(h[3][0], h[3][1]) for h in hits if h[0] in self.obstacles]
 
+    def footprints(self) -> dict[int, tuple]:
+        """Each obstacle's footprint on the floor, read back from its collision shape:
+        body -> ("box", x, y, yaw, half_x, half_y) or ("cylinder", x, y, 0.0, r, r) [m, rad]."""
+        cached = self.__dict__.get("_footprints")
+        if cached is not None and len(cached) == len(self.obstacles):
+            return cached
+        out = {}
+        for b in self.obstacles:
+            shape = pb.getCollisionShapeData(b, -1, physicsClientId=self.client)[0]
+            (x, y, _), orn = pb.getBasePositionAndOrientation(b, physicsClientId=self.client)
+            dims = shape[3]
+            if shape[2] == pb.GEOM_CYLINDER:  # dimensions (height, radius)
+                out[b] = ("cylinder", x, y, 0.0, dims[1], dims[1])
+            else:  # a box: full extents
+                out[b] = ("box", x, y, pb.getEulerFromQuaternion(orn)[2], dims[0] / 2, dims[1] / 2)
+        self.__dict__["_footprints"] = out
+        return out
+
     def add_box(self, centre, size, name: str = "box") -> int:
         """An obstacle the map does not know (tests: a path blocked after planning)."""
         before = set(self.obstacles)

@@ -232,6 +232,79 @@ def test_any_angle_shortcuts_keep_out_of_high_cost_cells_and_never_cost_more(any
     assert shorter >= 3
 
 
+def _any_angle_one_by_one(path, cg, lookahead=10, max_cost=128, cost_penalty=2.0):
+    """shorten_any_angle as it was written before issue #23 (one shortcut tested at a time), kept
+    here as the reference the batched version must equal."""
+    if len(path) <= 2:
+        return list(path)
+    cost = cg.cost
+    rows, cols = cost.shape
+    P = np.asarray(path, dtype=np.int64)
+    pc = cost[P[:, 0], P[:, 1]].astype(np.int64)
+    mult = 1.0 + cost_penalty * pc / (INSCRIBED - 1)
+    step = np.hypot(*np.diff(P, axis=0).T)
+    objective = np.concatenate([[0.0], np.cumsum(step * 0.5 * (mult[:-1] + mult[1:]))])
+
+    def ok(k, m, limit):
+        (ci, cj), (ei, ej) = segment_samples(path[k], path[m])
+        ii, jj = np.concatenate([ci[1:], ei]), np.concatenate([cj[1:], ej])
+        keep = (ii != path[k][0]) | (jj != path[k][1])
+        ii, jj = ii[keep], jj[keep]
+        if ii.size and (ii.min() < 0 or jj.min() < 0 or ii.max() >= rows or jj.max() >= cols):
+            return False
+        c = cost[ii, jj]
+        if c.size and (c.max() >= INSCRIBED or c.max() > limit):
+            return False
+        if m - k <= lookahead:
+            return True
+        f = 1.0 + cost_penalty * cost[ci, cj] / (INSCRIBED - 1)
+        seg = math.hypot(path[m][0] - path[k][0], path[m][1] - path[k][1]) * (f.sum() - 0.5 * (f[0] + f[-1])) / (f.size - 1)
+        return seg <= objective[m] - objective[k] + 1e-9
+
+    out = [tuple(path[0])]
+    k, last = 0, len(path) - 1
+    while k < last:
+        nxt, m = k + 1, k + 1
+        w = int(pc[m])
+        while m < last:
+            m += 1
+            w = max(w, int(pc[m]))
+            if ok(k, m, max(max_cost, w)):
+                nxt = m
+            elif m - nxt > 2 * lookahead:
+                break
+        out.append(tuple(path[nxt]))
+        k = nxt
+    return out
+
+
+def test_any_angle_shortening_equals_the_one_by_one_test(any_scene):
+    """The batched shortcut test (issue #23) keeps exactly the waypoints the one-by-one test kept:
+    real plans on every scene, and random walks that leave the map and cross furniture."""
+    g = build_occupancy(any_scene)
+    cg = CostGrid.from_grid(g)
+    rng = np.random.default_rng(23)
+    free = np.argwhere(cg.cost < 200)
+    n = 0
+    for c in free[rng.choice(len(free), 25, replace=False)]:
+        p = plan_on_cost(cg, any_scene.robot_start[:2], g.to_world(tuple(int(v) for v in c)))
+        if p.ok and len(p.cells) >= 3:
+            assert shorten_any_angle(p.cells, cg) == _any_angle_one_by_one(p.cells, cg)
+            n += 1
+    assert n >= 10
+    rows, cols = cg.shape
+    moves = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
+    for _ in range(40):
+        cell = (int(rng.integers(0, rows)), int(rng.integers(0, cols)))
+        walk = [cell]
+        for _ in range(int(rng.integers(3, 120))):
+            d = moves[int(rng.integers(0, 8))]
+            walk.append((walk[-1][0] + d[0], walk[-1][1] + d[1]))
+        walk = [(min(max(i, 0), rows - 1), min(max(j, 0), cols - 1)) for i, j in walk]
+        for la, mc in ((10, 128), (3, 200), (1, 0)):
+            assert shorten_any_angle(walk, cg, la, mc) == _any_angle_one_by_one(walk, cg, la, mc)
+
+
 def test_planner_names():
     assert check_planner(None) == "robust" and check_planner(" Paper ") == "paper"
     with pytest.raises(UserError, match="unknown planner"):

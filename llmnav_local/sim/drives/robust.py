@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import math
+import zlib
 
 import numpy as np
 
@@ -48,6 +49,53 @@ from llmnav_local.sim.drives.registry import register_drive
 from llmnav_local.sim.motion_model import MotionModel
 from llmnav_local.sim.profile import PROFILE
 from llmnav_local.sim.settings import CONTROL_HZ
+
+# [m] PyBullet's ray hits lie within 1 mm of the shape they hit (measured on the bundled scenes:
+# at most 0.00099 m outside the footprint, over 21,000 hits): ten times that
+SCAN_HIT_SLACK_M = 0.01
+
+
+def scan_can_mark(world, cg: CostGrid, new_obstacle_m: float) -> bool:
+    """Could a range scan of `world` mark anything on `cg`? RobustDrive._sense marks a hit only
+    where the map's distance to its nearest obstacle cell exceeds new_obstacle_m, and every hit
+    lies on an obstacle (within SCAN_HIT_SLACK_M of its footprint). So when, for every obstacle
+    of the world, every cell whose centre lies within SCAN_HIT_SLACK_M plus half a cell diagonal
+    of its footprint is within new_obstacle_m of a mapped obstacle (or off the map), no scan can
+    mark anything: its answer is 0 without casting a ray. The map's distances only shrink as
+    cells are marked, so the answer holds for the rest of the drive. A world with furniture the
+    map lacks (tests add boxes), or a thin object the map's cells miss, answers True.
+    The answer is kept per world, obstacle set and distance field."""
+    fps = world.footprints() if hasattr(world, "footprints") else None
+    if fps is None:
+        return True  # a fake world: scan as always
+    key = (len(fps), cg.shape, cg.resolution, tuple(cg.base.origin), new_obstacle_m,
+           zlib.crc32(np.ascontiguousarray(cg.dist).tobytes()))
+    kept = world.__dict__.get("_scan_can_mark")
+    if kept is not None and kept[0] == key:
+        return kept[1]
+    res, (ox, oy) = cg.resolution, cg.base.origin
+    rows, cols = cg.shape
+    reach = SCAN_HIT_SLACK_M + res * math.sqrt(2) / 2
+    answer = False
+    for kind, x, y, yaw, hx, hy in fps.values():
+        r = (hx if kind == "cylinder" else math.hypot(hx, hy)) + reach
+        j0, j1 = max(0, math.floor((x - r - ox) / res)), min(cols, math.ceil((x + r - ox) / res) + 1)
+        i0, i1 = max(0, math.floor((y - r - oy) / res)), min(rows, math.ceil((y + r - oy) / res) + 1)
+        if i0 >= i1 or j0 >= j1:
+            continue  # off the map: its hits are never marked
+        X = ox + (np.arange(j0, j1) + 0.5) * res - x
+        Y = (oy + (np.arange(i0, i1) + 0.5) * res - y)[:, None]
+        if kind == "cylinder":
+            d = np.maximum(np.hypot(X, Y) - hx, 0.0)
+        else:
+            c, s = math.cos(yaw), math.sin(yaw)
+            u, v = np.abs(c * X + s * Y) - hx, np.abs(-s * X + c * Y) - hy
+            d = np.hypot(np.maximum(u, 0.0), np.maximum(v, 0.0))
+        if (cg.dist[i0:i1, j0:j1][d <= reach] > new_obstacle_m).any():
+            answer = True
+            break
+    world.__dict__["_scan_can_mark"] = (key, answer)
+    return answer
 
 @register_drive("robust")
 class RobustDriver:
@@ -99,7 +147,8 @@ class RobustDrive:
         # where the path ends: replans go there, arrival is judged there (for a point inside
         # furniture the planner moved it; the caller's point may be unreachable)
         self.target = tuple(waypoints[-1])
-        self.scan = scan
+        # the range scan runs only where it could see something the map lacks (scan_can_mark)
+        self.scan = scan and scan_can_mark(world, cg, s.new_obstacle_m)
         length = sum(math.dist(a, b) for a, b in zip(waypoints, waypoints[1:]))
         # the paper drive's time-out plus room for the recoveries
         self.timeout_s = timeout_s if timeout_s is not None else \
