@@ -23,7 +23,18 @@ def point_to_polyline(p: Point, B: Sequence[Point]) -> float:
     """Distance from p to the polyline B (to its one point when it has one)."""
     if len(B) == 1:
         return math.dist(p, B[0])
-    return min(point_to_segment(p, a, b) for a, b in zip(B, B[1:]))
+    # point_to_segment inlined (the robust drive asks every control tick): the same operations
+    px, py = p[0], p[1]
+    best = None
+    for a, b in zip(B, B[1:]):
+        ax, ay = a[0], a[1]
+        dx, dy = b[0] - ax, b[1] - ay
+        L2 = dx * dx + dy * dy
+        t = 0.0 if L2 == 0 else max(0.0, min(1.0, ((px - ax) * dx + (py - ay) * dy) / L2))
+        d = math.hypot(px - ax - t * dx, py - ay - t * dy)
+        if best is None or d < best:
+            best = d
+    return best
 
 
 def directed_hausdorff(A: Sequence[Point], B: Sequence[Point]) -> float:

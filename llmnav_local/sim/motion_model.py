@@ -97,7 +97,13 @@ class MotionModel:
         (negative: overlapping), capped at `limit`."""
         prev = PROFILE.switch("model_clearance")
         best = limit
+        # only the obstacles that can be within `limit` of the robot, from where its base is
+        # (sim.reach): the others have no closest points to give
+        (x, y, _), _ = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        close = self.w.reach_map(limit).bodies_near(x, y)
         for b in self._near if self._near is not None else self.w.obstacles:
+            if b not in close:
+                continue
             for pt in pb.getClosestPoints(self.robot, b, limit, physicsClientId=self.client):
                 best = min(best, pt[8])
         PROFILE.switch(prev)
@@ -106,6 +112,9 @@ class MotionModel:
     def touching(self) -> frozenset:
         """The walls and furniture the robot touches now (as World counts contacts)."""
         prev = PROFILE.switch("model_clearance")
+        if not self.w.can_touch():
+            PROFILE.switch(prev)
+            return frozenset()
         out = frozenset(pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
                         if pt[2] in self.w.obstacles)
         PROFILE.switch(prev)

@@ -25,6 +25,7 @@ from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.sim.drives import make_drive
 from llmnav_local.sim.husky import lumped_urdf
 from llmnav_local.sim.profile import PROFILE
+from llmnav_local.sim.reach import ReachMap, robot_radius
 from llmnav_local.sim.settings import BRAKE_STEPS, PHYSICS_HZ, SETTLE_STEPS, SIM, WHEEL_FORCE_N, WHEEL_JOINTS
 
 _WHEEL_FORCES = [WHEEL_FORCE_N] * 4
@@ -82,6 +83,10 @@ class World:
         self.on_step = None
         for _ in range(SETTLE_STEPS):  # let the robot settle on its wheels
             pb.stepSimulation(physicsClientId=c)
+        # how far the robot's shapes reach from its base position (sim.reach: which obstacles
+        # a contact or clearance query can find, from where the base is)
+        self.robot_radius = robot_radius(c, self.robot)
+        self._reach_maps: dict = {}
         # a snapshot to restore before every trial: same start, same physics, same result
         self._initial_state = pb.saveState(physicsClientId=c)
 
@@ -170,9 +175,26 @@ class World:
         if self.gui:
             time.sleep(n / PHYSICS_HZ)
 
+    def reach_map(self, distance: float) -> ReachMap:
+        """The obstacles within `distance` of the robot's shapes, by where its base is (sim.reach)."""
+        key = (distance, len(self.obstacles))
+        m = self._reach_maps.get(key)
+        if m is None:
+            m = self._reach_maps[key] = ReachMap(self.footprints(), self.robot_radius, distance, self.scene.bounds)
+        return m
+
+    def can_touch(self) -> bool:
+        """Could the robot touch any wall or furniture now? False only when none is within reach
+        of where its base is (sim.reach), so no contact query could find one."""
+        (x, y, _), _ = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        return bool(self.reach_map(0.0).bodies_near(x, y))
+
     def _count_contacts(self) -> set[int]:
-        touching = {pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
-                    if pt[2] in self.obstacles}
+        if self.can_touch():
+            touching = {pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
+                        if pt[2] in self.obstacles}
+        else:  # nothing within reach: the query would find no obstacle
+            touching = set()
         new = touching - self._touching
         self.collisions += len(new)  # count each new touch once
         self._touching = touching

@@ -205,6 +205,7 @@ class RobustDrive:
                 and self._line_ok(waypoints[0], waypoints[2]):
             waypoints = [waypoints[0]] + waypoints[2:]
         self.waypoints = waypoints
+        self._ahead: dict[int, float] = {}  # follower index -> path length from that waypoint on
         self.follower = PathFollower(waypoints, self.params)
         self.path_no += 1
         self.best_remaining = math.inf
@@ -220,8 +221,11 @@ class RobustDrive:
         f = self.follower
         if f.finished:
             return math.dist((x, y), self.target)
-        pts = self.waypoints[f.index:]
-        return math.dist((x, y), pts[0]) + sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+        ahead = self._ahead.get(f.index)
+        if ahead is None:  # summed once per tracked waypoint, as it was summed every tick
+            pts = self.waypoints[f.index:]
+            ahead = self._ahead[f.index] = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+        return math.dist((x, y), self.waypoints[f.index]) + ahead
 
     def _path_ahead_blocked(self) -> bool:
         f = self.follower
