@@ -96,16 +96,7 @@ class MotionModel:
         """Least distance [m] between the robot's collision shapes and any wall or furniture
         (negative: overlapping), capped at `limit`."""
         prev = PROFILE.switch("model_clearance")
-        best = limit
-        # only the obstacles that can be within `limit` of the robot, from where its base is
-        # (sim.reach): the others have no closest points to give
-        (x, y, _), _ = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
-        close = self.w.reach_map(limit).bodies_near(x, y)
-        for b in self._near if self._near is not None else self.w.obstacles:
-            if b not in close:
-                continue
-            for pt in pb.getClosestPoints(self.robot, b, limit, physicsClientId=self.client):
-                best = min(best, pt[8])
+        best = self.w.clearance(limit, self._near)
         PROFILE.switch(prev)
         return best
 

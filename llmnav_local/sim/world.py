@@ -175,6 +175,21 @@ class World:
         if self.gui:
             time.sleep(n / PHYSICS_HZ)
 
+    def clearance(self, limit: float = 0.3, bodies=None) -> float:
+        """Least distance [m] between the robot's collision shapes and the obstacles `bodies`
+        (None: every wall and piece of furniture), negative where they overlap, capped at
+        `limit`. Only the obstacles within reach of where the base is are asked (sim.reach):
+        the others have no closest points within `limit` to give."""
+        best = limit
+        (x, y, _), _ = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        close = self.reach_map(limit).bodies_near(x, y)
+        for b in self.obstacles if bodies is None else bodies:
+            if b not in close:
+                continue
+            for pt in pb.getClosestPoints(self.robot, b, limit, physicsClientId=self.client):
+                best = min(best, pt[8])
+        return best
+
     def reach_map(self, distance: float) -> ReachMap:
         """The obstacles within `distance` of the robot's shapes, by where its base is (sim.reach)."""
         key = (distance, len(self.obstacles))

@@ -12,6 +12,7 @@ from llmnav_local.robotics import footprint
 from llmnav_local.robotics.control import MEASURED, wrap_angle
 from llmnav_local.sim.drives.behaviours import Behaviour, drive_for_clearance, escape_move, register_behaviour, replay
 from llmnav_local.sim.escape_search import PRIMITIVES
+from llmnav_local.sim.motion_model import CLEARANCE_CAP_M
 from llmnav_local.sim.settings import CONTROL_HZ
 
 # the collision footprint in the base frame (robotics.footprint: the chassis box and the wheels'
@@ -244,9 +245,16 @@ class Escape(Behaviour):
     def _needed(self, model) -> float | None:
         """The start's clearance [m] when an escape is needed there, else None."""
         s, d = self.s, self.drive
+        below = s.escape_below_m if self.count == 0 else s.escape_far_m
+        # a world with the model's bodies measures the clearance the model would after a sync
+        # (the same shapes, the robot in the same state: tests/sim/test_robust.py): a start
+        # that is not tight needs no sync
+        if hasattr(d.w, "clearance") and d.w.body_count() == model.w.body_count() \
+                and d.w.clearance(CLEARANCE_CAP_M) >= below:
+            return None
         model.sync(d.w)
         c0 = model.clearance()
-        if c0 >= (s.escape_below_m if self.count == 0 else s.escape_far_m):
+        if c0 >= below:
             return None
         if self._follower_clears(model):
             return None  # tight, but the follower's own first escape_check_s touch nothing: no detour
