@@ -37,7 +37,7 @@ from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
-from llmnav_local.bench.records import RECORDS_FILE, Progress, read_records, write_manifest
+from llmnav_local.bench.records import RECORDS_FILE, Progress, read_manifest, read_records, write_manifest
 from llmnav_local.bench.run_trial import Job, ModelFactory, TrialRunner, record_key
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trialset import load_or_generate
@@ -267,7 +267,8 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                         "use a new --out folder")
     todo = [j for j in jobs if j.key not in done]
     try:
-        write_manifest(out, [j.key for j in jobs], shares, planner, settings.as_dict())
+        # the profile of the last run that ran trials stays until this one has run some
+        write_manifest(out, [j.key for j in jobs], shares, planner, settings.as_dict(), _last_profile(out))
         f = path.open("ab", buffering=0)
     except OSError as exc:
         raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
@@ -322,6 +323,14 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
             raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
     return BenchRun(out, path, records, new, len(jobs) - len(todo), wall, shares,
                     planned=len(jobs), profile=prof)
+
+
+def _last_profile(out: Path) -> dict | None:
+    """The profile in `out`'s bench.json, if there is a readable one."""
+    try:
+        return (read_manifest(out) or {}).get("profile")
+    except UserError:
+        return None
 
 
 def _kept(path: Path, jobs: list[Job], done: dict, fix: str = "free some space and ") -> str:
