@@ -24,6 +24,8 @@ from llmnav_local.robotics.state import DriveResult, Pose
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.sim.drives import make_drive
 from llmnav_local.sim.husky import lumped_urdf
+from llmnav_local.sim.profile import PROFILE
+from llmnav_local.sim.reach import ReachMap, robot_radius
 from llmnav_local.sim.settings import BRAKE_STEPS, PHYSICS_HZ, SETTLE_STEPS, SIM, WHEEL_FORCE_N, WHEEL_JOINTS
 
 _WHEEL_FORCES = [WHEEL_FORCE_N] * 4
@@ -39,6 +41,9 @@ class World:
     def __init__(self, scene: Scene, gui: bool = False, start=None, planner: str = DEFAULT_PLANNER,
                  settings: DriveSettings | None = None):
         self.scene = scene
+        # the profile's sections (sim.profile) for this world's steps and its pose, wheel and
+        # contact calls; the motion model's twin has its own
+        self.physics_label, self.io_label = "physics", "world_io"
         # the drive `drive` runs, by its registered name (sim.drives: "paper", "robust", ...);
         # with `settings` (sim.drive_settings.DriveSettings; None: the defaults)
         self.driver = make_drive(planner, settings)
@@ -78,6 +83,10 @@ class World:
         self.on_step = None
         for _ in range(SETTLE_STEPS):  # let the robot settle on its wheels
             pb.stepSimulation(physicsClientId=c)
+        # how far the robot's shapes reach from its base position (sim.reach: which obstacles
+        # a contact or clearance query can find, from where the base is)
+        self.robot_radius = robot_radius(c, self.robot)
+        self._reach_maps: dict = {}
         # a snapshot to restore before every trial: same start, same physics, same result
         self._initial_state = pb.saveState(physicsClientId=c)
 
@@ -125,14 +134,18 @@ class World:
     # --- state ------------------------------------------------------------------------
     def get_husky_position(self) -> Pose:
         """Pose of the base frame (base_footprint: on the ground, between the wheels)."""
+        prev = PROFILE.switch(self.io_label)
         pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
         if self._com_inv is not None:  # PyBullet reports the base's centre-of-mass frame
             pos, orn = pb.multiplyTransforms(pos, orn, *self._com_inv)
         yaw = pb.getEulerFromQuaternion(orn)[2]
+        PROFILE.switch(prev)
         return Pose(pos[0], pos[1], yaw, tuple(orn))
 
     def speed(self) -> float:
+        prev = PROFILE.switch(self.io_label)
         lin, ang = pb.getBaseVelocity(self.robot, physicsClientId=self.client)
+        PROFILE.switch(prev)
         if self._com_inv is not None:  # velocity of the base frame origin: v_com + w x (origin - com)
             pos, orn = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
             o = pb.multiplyTransforms(pos, orn, *self._com_inv)[0]
@@ -142,24 +155,61 @@ class World:
 
     def set_wheels(self, left: float, right: float) -> None:
         """Wheel surface speeds [m/s] -> joint velocity targets [rad/s] (one call for the four motors)."""
+        prev = PROFILE.switch(self.io_label)
         self.wheels = (left, right)
         l, r = left / HUSKY_WHEEL_RADIUS_M, right / HUSKY_WHEEL_RADIUS_M
         pb.setJointMotorControlArray(self.robot, WHEEL_JOINTS, pb.VELOCITY_CONTROL, targetVelocities=[l, r, l, r],
                                      forces=_WHEEL_FORCES, physicsClientId=self.client)
+        PROFILE.switch(prev)
 
     def step(self, n: int = 1) -> None:
+        prev = PROFILE.switch(self.physics_label)
         for _ in range(n):
             pb.stepSimulation(physicsClientId=self.client)
             self.sim_time += 1.0 / PHYSICS_HZ
+        PROFILE.switch(self.io_label)
         new = self._count_contacts()
+        PROFILE.switch(prev)
         if self.on_step is not None:
             self.on_step(self, new)
         if self.gui:
             time.sleep(n / PHYSICS_HZ)
 
+    def clearance(self, limit: float = 0.3, bodies=None) -> float:
+        """Least distance [m] between the robot's collision shapes and the obstacles `bodies`
+        (None: every wall and piece of furniture), negative where they overlap, capped at
+        `limit`. Only the obstacles within reach of where the base is are asked (sim.reach):
+        the others have no closest points within `limit` to give."""
+        best = limit
+        (x, y, _), _ = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        close = self.reach_map(limit).bodies_near(x, y)
+        for b in self.obstacles if bodies is None else bodies:
+            if b not in close:
+                continue
+            for pt in pb.getClosestPoints(self.robot, b, limit, physicsClientId=self.client):
+                best = min(best, pt[8])
+        return best
+
+    def reach_map(self, distance: float) -> ReachMap:
+        """The obstacles within `distance` of the robot's shapes, by where its base is (sim.reach)."""
+        key = (distance, len(self.obstacles))
+        m = self._reach_maps.get(key)
+        if m is None:
+            m = self._reach_maps[key] = ReachMap(self.footprints(), self.robot_radius, distance, self.scene.bounds)
+        return m
+
+    def can_touch(self) -> bool:
+        """Could the robot touch any wall or furniture now? False only when none is within reach
+        of where its base is (sim.reach), so no contact query could find one."""
+        (x, y, _), _ = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        return bool(self.reach_map(0.0).bodies_near(x, y))
+
     def _count_contacts(self) -> set[int]:
-        touching = {pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
-                    if pt[2] in self.obstacles}
+        if self.can_touch():
+            touching = {pt[2] for pt in pb.getContactPoints(bodyA=self.robot, physicsClientId=self.client)
+                        if pt[2] in self.obstacles}
+        else:  # nothing within reach: the query would find no obstacle
+            touching = set()
         new = touching - self._touching
         self.collisions += len(new)  # count each new touch once
         self._touching = touching
@@ -184,6 +234,7 @@ class World:
         the same numbers as an uninterrupted one.
         """
         c = self.client
+        prev = PROFILE.switch("world_reset")
         pb.restoreState(stateId=self._initial_state, physicsClientId=c)
         pos, orn = [x, y, 0.15], pb.getQuaternionFromEuler([0, 0, yaw])
         if self._com_inv is not None:  # place the base frame there, PyBullet takes its centre of mass
@@ -193,8 +244,10 @@ class World:
         for j in WHEEL_JOINTS:
             pb.resetJointState(self.robot, j, 0.0, 0.0, physicsClientId=c)
         self.set_wheels(0, 0)
+        PROFILE.switch(self.physics_label)
         for _ in range(SETTLE_STEPS):
             pb.stepSimulation(physicsClientId=c)
+        PROFILE.switch(prev)
         self._touching = set()
         self.driver.reset()  # a new trial: what the drive sensed in an earlier one is forgotten
 
@@ -238,11 +291,17 @@ class World:
 
     def twin(self) -> "World":
         """A second world of the same scene and robot, driven by the paper drive (the motion model's)."""
-        return World(self.scene, planner="paper")
+        twin = World(self.scene, planner="paper")
+        twin.physics_label, twin.io_label = "model_physics", "model_other"
+        return twin
 
     # --- the range sensor -------------------------------------------------------------
     def scan(self) -> list[tuple[float, float]]:
         """A 2-D range scan: world (x, y) [m] of every ray hit on a wall or furniture."""
+        with PROFILE.section("scan"):
+            return self._scan()
+
+    def _scan(self) -> list[tuple[float, float]]:
         p = self.get_husky_position()
         starts, ends = [], []
         for k in range(SCAN_RAYS):
@@ -252,6 +311,24 @@ class World:
             ends.append([p.x + SCAN_RANGE_M * c, p.y + SCAN_RANGE_M * s, SCAN_HEIGHT_M])
         hits = pb.rayTestBatch(starts, ends, physicsClientId=self.client)
         return [(h[3][0], h[3][1]) for h in hits if h[0] in self.obstacles]
+
+    def footprints(self) -> dict[int, tuple]:
+        """Each obstacle's footprint on the floor, read back from its collision shape:
+        body -> ("box", x, y, yaw, half_x, half_y) or ("cylinder", x, y, 0.0, r, r) [m, rad]."""
+        cached = self.__dict__.get("_footprints")
+        if cached is not None and len(cached) == len(self.obstacles):
+            return cached
+        out = {}
+        for b in self.obstacles:
+            shape = pb.getCollisionShapeData(b, -1, physicsClientId=self.client)[0]
+            (x, y, _), orn = pb.getBasePositionAndOrientation(b, physicsClientId=self.client)
+            dims = shape[3]
+            if shape[2] == pb.GEOM_CYLINDER:  # dimensions (height, radius)
+                out[b] = ("cylinder", x, y, 0.0, dims[1], dims[1])
+            else:  # a box: full extents
+                out[b] = ("box", x, y, pb.getEulerFromQuaternion(orn)[2], dims[0] / 2, dims[1] / 2)
+        self.__dict__["_footprints"] = out
+        return out
 
     def add_box(self, centre, size, name: str = "box") -> int:
         """An obstacle the map does not know (tests: a path blocked after planning)."""

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import math
+import zlib
 
 import numpy as np
 
@@ -46,7 +47,55 @@ from llmnav_local.sim.drives.behaviours import BEHAVIOURS
 from llmnav_local.sim.drives.recorder import DriveRecorder
 from llmnav_local.sim.drives.registry import register_drive
 from llmnav_local.sim.motion_model import MotionModel
+from llmnav_local.sim.profile import PROFILE
 from llmnav_local.sim.settings import CONTROL_HZ
+
+# [m] PyBullet's ray hits lie within 1 mm of the shape they hit (measured on the bundled scenes:
+# at most 0.00099 m outside the footprint, over 21,000 hits): ten times that
+SCAN_HIT_SLACK_M = 0.01
+
+
+def scan_can_mark(world, cg: CostGrid, new_obstacle_m: float) -> bool:
+    """Could a range scan of `world` mark anything on `cg`? RobustDrive._sense marks a hit only
+    where the map's distance to its nearest obstacle cell exceeds new_obstacle_m, and every hit
+    lies on an obstacle (within SCAN_HIT_SLACK_M of its footprint). So when, for every obstacle
+    of the world, every cell whose centre lies within SCAN_HIT_SLACK_M plus half a cell diagonal
+    of its footprint is within new_obstacle_m of a mapped obstacle (or off the map), no scan can
+    mark anything: its answer is 0 without casting a ray. The map's distances only shrink as
+    cells are marked, so the answer holds for the rest of the drive. A world with furniture the
+    map lacks (tests add boxes), or a thin object the map's cells miss, answers True.
+    The answer is kept per world, obstacle set and distance field."""
+    fps = world.footprints() if hasattr(world, "footprints") else None
+    if fps is None:
+        return True  # a fake world: scan as always
+    key = (len(fps), cg.shape, cg.resolution, tuple(cg.base.origin), new_obstacle_m,
+           zlib.crc32(np.ascontiguousarray(cg.dist).tobytes()))
+    kept = world.__dict__.get("_scan_can_mark")
+    if kept is not None and kept[0] == key:
+        return kept[1]
+    res, (ox, oy) = cg.resolution, cg.base.origin
+    rows, cols = cg.shape
+    reach = SCAN_HIT_SLACK_M + res * math.sqrt(2) / 2
+    answer = False
+    for kind, x, y, yaw, hx, hy in fps.values():
+        r = (hx if kind == "cylinder" else math.hypot(hx, hy)) + reach
+        j0, j1 = max(0, math.floor((x - r - ox) / res)), min(cols, math.ceil((x + r - ox) / res) + 1)
+        i0, i1 = max(0, math.floor((y - r - oy) / res)), min(rows, math.ceil((y + r - oy) / res) + 1)
+        if i0 >= i1 or j0 >= j1:
+            continue  # off the map: its hits are never marked
+        X = ox + (np.arange(j0, j1) + 0.5) * res - x
+        Y = (oy + (np.arange(i0, i1) + 0.5) * res - y)[:, None]
+        if kind == "cylinder":
+            d = np.maximum(np.hypot(X, Y) - hx, 0.0)
+        else:
+            c, s = math.cos(yaw), math.sin(yaw)
+            u, v = np.abs(c * X + s * Y) - hx, np.abs(-s * X + c * Y) - hy
+            d = np.hypot(np.maximum(u, 0.0), np.maximum(v, 0.0))
+        if (cg.dist[i0:i1, j0:j1][d <= reach] > new_obstacle_m).any():
+            answer = True
+            break
+    world.__dict__["_scan_can_mark"] = (key, answer)
+    return answer
 
 @register_drive("robust")
 class RobustDriver:
@@ -98,7 +147,8 @@ class RobustDrive:
         # where the path ends: replans go there, arrival is judged there (for a point inside
         # furniture the planner moved it; the caller's point may be unreachable)
         self.target = tuple(waypoints[-1])
-        self.scan = scan
+        # the range scan runs only where it could see something the map lacks (scan_can_mark)
+        self.scan = scan and scan_can_mark(world, cg, s.new_obstacle_m)
         length = sum(math.dist(a, b) for a, b in zip(waypoints, waypoints[1:]))
         # the paper drive's time-out plus room for the recoveries
         self.timeout_s = timeout_s if timeout_s is not None else \
@@ -142,7 +192,11 @@ class RobustDrive:
         return float(self.cg.dist[c]) if self.cg.in_bounds(c) else 0.0
 
     def replan(self, why: str) -> bool:
-        return self.b["replan"].run(why)
+        prev = PROFILE.switch("planning")
+        try:
+            return self.b["replan"].run(why)
+        finally:
+            PROFILE.switch(prev)
 
     def set_path(self, waypoints) -> None:
         # waypoints within prune_m of the robot would make it turn on the spot toward a point it
@@ -151,6 +205,7 @@ class RobustDrive:
                 and self._line_ok(waypoints[0], waypoints[2]):
             waypoints = [waypoints[0]] + waypoints[2:]
         self.waypoints = waypoints
+        self._ahead: dict[int, float] = {}  # follower index -> path length from that waypoint on
         self.follower = PathFollower(waypoints, self.params)
         self.path_no += 1
         self.best_remaining = math.inf
@@ -166,8 +221,11 @@ class RobustDrive:
         f = self.follower
         if f.finished:
             return math.dist((x, y), self.target)
-        pts = self.waypoints[f.index:]
-        return math.dist((x, y), pts[0]) + sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+        ahead = self._ahead.get(f.index)
+        if ahead is None:  # summed once per tracked waypoint, as it was summed every tick
+            pts = self.waypoints[f.index:]
+            ahead = self._ahead[f.index] = sum(math.dist(a, b) for a, b in zip(pts, pts[1:]))
+        return math.dist((x, y), self.waypoints[f.index]) + ahead
 
     def _path_ahead_blocked(self) -> bool:
         f = self.follower
@@ -186,6 +244,10 @@ class RobustDrive:
         """Range scan; hits far from every mapped obstacle are marked lethal. Returns new cells."""
         if not self.scan:
             return 0
+        with PROFILE.section("scan"):
+            return self._mark_scan()
+
+    def _mark_scan(self) -> int:
         pts = self.w.scan()
         if not pts:
             return 0
@@ -268,7 +330,10 @@ class RobustDrive:
             touching_prev = w.touching()
         while self.t() < self.timeout_s:
             x, y = self.pose.x, self.pose.y
-            cmd = self.follower.step(x, y, self.pose.yaw, w.speed(), dt)
+            speed = w.speed()
+            prev = PROFILE.switch("controller")
+            cmd = self.follower.step(x, y, self.pose.yaw, speed, dt)
+            PROFILE.switch(prev)
             if cmd.done:
                 if math.dist((x, y), self.target) <= self.params.goal_tol + self.s.arrive_slack_m:
                     return "arrived"
@@ -278,13 +343,18 @@ class RobustDrive:
             if self._sharp_turn_handled(cmd, x, y):
                 continue
             self.tick(cmd.left, cmd.right)
+            prev = PROFILE.switch("checks")
             trigger = self._trigger(touching_prev)
+            PROFILE.switch(prev)
             touching_prev = w.touching()
             if trigger is not None:
                 if not self.recover(trigger):
                     return "stuck"
                 touching_prev = w.touching()
                 continue
-            if not self._replan_if_needed():
+            prev = PROFILE.switch("checks")
+            ok = self._replan_if_needed()
+            PROFILE.switch(prev)
+            if not ok:
                 return "stuck"
         return "timeout"
