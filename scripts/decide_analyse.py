@@ -49,8 +49,20 @@ def letters_pmi(r):
     return [a - b for a, b in zip(norm(r["letters"]), norm(r["letters_null"]))]
 
 
+def interp_pmi(r):
+    return r["interp_pmi"]
+
+
 def channel(r):
     return r["channel"] + [r["channel_base"]]
+
+
+def norm_of(f):
+    """f's scores as shares of their own total (GoalChooser's _combine does this before adding)."""
+    def g(r):
+        return norm(f(r))
+    g.__name__ = f.__name__
+    return g
 
 
 def plus(*fs, w=None):
@@ -69,6 +81,31 @@ def with_need(f, weight=1.0):
         s = f(r)
         return [v + weight * n for v, n in zip(s[:-1], r["need"])] + [s[-1]]
     g.__name__ = f"{f.__name__}+need" + (f"x{weight}" if weight != 1.0 else "")
+    return g
+
+
+_SCENES: dict = {}
+
+
+def interp_names(r) -> set:
+    """The scene objects the interpretation names by name or alias (the agent's own matching)."""
+    from llmnav_local.agent.goals import _plain
+    from llmnav_local.robotics.scene import load_scene, normalize_word
+
+    scene = _SCENES.setdefault(r["scene"], load_scene(r["scene"]))
+    text = _plain(r.get("interp", ""))
+    return {o.name for o in scene.objects for w in o.words if f" {normalize_word(w)} " in text} & set(r["names"])
+
+
+def named_first(f):
+    """An interpretation that names exactly one of the candidates goes there; else f decides."""
+    def g(r):
+        s = f(r)
+        named = interp_names(r) if "interp" in r else set()
+        if len(named) == 1:
+            return [0.0 if n in named else -1e9 for n in r["names"]] + [-1e9]
+        return s
+    g.__name__ = f"named>{f.__name__}"
     return g
 
 
@@ -123,6 +160,20 @@ def main(path: str) -> int:
         ("all four + need", with_need(plus(means_pmi, listed_pmi, channel, letters)), means_pmi),
         ("means PMI + letters PMI + channel + need", with_need(plus(means_pmi, letters_pmi, channel)), means_pmi),
     ]
+    # the model's own interpretation first (GoalChooser.interpret), then the meaning lead with it in view
+    rules += [
+        ("interp PMI", interp_pmi, interp_pmi),
+        ("interp PMI + need", with_need(interp_pmi), interp_pmi),
+        ("interp PMI + need, none by means PMI", with_need(interp_pmi), means_pmi),
+    ]
+    for w in (0.5, 1.0, 2.0):
+        f = plus(norm_of(means_pmi), norm_of(interp_pmi), w=[1.0, w])
+        rules += [(f"means PMI + interp PMI w{w}, none by the sum", f, f),
+                  (f"means PMI + interp PMI w{w} + need, none by the sum", with_need(f), f),
+                  (f"means PMI + interp PMI w{w} + need, none by means PMI", with_need(f), means_pmi)]
+    for label, f, nf in list(rules):
+        if "interp" in label or label == "means PMI + need (today)":
+            rules.append((f"interp names one object, else {label}", named_first(f), named_first(nf)))
     # the same sums deciding "none" too (as MeaningRule does: none's channel term is the room's)
     for w in (0.25, 0.5, 1.0):
         for label, f in (("means PMI + channel", plus(means_pmi, channel, w=[1.0, w])),

@@ -12,6 +12,8 @@ Rules scored (object names from the scene, "none of them" where the rule has one
 - listed:  the meaning lead with the room's object names written into it just before the choice;
 - channel: log P(instruction | "standing by the X") minus log P(instruction | "in this room"),
            scored after the content-free instruction (the instruction itself is not in view);
+- interp:  the model's own short interpretation, generated first (GoalChooser.interpret), then the
+           meaning options with it in the lead, as PMI ("interp_pmi"; the text is "interp");
 - letters (--letters): a lettered list (A. the sofa ...), the letter's probability (one distribution).
 Rows stream to --out (rerunning resumes). The listed and channel terms are the agent's own
 (GoalChooser._listed, _channel); results/decide-dev/ holds rows of 1129312's copy of them, which
@@ -39,8 +41,8 @@ def null_prompt(prompt: str, instruction: str, null: str) -> str | None:
 
 
 class Scorer:
-    def __init__(self, model, lang, letters: bool = False):
-        self.model, self.lang, self.cache, self.letters = model, lang, {}, letters
+    def __init__(self, model, lang, letters: bool = False, terms: tuple = ("means", "need", "listed", "channel", "interp")):
+        self.model, self.lang, self.cache, self.letters, self.terms = model, lang, {}, letters, terms
 
     def cached(self, head: str, options: list[str]) -> list[float]:
         key = (head, tuple(options))
@@ -55,12 +57,19 @@ class Scorer:
         out: dict = {}
         opts = [lang.lead("meaning_option", object=n) for n in names] + [lang.lead("meaning_none")]
         # the terms as the agent computes them (agent/goals.py), whatever their weights there
+        terms = self.terms
         out["means"] = m.score_options(prompt + lang.lead("meaning", instruction=echo(text)), opts)
         out["means_null"] = chooser._null_scores(prompt, text, opts, "meaning")
-        out["need"] = chooser._need_shares(prompt, text, names)
-        out["listed_pmi"] = chooser._listed(prompt, text, names, opts)
-        out["channel"] = chooser._channel(prompt, text, names)  # already against the room
-        out["channel_base"] = 0.0
+        if "need" in terms:
+            out["need"] = chooser._need_shares(prompt, text, names)
+        if "listed" in terms:
+            out["listed_pmi"] = chooser._listed(prompt, text, names, opts)
+        if "channel" in terms:
+            out["channel"] = chooser._channel(prompt, text, names)  # already against the room
+            out["channel_base"] = 0.0
+        if "interp" in terms:
+            out["interp"] = chooser.interpret(prompt, text)
+            out["interp_pmi"] = chooser._interpreted(prompt, text, out["interp"], opts)
         if self.letters:
             letters = string.ascii_uppercase[: len(names) + 1]
             listed = "".join(f"{c}. the {n}\n" for c, n in zip(letters, names)) + f"{letters[-1]}. none of them\n"
@@ -76,6 +85,8 @@ def main() -> int:
     ap.add_argument("--split", default="dev", choices=["dev"], help="dev only: the test set is not for tuning")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--letters", action="store_true", help="also the lettered list (a longer lead per case)")
+    ap.add_argument("--terms", default="means,need,listed,channel,interp",
+                    help="the terms to score, comma-separated (means is always scored)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N cases (a quick check)")
     a = ap.parse_args()
     # the benchmark's own scenes (as `bench decide`): their implicit family goes to the meaning step
@@ -99,7 +110,7 @@ def main() -> int:
             row = decider(c)  # today's decision, exactly as `bench decide`
             agent = decider.agents[c.scene]
             chooser = agent.chooser
-            scorer = scorer or Scorer(model, chooser.lang, a.letters)
+            scorer = scorer or Scorer(model, chooser.lang, a.letters, tuple(a.terms.split(",")))
             if not chooser._names_nothing(c.text):
                 row["meaning"] = False  # grounded by name: no meaning step, nothing to compare
             else:

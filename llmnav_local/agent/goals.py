@@ -41,6 +41,9 @@ NEXT_GOAL = ENGLISH.lead("next_goal")  # ranked, after an arrival
 NEED_LEAD = '<thinking>The user said: "{instruction}" The need: '
 NEED_GOAL = " Goal: the "
 MAX_ECHO_CHARS = 300  # of the instruction repeated in the need lead
+# the interpretation: a few lowercase words and a full stop, bounded (the model's own words, not the scene's)
+INTERPRET_GRAMMAR = 'root ::= [a-z ] [a-z \'-]{1,47} "."'
+INTERPRET_MAX_TOKENS = 16
 NULL_CACHE_SIZE = 64
 _NULL_CACHE: dict[tuple, list[float]] = {}  # (model, prompt, options) -> null scores
 
@@ -54,6 +57,7 @@ class Decision:
     absent: bool = False  # the instruction's object is not in the room: nothing to drive to
     candidates: list | None = None  # [(candidate, score), ...] best first, when the model ranked a meaning
     unsure: tuple[str, str] | None = None  # the two best were close: (first, second)
+    interpretation: str | None = None  # the model's own words for the need, when the rule generates them
 
 
 @dataclass(frozen=True)
@@ -61,19 +65,23 @@ class MeaningRule:
     """How the meaning step scores an instruction that names nothing of the room (chosen on the
     out-of-vocabulary dev set; see docs/results.md, "Understanding what people say").
 
-    score = log P(option | instruction) - prior * log P(option | content-free instruction)
+    score = means_weight * (log P(option | instruction) - prior * log P(option | content-free instruction))
             + listed_weight * the same with the room's objects listed in the lead
             + channel_weight * (log P(instruction | by the object) - log P(instruction | in the room))
+            + interpret_weight * the meaning lead with the model's own words for the need (generated
+              first, greedy, a few words) in view, PMI against the same content-free instruction
             (+ need_weight * the object's best use, as a share of every use's probability)
     "none of them" wins when its score + none_bias beats every object's (its channel term is 0:
     the room itself); two objects closer than unsure_margin are said to be close (chat asks)."""
 
     prior: float = 1.0  # 1: PMI against the content-free instruction; 0: likelihood alone
+    means_weight: float = 0.0  # the meaning lead itself, without the interpretation (1 before 0.5)
     need_weight: float = 1.0  # the need lead's share of the object's uses, added (0: the meaning alone)
     none_bias: float = 0.0  # "none of them" competes as one more candidate
     unsure_margin: float = 1.0
     listed_weight: float = 0.0  # the meaning lead that lists the room's objects (PMI like the first)
     channel_weight: float = 0.0  # the instruction's likelihood said by each object (noisy channel)
+    interpret_weight: float = 1.0  # the meaning lead after the model's own short interpretation (PMI)
 
 
 def instruction_point(instruction: str) -> str | None:
@@ -209,20 +217,36 @@ class GoalChooser:
         objects = list(names)
         options = [lang.lead("meaning_option", object=n) for n in objects] + [lang.lead("meaning_none")]
         lead = lang.lead("meaning", instruction=echo(instruction))
-        raw = self.model.score_options(prompt + lead, options)
-        prior = self._null_scores(prompt, instruction, options, "meaning") if rule.prior else None
-        scores = [r - rule.prior * n for r, n in zip(raw, prior)] if prior is not None else list(raw)
+        terms: list[tuple[list[float], float]] = []  # (scores over options + none, weight)
+        if rule.means_weight:
+            raw = self.model.score_options(prompt + lead, options)
+            prior = self._null_scores(prompt, instruction, options, "meaning") if rule.prior else None
+            terms.append(([r - rule.prior * n for r, n in zip(raw, prior)] if prior is not None else list(raw),
+                          rule.means_weight))
         if rule.listed_weight:
-            scores = _combine(scores, self._listed(prompt, instruction, objects, options), rule.listed_weight)
+            terms.append((self._listed(prompt, instruction, objects, options), rule.listed_weight))
         if rule.channel_weight:
-            scores = _combine(scores, self._channel(prompt, instruction, objects) + [0.0], rule.channel_weight)
+            terms.append((self._channel(prompt, instruction, objects) + [0.0], rule.channel_weight))
+        interpretation = None
+        if rule.interpret_weight:
+            interpretation = self.interpret(prompt, instruction)
+            lead = lang.lead("meaning_interpreted", instruction=echo(instruction), interpretation=interpretation)
+            terms.append((self._interpreted(prompt, instruction, interpretation, options), rule.interpret_weight))
+        if not terms:
+            raise ValueError("MeaningRule: every term has weight 0")
+        # the first term as it is (a single term keeps its own scale), each other as a share of its total
+        first, first_weight = terms[0]
+        scores = list(first) if first_weight == 1.0 else [first_weight * v for v in first]
+        for term, weight in terms[1:]:
+            scores = _combine(scores, term, weight)
         obj_scores = scores[:-1]
         none_score = scores[-1] + rule.none_bias
         # "none of them" against the best object on the meaning's own (calibrated) scale
         if none_score > max(obj_scores):
             ranked = sorted([*zip(objects, obj_scores), ("none", none_score)], key=lambda kv: -kv[1])
             return Decision(None, Completion(text="", seconds=time.perf_counter() - t0), lead + options[-1],
-                            absent=True, candidates=[(c, round(v, 3)) for c, v in ranked])
+                            absent=True, candidates=[(c, round(v, 3)) for c, v in ranked],
+                            interpretation=interpretation)
         if rule.need_weight:  # then the objects, with the share of the need lead their own uses take
             obj_scores = _combine(obj_scores, self._need_shares(prompt, instruction, objects), rule.need_weight)
         order = sorted(range(len(objects)), key=lambda i: -obj_scores[i])
@@ -235,7 +259,7 @@ class GoalChooser:
             unsure = (objects[best], objects[order[1]])
         stated = names[objects[best]]
         return Decision(stated, Completion(text=stated, seconds=spent.seconds), lead + options[best] + NEED_GOAL,
-                        later=GOAL_PREFIX, candidates=ranked, unsure=unsure)
+                        later=GOAL_PREFIX, candidates=ranked, unsure=unsure, interpretation=interpretation)
 
     def restate(self, decision: Decision, name: str) -> Decision:
         """The meaning decision with `name` (one of its close two) as the goal: a person's answer."""
@@ -245,7 +269,8 @@ class GoalChooser:
         tail = option(find(decision.stated).name) + NEED_GOAL
         lead = decision.prefix[: -len(tail)] if decision.prefix.endswith(tail) else decision.prefix
         return Decision(name, decision.completion, lead + option(name) + NEED_GOAL, later=decision.later,
-                        candidates=decision.candidates, unsure=decision.unsure)
+                        candidates=decision.candidates, unsure=decision.unsure,
+                        interpretation=decision.interpretation)
 
     def _need_shares(self, prompt: str, instruction: str, objects: list[str]) -> list[float]:
         """Per object, the log of the share of the need lead's probability that its uses take."""
@@ -260,6 +285,23 @@ class GoalChooser:
             per[i].append(v)
         total = _logsumexp(got)
         return [(_logsumexp(v) - total) if v else -30.0 for v in per]
+
+    def interpret(self, prompt: str, instruction: str) -> str:
+        """What the instruction asks for in the model's own words, generated greedily under a small
+        grammar (a few lowercase words): a synonym or a need said plainly ("a sofa", "somewhere to
+        wash my hands"), which the ranked choice then sees. Deterministic (temperature 0)."""
+        head = prompt + self.lang.lead("interpret", instruction=echo(instruction))
+        out = self.model.complete(head, INTERPRET_GRAMMAR, max_tokens=INTERPRET_MAX_TOKENS, temperature=0.0)
+        text = out.text.strip()
+        return (text[:-1] if text.endswith(".") else text).strip() or "something"
+
+    def _interpreted(self, prompt: str, instruction: str, interpretation: str, options: list[str]) -> list[float]:
+        """The meaning options with the interpretation in the lead, as PMI against the meaning
+        lead's content-free prior (MeaningRule.prior)."""
+        lead = self.lang.lead("meaning_interpreted", instruction=echo(instruction), interpretation=interpretation)
+        raw = self.model.score_options(prompt + lead, options)
+        null = self._null_scores(prompt, instruction, options, "meaning") if self.rule.prior else None
+        return [r - self.rule.prior * n for r, n in zip(raw, null)] if null is not None else list(raw)
 
     def _listed(self, prompt: str, instruction: str, objects: list[str], options: list[str]) -> list[float]:
         """The meaning options after the lead that lists the room's objects, as PMI (MeaningRule.prior)."""

@@ -237,7 +237,9 @@ class Agent:
             if decision.candidates is not None:
                 self.decisions.append({"stated": decision.stated, "absent": decision.absent,
                                        "unsure": list(decision.unsure) if decision.unsure else None,
-                                       "candidates": [[c, v] for c, v in decision.candidates]})
+                                       "candidates": [[c, v] for c, v in decision.candidates],
+                                       **({"interpretation": decision.interpretation}
+                                          if decision.interpretation is not None else {})})
             if decision.absent:
                 objects = ", ".join(o.name for o in session.scene.objects)
                 self.refused = self.chooser.lang.lead("absent", instruction=self.instruction, objects=objects)

@@ -160,6 +160,8 @@ class Decider:
         d = agent.chooser.first(prompt, case.text, [], kw)
         spent = cost.since(before) if cost is not None else {}
         spent.pop("seconds", None)
+        if d.interpretation is not None:
+            spent["interpretation"] = d.interpretation
         return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent,
                          prime_s=round(primed["seconds"], 3) if primed else 0.0)
 

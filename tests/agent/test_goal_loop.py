@@ -12,6 +12,7 @@ from llmnav_local.agent.goals import FIRST_GOAL, NEED_GOAL, NEXT_GOAL, cued_rela
 from llmnav_local.agent.language import load_language
 from llmnav_local.agent.grammar import FINISHED, GOAL_PREFIX, GOAL_SUFFIX
 from llmnav_local.agent.loop import Agent
+from llmnav_local.llm.base import Completion
 from llmnav_local.llm.fakes import QueuedModel
 from llmnav_local.robotics.relations import relation_point
 
@@ -25,7 +26,20 @@ def plan(goal: str) -> str:
     return f"<plan_global_path>\n<map_id>map1</map_id>\n<goal>{goal}</goal>\n</plan_global_path>"
 
 
-class ScriptedRanker(QueuedModel):
+class Interprets(QueuedModel):
+    """A queued model whose meaning-step interpretation (the one generation under the
+    interpretation grammar) is a fixed phrase, not taken from the queue of tool calls."""
+
+    interpretation = "something"
+
+    def complete(self, prompt, grammar=None, **kw):
+        if grammar == goals_mod.INTERPRET_GRAMMAR:
+            self.interpreted = getattr(self, "interpreted", []) + [prompt]
+            return Completion(text=" " + self.interpretation + ".")
+        return super().complete(prompt, grammar, **kw)
+
+
+class ScriptedRanker(Interprets):
     """A queued model that also ranks: each best_option call picks the next scripted option."""
 
     supports_scoring = True
@@ -189,15 +203,16 @@ def meaning(name: str) -> str:
 NONE = LANG.lead("meaning_none")
 
 
-class MeaningScorer(QueuedModel):
+class MeaningScorer(Interprets):
     """Scores options from a table: `scores[option]` after the instruction, `null[option]` after
     the content-free one (the calibration prompt); anything else scores -10."""
 
     supports_scoring = True
 
-    def __init__(self, scores: dict, null: dict | None = None):
+    def __init__(self, scores: dict, null: dict | None = None, interpretation: str = "something"):
         super().__init__()
         self.scores, self.null, self.calls = scores, null or {}, []
+        self.interpretation, self.interpreted = interpretation, []  # what interpret() generates, the prompts
 
     def score_options(self, prompt, options):
         table = self.null if LANG.lead("meaning", instruction=NULL) in prompt else self.scores
@@ -221,13 +236,17 @@ def test_an_instruction_naming_nothing_is_ranked_as_a_meaning_among_the_objects(
     options = model.meaning_calls()[-1][1]
     assert options[-1] == NONE and meaning("sink") in options and meaning("dishwasher") in options
     assert len(options) == len(fake_session("kitchen").scene.objects) + 1  # one option per object, not per alias
-    lead = LANG.lead("meaning", instruction="My fingers are covered in ink.")
-    # PMI: the fridge is likelier in itself, the sink is what this instruction adds
+    said = "My fingers are covered in ink."
+    lead = LANG.lead("meaning_interpreted", instruction=said, interpretation="something")
+    # PMI: the fridge is likelier in itself, the sink is what this instruction adds; the lead the
+    # transcript keeps holds the model's own interpretation, generated once from the interpret lead
     assert res.steps[0].raw.startswith(lead + meaning("sink") + NEED_GOAL + "sink" + GOAL_SUFFIX)
+    assert len(model.interpreted) == 1 and model.interpreted[0].endswith(LANG.lead("interpret", instruction=said))
     assert res.steps[1].raw.startswith(GOAL_PREFIX + "sink" + GOAL_SUFFIX)  # the lead is said once
     assert [d["goal"] for d in res.drives] == ["sink"] and res.arrived
     first = res.decisions[0]
     assert first["candidates"][0][0] == "sink" and {c for c, _ in first["candidates"]} >= {"fridge", "none"}
+    assert first["interpretation"] == "something"
 
 
 def test_an_object_that_is_not_here_is_refused_without_driving():
@@ -392,3 +411,41 @@ def test_two_objects_named_are_still_ranked():
     model.enqueue(GRID, plan("sink"), DRIVE1, DONE)
     res = goal_agent(model).run("Take me to the sink or the fridge, whichever.")
     assert len(model.option_lists[0]) >= 2 and [d["goal"] for d in res.drives] == ["sink"]
+
+
+def test_the_interpretation_is_generated_first_and_puts_the_models_own_words_in_the_lead():
+    """A fake scorer (the loop's logic): the interpretation term, weight 0 and 1. Weight 0 never
+    generates; weight 1 generates under the bounded grammar, then scores the meaning options
+    with the interpretation in the lead, which here moves the choice from the fridge to the sink."""
+    said = "My fingers are covered in ink."
+    words = "somewhere to wash their hands"
+    lead = LANG.lead("meaning_interpreted", instruction=said, interpretation=words)
+
+    class Interpreting(MeaningScorer):
+        def score_options(self, prompt, options):
+            if prompt.endswith(lead):
+                self.calls.append((prompt, list(options)))
+                return [{meaning("sink"): -1.0, meaning("fridge"): -7.0, NONE: -9.0}.get(o, -10.0) for o in options]
+            return super().score_options(prompt, options)
+
+    scores = {meaning("fridge"): -2.0, meaning("sink"): -3.0, NONE: -6.0}
+    null = {meaning("fridge"): -3.0, meaning("sink"): -3.0, NONE: -3.0}
+    goals_mod._NULL_CACHE.clear()
+    plain = Interpreting(scores, null)
+    d = _meaning_choice(plain, goals_mod.MeaningRule(need_weight=0.0, means_weight=1.0, interpret_weight=0.0), said)
+    assert d.stated == "fridge" and d.interpretation is None and plain.interpreted == []  # nothing generated
+    goals_mod._NULL_CACHE.clear()
+    model = Interpreting(scores, null)
+    model.interpretation = words
+    d = _meaning_choice(model, goals_mod.MeaningRule(need_weight=0.0), said)  # the default: interpretation only
+    assert len(model.interpreted) == 1 and model.interpreted[0].endswith(LANG.lead("interpret", instruction=said))
+    assert not any(p.endswith(LANG.lead("meaning", instruction=said)) for p, _ in model.calls)  # weight 0: not scored
+    assert d.interpretation == words and d.stated == "sink" and not d.absent
+    got = dict(d.candidates)
+    # with the interpretation (PMI against the plain meaning lead's prior): sink +2, fridge -4, none -6
+    assert got["sink"] - got["fridge"] == pytest.approx(6.0, abs=1e-3) and got["fridge"] - got["none"] == pytest.approx(2.0, abs=1e-3)
+    both = Interpreting(scores, null, interpretation=words)
+    goals_mod._NULL_CACHE.clear()
+    d = _meaning_choice(both, goals_mod.MeaningRule(need_weight=0.0, means_weight=1.0, interpret_weight=1.0), said)
+    assert d.stated == "sink"  # the sum: fridge (+1) + (-4), sink 0 + 2, each term as a share of its total
+

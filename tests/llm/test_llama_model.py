@@ -554,3 +554,17 @@ def test_forced_bytes_are_spelled_exactly_on_every_vocab(vocab, text):
     tokens = ForcedTextDecoder(vocab).spell(data)  # spelling needs only a vocab
     assert b"".join(vocab.pieces()[t] for t in tokens) == data  # no added leading space, tail kept
     assert len(tokens) <= len(data)
+
+
+def test_the_interpretation_grammar_gives_a_few_lowercase_words_on_the_real_model(model):
+    """The embedded model (the real thing): the meaning step's interpretation grammar holds it to
+    a bounded run of lowercase words and a full stop, whatever the instruction."""
+    from llmnav_local.agent.goals import INTERPRET_GRAMMAR, INTERPRET_MAX_TOKENS
+
+    for said in ("Where's the loo?", "I have ink all over my fingers.", "Take me to the swimming pool."):
+        prompt = model.format_chat([{"role": "user", "content": said}]) + \
+            f'<thinking>The user said: "{said}" In plain words, the user is looking for'
+        out = model.complete(prompt, INTERPRET_GRAMMAR, max_tokens=INTERPRET_MAX_TOKENS)
+        assert re.fullmatch(r"[a-z ][a-z '-]{0,47}\.?", out.text), out.text  # cut by max_tokens: no stop yet
+        assert out.text.endswith(".") or out.stop_reason == "length", out
+        assert out.completion_tokens <= INTERPRET_MAX_TOKENS and len(out.text) <= 49
