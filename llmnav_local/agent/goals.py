@@ -178,6 +178,12 @@ class GoalChooser:
             copied = None
         relations = cued_relations(instruction)
         point = copied is not None or bool(relations) or not self.guard
+        if copied is not None and not relations and not named_objects(instruction, self.session):
+            # two numbers and no object named: the point is the one goal the instruction states (the
+            # objects are candidates only because nothing is named, and the model can prefer one)
+            stated = POINT_WORD + copied
+            emit(stated + GOAL_SUFFIX)
+            return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0), prefix)
         only = None if point else self._only_object(words, instruction)
         if only is not None:  # every candidate is one object: nothing for the model to decide
             emit(only + GOAL_SUFFIX)

@@ -410,7 +410,10 @@ def test_guarded_point_goals_copy_the_instructions_numbers(kitchen, instruction,
     model = RankingModel("point ")
     res, model, _, _ = run([GRID, plan], kitchen, AgentConfig(reasoning="goal", guard=True, max_steps=2),
                            instruction=instruction, model=model)
-    assert model.option_lists[0][-1] == "point " and "fridge." in model.option_lists[0]
+    if "fridge" in instruction:  # an object named too: the point is ranked against it
+        assert model.option_lists[0][-1] == "point " and "fridge." in model.option_lists[0]
+    else:  # no object named: the point is the goal the instruction states, nothing is ranked
+        assert model.option_lists == []
     lead = FIRST_GOAL if " then " in instruction else GOAL_PREFIX  # a second goal follows: the order is said
     assert res.steps[0].raw.startswith(lead + "point " + point + GOAL_SUFFIX)
     assert f'stated-goal ::= "{point}"' in model.grammars[1]  # the call may only repeat the copied point
