@@ -178,7 +178,15 @@ class GoalChooser:
             copied = None
         relations = cued_relations(instruction)
         point = copied is not None or bool(relations) or not self.guard
-        if copied is not None and not relations and not named_objects(instruction, self.session):
+        named = named_objects(instruction, self.session)
+        if self.guard and copied is None and len(named) >= 2 and any(r in TWO_OBJECTS for r in relations):
+            # a relation of two objects said in full ("between the sink and the stove") with both
+            # named: the point is the goal, and only which relation and which objects is ranked
+            stated, extra = self._point(head + POINT_WORD, copied, relations, words, kw)
+            emit(stated + GOAL_SUFFIX)
+            return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra),
+                            prefix)
+        if copied is not None and not relations and not named:
             # two numbers and no object named: the point is the one goal the instruction states (the
             # objects are candidates only because nothing is named, and the model can prefer one)
             stated = POINT_WORD + copied

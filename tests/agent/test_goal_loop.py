@@ -145,13 +145,16 @@ def test_named_objects_are_the_candidates_when_the_instruction_names_any():
 
 
 def test_a_relation_goal_is_chosen_object_by_object_and_planned_to_its_point():
-    model = ScriptedRanker(["point ", "sink and the ", "stove."])  # one relation cued: no choice to rank
+    # a two-object relation said in full with both objects named: the point is not ranked against
+    # the objects; one relation cued: no choice of relation to rank, only its objects
+    model = ScriptedRanker(["sink and the ", "stove."])
     model.enqueue(GRID, plan("between the sink and the stove"), DRIVE1, DONE)
     agent = goal_agent(model)
     res = agent.run("Stop between the sink and the stove.")
     assert res.steps[0].raw.startswith(GOAL_PREFIX + "point between the sink and the stove" + GOAL_SUFFIX)  # one goal
-    assert "point " in model.option_lists[0] and model.option_lists[1][0] == "sink and the "
-    assert "fridge and the " not in model.option_lists[1]  # the objects the instruction names, only
+    assert all("point " not in options for options in model.option_lists)
+    assert model.option_lists[0][0] == "sink and the "
+    assert "fridge and the " not in model.option_lists[0]  # the objects the instruction names, only
     assert all(not o.startswith("sink") for o in model.option_lists[-1])  # the second object is another one
     scene = agent.session.scene
     want = relation_point("between", scene.object("sink"), scene.object("stove"), viewer_xy=(0, 0))
@@ -449,3 +452,11 @@ def test_the_interpretation_is_generated_first_and_puts_the_models_own_words_in_
     d = _meaning_choice(both, goals_mod.MeaningRule(need_weight=0.0, means_weight=1.0, interpret_weight=1.0), said)
     assert d.stated == "sink"  # the sum: fridge (+1) + (-4), sink 0 + 2, each term as a share of its total
 
+
+
+def test_a_relation_of_two_objects_with_one_named_still_competes_with_the_object():
+    """"between" with one object named is no full relation: the point competes by likelihood."""
+    model = ScriptedRanker(["sink."])
+    model.enqueue(GRID, plan("sink"), DRIVE1, DONE)
+    res = goal_agent(model).run("Stop between the sink and the window.")
+    assert "point " in model.option_lists[0] and [d["goal"] for d in res.drives] == ["sink"]
