@@ -89,12 +89,11 @@ _SCENES: dict = {}
 
 def interp_names(r) -> set:
     """The scene objects the interpretation names by name or alias (the agent's own matching)."""
-    from llmnav_local.agent.goals import _plain
-    from llmnav_local.robotics.scene import load_scene, normalize_word
+    from llmnav_local.agent.goals import objects_named_in
+    from llmnav_local.robotics.scene import load_scene
 
     scene = _SCENES.setdefault(r["scene"], load_scene(r["scene"]))
-    text = _plain(r.get("interp", ""))
-    return {o.name for o in scene.objects for w in o.words if f" {normalize_word(w)} " in text} & set(r["names"])
+    return objects_named_in(r.get("interp", ""), scene) & set(r["names"])
 
 
 def named_first(f):

@@ -117,8 +117,13 @@ def _plain(text: str) -> str:
 
 def named_objects(instruction: str, session: Session) -> set[str]:
     """The scene's objects the instruction names, by name or alias ("the couch" -> sofa)."""
-    text = _plain(instruction)
-    return {o.name for o in session.scene.objects for w in o.words if f" {normalize_word(w)} " in text}
+    return objects_named_in(instruction, session.scene)
+
+
+def objects_named_in(text: str, scene) -> set[str]:
+    """The objects of `scene` that `text` names, by name or alias, as whole words."""
+    plain = _plain(text)
+    return {o.name for o in scene.objects for w in o.words if f" {normalize_word(w)} " in plain}
 
 
 def names_several_goals(instruction: str, session: Session, reached: list[str] = ()) -> bool:
@@ -179,24 +184,21 @@ class GoalChooser:
         relations = cued_relations(instruction)
         point = copied is not None or bool(relations) or not self.guard
         named = named_objects(instruction, self.session)
-        if self.guard and copied is None and len(named) >= 2 and any(r in TWO_OBJECTS for r in relations):
-            # a relation of two objects said in full ("between the sink and the stove") with both
-            # named: the point is the goal, and only which relation and which objects is ranked
-            stated, extra = self._point(head + POINT_WORD, copied, relations, words, kw)
-            emit(stated + GOAL_SUFFIX)
-            return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra),
-                            prefix)
-        if copied is not None and not relations and not named:
-            # two numbers and no object named: the point is the one goal the instruction states (the
-            # objects are candidates only because nothing is named, and the model can prefer one)
-            stated = POINT_WORD + copied
-            emit(stated + GOAL_SUFFIX)
-            return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0), prefix)
+        # the point without ranking it against the objects, where the instruction's structure says it:
+        # a relation of two objects said in full with both named ("between the sink and the stove":
+        # only which objects is ranked), or two numbers and no object named (the objects would be
+        # candidates only because nothing is named, and the model can prefer one)
+        point_only = self.guard and (
+            (copied is None and len(named) >= 2 and any(r in TWO_OBJECTS for r in relations))
+            or (copied is not None and not relations and not named))
         only = None if point else self._only_object(words, instruction)
         if only is not None:  # every candidate is one object: nothing for the model to decide
             emit(only + GOAL_SUFFIX)
             return Decision(only, Completion(text=only, seconds=time.perf_counter() - t0), prefix)
-        best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point)
+        if point_only:
+            best = len(words)
+        else:
+            best, _ = self.model.best_option(head, [w + GOAL_SUFFIX[0] for w in words] + [POINT_WORD] * point)
         extra = Completion.empty()
         if best < len(words):
             stated = words[best]
@@ -233,10 +235,7 @@ class GoalChooser:
         lead = lang.lead("meaning", instruction=echo(instruction))
         terms: list[tuple[list[float], float]] = []  # (scores over options + none, weight)
         if rule.means_weight:
-            raw = self.model.score_options(prompt + lead, options)
-            prior = self._null_scores(prompt, instruction, options, "meaning") if rule.prior else None
-            terms.append(([r - rule.prior * n for r, n in zip(raw, prior)] if prior is not None else list(raw),
-                          rule.means_weight))
+            terms.append((self._meaning_pmi(prompt, lead, instruction, options), rule.means_weight))
         if rule.listed_weight:
             terms.append((self._listed(prompt, instruction, objects, options), rule.listed_weight))
         if rule.channel_weight:
@@ -245,7 +244,7 @@ class GoalChooser:
         if rule.interpret_weight:
             interpretation = self.interpret(prompt, instruction)
             lead = lang.lead("meaning_interpreted", instruction=echo(instruction), interpretation=interpretation)
-            terms.append((self._interpreted(prompt, instruction, interpretation, options), rule.interpret_weight))
+            terms.append((self._meaning_pmi(prompt, lead, instruction, options), rule.interpret_weight))
         if not terms:
             raise ValueError("MeaningRule: every term has weight 0")
         # the first term as it is (a single term keeps its own scale), each other as a share of its total
@@ -310,9 +309,14 @@ class GoalChooser:
         return (text[:-1] if text.endswith(".") else text).strip() or "something"
 
     def _interpreted(self, prompt: str, instruction: str, interpretation: str, options: list[str]) -> list[float]:
-        """The meaning options with the interpretation in the lead, as PMI against the meaning
-        lead's content-free prior (MeaningRule.prior)."""
+        """The meaning options with the interpretation in the lead, as PMI (see _meaning_pmi)."""
         lead = self.lang.lead("meaning_interpreted", instruction=echo(instruction), interpretation=interpretation)
+        return self._meaning_pmi(prompt, lead, instruction, options)
+
+    def _meaning_pmi(self, prompt: str, lead: str, instruction: str, options: list[str]) -> list[float]:
+        """The meaning options after `lead`, minus prior * their score after the plain meaning lead
+        with the content-free instruction (likelihood alone when the prompt has no clean
+        counterfactual, or MeaningRule.prior is 0)."""
         raw = self.model.score_options(prompt + lead, options)
         null = self._null_scores(prompt, instruction, options, "meaning") if self.rule.prior else None
         return [r - self.rule.prior * n for r, n in zip(raw, null)] if null is not None else list(raw)
