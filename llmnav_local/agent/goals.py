@@ -41,8 +41,13 @@ NEXT_GOAL = ENGLISH.lead("next_goal")  # ranked, after an arrival
 NEED_LEAD = '<thinking>The user said: "{instruction}" The need: '
 NEED_GOAL = " Goal: the "
 MAX_ECHO_CHARS = 300  # of the instruction repeated in the need lead
-# the interpretation: a few lowercase words and a full stop, bounded (the model's own words, not the scene's)
-INTERPRET_GRAMMAR = 'root ::= [a-z ] [a-z \'-]{1,47} "."'
+def interpret_grammar(letters: str) -> str:
+    """The interpretation: a few words of the language's letters and a full stop, bounded (the
+    model's own words, not the scene's)."""
+    return f'root ::= [{letters} ] [{letters} \'-]{{1,47}} "."'
+
+
+INTERPRET_GRAMMAR = interpret_grammar("a-z")  # English (instructions/language/en.toml: letters)
 INTERPRET_MAX_TOKENS = 16
 NULL_CACHE_SIZE = 64
 _NULL_CACHE: dict[tuple, list[float]] = {}  # (model, prompt, options) -> null scores
@@ -304,7 +309,8 @@ class GoalChooser:
         grammar (a few lowercase words): a synonym or a need said plainly ("a sofa", "somewhere to
         wash my hands"), which the ranked choice then sees. Deterministic (temperature 0)."""
         head = prompt + self.lang.lead("interpret", instruction=echo(instruction))
-        out = self.model.complete(head, INTERPRET_GRAMMAR, max_tokens=INTERPRET_MAX_TOKENS, temperature=0.0)
+        out = self.model.complete(head, interpret_grammar(self.lang.letters), max_tokens=INTERPRET_MAX_TOKENS,
+                                  temperature=0.0)
         text = out.text.strip()
         return (text[:-1] if text.endswith(".") else text).strip() or "something"
 

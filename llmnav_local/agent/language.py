@@ -38,6 +38,7 @@ class Language:
     negation: tuple[str, ...]
     relations: dict  # relation (robotics.relations.RELATIONS) -> tuple of cue phrases
     leads: dict  # LEAD_KEYS -> text
+    letters: str = "a-z"  # the interpretation's letters: a GBNF character-class body ("a-zà-ÿ")
 
     def _pattern(self, phrases) -> re.Pattern | None:
         if not phrases:
@@ -106,8 +107,12 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
             leads[key].format(**fields)
         except (KeyError, IndexError, ValueError) as exc:
             raise UserError(f"{source}: lead '{key}' may use only the fields {', '.join(fields)} ({exc})") from None
+    letters = data.get("letters", "a-z")
+    if not isinstance(letters, str) or not re.fullmatch(r'[^\[\]\\"\n\r]{1,64}', letters):
+        raise UserError(f"{source}: 'letters' must be the body of a character class like \"a-z\" "
+                        "(no brackets, backslashes or quotes, at most 64 characters)")
     return Language(name, _phrases(source, cues, "sequence"), _phrases(source, cues, "negation"), relations,
-                    {k: leads[k] for k in LEAD_KEYS})
+                    {k: leads[k] for k in LEAD_KEYS}, letters)
 
 
 def language_file(name_or_path: str) -> Path:

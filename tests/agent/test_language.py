@@ -44,10 +44,23 @@ def test_another_language_is_a_file_of_the_same_keys():
     ({"cues": {"relations": {"above": ["au-dessus"]}}}, "unknown relation above"),
     ({"cues": {"sequence": "puis"}}, "'sequence' must be a list"),
     ({"leads": {"goal": "x"}}, "[leads] needs text for"),
+    ({"letters": "a-z]"}, "'letters' must be the body of a character class"),
+    ({"letters": ""}, "'letters' must be the body of a character class"),
 ])
 def test_a_bad_language_file_is_a_clear_error(bad, message):
     with pytest.raises(UserError, match=message.replace("[", r"\[")):
         parse_language(_minimal(**bad))
+
+
+def test_the_interpretation_grammar_takes_the_languages_letters():
+    from llmnav_local.agent.goals import INTERPRET_GRAMMAR, interpret_grammar
+    from llmnav_local.llm.gbnf_syntax import parse_gbnf
+
+    assert parse_language(_minimal()).letters == "a-z" and load_language("en").letters == "a-z"
+    french = parse_language(_minimal(letters="a-zàâçéèêëîïôûùüÿœ"))
+    grammar = interpret_grammar(french.letters)
+    assert "é" in grammar and grammar != INTERPRET_GRAMMAR and parse_gbnf(grammar)
+    assert interpret_grammar(load_language("en").letters) == INTERPRET_GRAMMAR
 
 
 def test_a_lead_with_an_unknown_field_is_refused():
