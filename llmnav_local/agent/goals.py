@@ -131,6 +131,30 @@ def objects_named_in(text: str, scene) -> set[str]:
     return {o.name for o in scene.objects for w in o.words if f" {normalize_word(w)} " in plain}
 
 
+def objects_in_said_order(text: str, scene) -> list[str] | None:
+    """The objects `text` names, in the order it first names them ("the dresser, then the
+    wardrobe" -> [dresser, wardrobe]). A word inside a longer object word ("tv" in "tv stand")
+    is that longer word's; None when two objects' words still overlap, so no order is certain."""
+    plain = _plain(text)
+    spans = []  # (start, end, object)
+    for o in scene.objects:
+        for w in o.words:
+            needle = f" {normalize_word(w)} "
+            at = plain.find(needle)
+            while at >= 0:
+                spans.append((at + 1, at + len(needle) - 1, o.name))
+                at = plain.find(needle, at + 1)
+    spans = [a for a in spans if not any(b[2] != a[2] and b[0] <= a[0] and a[1] <= b[1] and b[1] - b[0] > a[1] - a[0]
+                                          for b in spans)]
+    for a in spans:
+        if any(b[2] != a[2] and a[0] < b[1] and b[0] < a[1] for b in spans):
+            return None
+    first: dict[str, int] = {}
+    for start, _, name in sorted(spans):
+        first.setdefault(name, start)
+    return sorted(first, key=first.get)
+
+
 def names_several_goals(instruction: str, session: Session, reached: list[str] = ()) -> bool:
     """True when the instruction may hold another goal: a sequence word ("then", "after"), or two
     objects named of which one is in no goal reached so far ("between the sink and the stove" is
@@ -197,6 +221,8 @@ class GoalChooser:
             (copied is None and len(named) >= 2 and any(r in TWO_OBJECTS for r in relations))
             or (copied is not None and not relations and not named))
         only = None if point else self._only_object(words, instruction)
+        if only is None and not point:
+            only = self._next_in_said_order(words, instruction, reached)
         if only is not None:  # every candidate is one object: nothing for the model to decide
             emit(only + GOAL_SUFFIX)
             return Decision(only, Completion(text=only, seconds=time.perf_counter() - t0), prefix)
@@ -222,6 +248,24 @@ class GoalChooser:
         text = _plain(instruction)
         used = [w for w in words if f" {normalize_word(w)} " in text]
         return max(used, key=len) if used else words[0]
+
+    def _next_in_said_order(self, words: list[str], instruction: str, reached: list[str]) -> str | None:
+        """With the guard, an instruction that names several objects and says they follow in that
+        order (the language file's in-order cues, and none that may turn it round): the first named
+        object no goal reached involves, by the word the instruction uses. None: the model ranks."""
+        if not self.guard or self.lang.has_negation(instruction) or not self.lang.keeps_order(instruction):
+            return None
+        order = objects_in_said_order(instruction, self.session.scene)
+        if not order or len(order) < 2:
+            return None
+        done = involved_objects(reached, self.session)
+        find = self.session.scene.find
+        for name in order:
+            if name in done:
+                continue
+            mine = [w for w in words if find(w).name == name]
+            return self._only_object(mine, instruction) if mine else None
+        return None
 
     def _by_meaning(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
         """An instruction that names nothing of the room (a need, a synonym, a misspelling, or an

@@ -39,6 +39,8 @@ class Language:
     relations: dict  # relation (robotics.relations.RELATIONS) -> tuple of cue phrases
     leads: dict  # LEAD_KEYS -> text
     letters: str = "a-z"  # the interpretation's letters: a GBNF character-class body ("a-zà-ÿ")
+    in_order: tuple[str, ...] = ()  # cues that the goals follow in the order they are named ("then")
+    turned_order: tuple[str, ...] = ()  # cues that may turn that order round ("before", "but first")
 
     def _pattern(self, phrases) -> re.Pattern | None:
         if not phrases:
@@ -49,6 +51,16 @@ class Language:
     def has_sequence(self, text: str) -> bool:
         p = self._pattern(self.sequence)
         return bool(p and p.search(text))
+
+    def keeps_order(self, text: str) -> bool:
+        """The text says its goals in the order they are to be visited: it holds an in-order cue
+        ("then", "after that") and, once those are taken out, no cue that may turn the order
+        round ("after the sink", "before", "but first"). Without either list: never."""
+        keep = self._pattern(self.in_order)
+        if keep is None or not keep.search(text):
+            return False
+        turn = self._pattern(self.turned_order)
+        return not (turn and turn.search(keep.sub(" ", text)))
 
     def has_negation(self, text: str) -> bool:
         p = self._pattern(self.negation)
@@ -112,7 +124,8 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
         raise UserError(f"{source}: 'letters' must be the body of a character class like \"a-z\" "
                         "(no brackets, backslashes or quotes, at most 64 characters)")
     return Language(name, _phrases(source, cues, "sequence"), _phrases(source, cues, "negation"), relations,
-                    {k: leads[k] for k in LEAD_KEYS}, letters)
+                    {k: leads[k] for k in LEAD_KEYS}, letters, _phrases(source, cues, "in_order"),
+                    _phrases(source, cues, "turned_order"))
 
 
 def language_file(name_or_path: str) -> Path:

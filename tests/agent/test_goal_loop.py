@@ -59,12 +59,19 @@ class ScriptedRanker(Interprets):
         return [0.0 if i == k else -9.0 for i in range(len(options))]
 
 
+class NoRanking(ScriptedRanker):
+    """A ranker that fails the test if it is asked to rank."""
+
+    def best_option(self, prompt, options):
+        raise AssertionError(f"ranked {options} although the instruction decides the goal")
+
+
 def goal_agent(model, scene="kitchen") -> Agent:
     return Agent(model, fake_session(scene), AgentConfig(reasoning="goal", guard=True))
 
 
 def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
-    model = ScriptedRanker(["fridge.", "sink."])  # "then" + the sink named: another goal without asking
+    model = NoRanking([])  # "then" with both named: the order as said, and another goal without asking
     model.enqueue(GRID, plan("fridge"), DRIVE1, plan("sink"), DRIVE2, DONE)
     agent = goal_agent(model)
     res = agent.run("Go to the fridge, then the sink.")
@@ -76,7 +83,7 @@ def test_two_goals_are_driven_in_order_and_completion_waits_for_the_last():
     assert res.steps[3].raw.startswith(NEXT_GOAL + "sink" + GOAL_SUFFIX)
     assert res.steps[5].raw.startswith(f"<thinking>{FINISHED}</thinking>\n")
     assert "fridge" not in agent.chooser.considered[1]  # a goal just reached is not a candidate again
-    assert len(model.option_lists) == 1  # the sink alone is left: stated unranked; then finished, no question
+    assert model.option_lists == []  # the order is the instruction's; then finished, no question
     assert "<attempt_completion>" not in model.grammars[3]  # the second goal is not driven yet
 
 
@@ -130,11 +137,11 @@ def test_the_object_the_robot_stands_at_is_not_a_candidate_of_the_next_instructi
 
 
 def test_named_objects_are_the_candidates_when_the_instruction_names_any():
-    model = ScriptedRanker(["fridge.", "sink."])  # "then" + the sink named: another goal without asking
+    model = ScriptedRanker(["fridge.", "Next goal: the "])  # no in-order cue: the model orders them
     model.enqueue(GRID, plan("fridge"), DRIVE1, plan("sink"), DRIVE2, DONE)
     agent = goal_agent(model)
     scene = agent.session.scene
-    assert agent.run("Go to the refrigerator, then the sink.").arrived
+    assert agent.run("Take me to the refrigerator and the sink.").arrived
     first, second = model.option_lists[0], agent.chooser.considered[1]
     assert {scene.find(o[:-1]).name for o in first} == {"fridge", "sink"}  # named (an alias counts), in any order
     assert {scene.find(o).name for o in second} == {"sink"}  # the one named and not reached yet
@@ -391,13 +398,6 @@ def test_the_listed_lead_names_the_rooms_objects_and_is_calibrated_like_the_firs
     assert any(p.endswith(null_listed) for p, _ in model.calls)  # its own content-free prior
 
 
-class NoRanking(ScriptedRanker):
-    """A ranker that fails the test if it is asked to rank."""
-
-    def best_option(self, prompt, options):
-        raise AssertionError(f"ranked {options} although every candidate is one object")
-
-
 def test_one_object_named_is_stated_without_ranking_in_the_instructions_own_word():
     model = NoRanking([])
     model.enqueue(GRID, plan("refrigerator"), DRIVE1, DONE)
@@ -407,6 +407,53 @@ def test_one_object_named_is_stated_without_ranking_in_the_instructions_own_word
     assert res.steps[0].raw.startswith(GOAL_PREFIX + "refrigerator" + GOAL_SUFFIX)
     assert res.decision_costs[0]["stated"] == "refrigerator" and {"fridge"} == {
         agent.session.scene.find(w).name for w in agent.chooser.considered[0]}
+
+
+@pytest.mark.parametrize("instruction", ["Go to the stove, then the fridge.",
+                                         "First visit the stove and then go to the fridge.",
+                                         "Take me to the stove and after that to the fridge."])
+def test_goals_said_in_order_are_driven_in_that_order_whatever_the_model_prefers(instruction):
+    model = NoRanking([])  # a model asked here would fail the test
+    model.enqueue(GRID, plan("stove"), DRIVE1, plan("fridge"), DRIVE2, DONE)
+    agent = goal_agent(model)
+    res = agent.run(instruction)
+    assert [d["goal"] for d in res.drives] == ["stove", "fridge"] and res.arrived
+    assert res.steps[0].raw.startswith(FIRST_GOAL + "stove" + GOAL_SUFFIX)
+
+
+@pytest.mark.parametrize("instruction", ["Go to the stove, but first the fridge.",
+                                         "After the fridge, go to the stove.",
+                                         "Go to the stove before the fridge, then rest."])
+def test_an_order_that_may_be_turned_round_is_left_to_the_model(instruction):
+    class FridgeFirst(ScriptedRanker):  # the fridge while it is a candidate, then another goal
+        def best_option(self, prompt, options):
+            self.option_lists.append(list(options))
+            return next(options.index(o) for o in ("fridge.", "Next goal: the ", "stove.") if o in options), None
+
+    model = FridgeFirst([])  # the model's order stands
+    model.enqueue(GRID, plan("fridge"), DRIVE1, plan("stove"), DRIVE2, DONE)
+    res = goal_agent(model).run(instruction)
+    assert len(model.option_lists[0]) >= 2 and [d["goal"] for d in res.drives] == ["fridge", "stove"]
+
+
+def test_objects_in_said_order_takes_the_longer_word_and_refuses_overlaps():
+    from types import SimpleNamespace as NS
+    from llmnav_local.agent.goals import objects_in_said_order
+    scene = NS(objects=[NS(name="tv", words=["tv"]), NS(name="tv stand", words=["tv stand"]),
+                        NS(name="sofa", words=["sofa", "couch"])])
+    assert objects_in_said_order("Go to the couch, then the tv stand.", scene) == ["sofa", "tv stand"]
+    assert objects_in_said_order("The tv stand, then the tv.", scene) == ["tv stand", "tv"]
+    overlapping = NS(objects=[NS(name="a", words=["kitchen table"]), NS(name="b", words=["table lamp"])])
+    assert objects_in_said_order("the kitchen table lamp, then", overlapping) is None
+
+
+def test_keeps_order_needs_an_in_order_cue_and_no_turning_one():
+    en = load_language("en")
+    assert en.keeps_order("Take me to the bed and after that to the desk.")  # "after that" is in order
+    assert not en.keeps_order("After the bed, the desk.") and not en.keeps_order("The desk, but first the bed.")
+    assert not en.keeps_order("Take me to the bed and the desk.")  # no cue: the model decides
+    import dataclasses
+    assert not dataclasses.replace(en, in_order=()).keeps_order("the bed, then the desk")  # a file without it
 
 
 def test_two_objects_named_are_still_ranked():
