@@ -67,6 +67,8 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
             per_turn.append(dt / max(1, len(res.steps)))
             arrived += bool(res.arrived)
             turns += len(res.steps)
+            if i + 1 == max(1, n // 10):
+                rss["tenth"] = rss_mb()
             if i + 1 == n // 2:
                 rss["middle"], grammars["middle"] = rss_mb(), len(getattr(agent.model, "_grammars", ()))
             if i + 1 == n:
@@ -83,6 +85,10 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
     print(f"  RSS [MB]           start {rss['start']:.0f}  middle {rss.get('middle', float('nan')):.0f}  "
           f"end {rss['end']:.0f}  ({growth(rss['start'], rss['end'])} start to end, "
           f"{growth(rss.get('middle', rss['start']), rss['end'])} middle to end)")
+    print(f"  RSS after the first tenth {rss.get('tenth', float('nan')):.0f} MB -> end {rss['end']:.0f} MB "
+          f"({growth(rss.get('tenth', rss['start']), rss['end'])}): the pictures' matplotlib caches (fonts, "
+          "glyphs, renderer) fill in the first instructions and are bounded; without pictures the start-to-end "
+          "growth is about +2 % (docs/design.md)")
     print(f"  compiled grammars kept by the model: middle {grammars.get('middle', '?')}, end "
           f"{grammars.get('end', '?')} (llm.llama.model.GRAMMAR_CACHE bounds them)")
     print(f"  s per instruction  first tenth {a:.2f}  last tenth {b:.2f}  ({growth(a, b)})")

@@ -25,6 +25,33 @@ TIMING_FIELDS = ("wall_s", "model_s", "prime", "decide_s")  # the only fields th
 # (prime: whether the system prompt was kept, loaded or evaluated depends on what ran before in the worker)
 
 
+IN_FILE_ONLY = ("trajectory",)  # fields a record keeps on disk but a running bench need not hold
+
+
+def slim_record(rec: dict) -> dict:
+    """The record as a bench holds it in memory while it runs: without its trajectory (the
+    records file keeps it; no metric or table reads it), so memory stays flat over a long run."""
+    return {k: v for k, v in rec.items() if k not in IN_FILE_ONLY} if any(k in rec for k in IN_FILE_ONLY) else rec
+
+
+def read_some(path: Path, keys: set[str]) -> dict[str, dict]:
+    """The whole records of `keys` from a records file, one line in memory at a time (the report's
+    sample trajectories, after a run that held its records slim); unreadable lines are skipped."""
+    out: dict[str, dict] = {}
+    try:
+        with path.open("rb") as f:
+            for line in f:
+                try:
+                    rec = json.loads(line)
+                except (ValueError, RecursionError):
+                    continue
+                if isinstance(rec, dict) and rec.get("key") in keys:
+                    out[rec["key"]] = rec
+    except OSError:
+        return out
+    return out
+
+
 def read_records(path: Path, repair: bool = True) -> dict[str, dict]:
     """Records by key, in file order; a trailing partial line (a kill mid-write) is cut off the file,
     with a warning (`repair=False`: only left out, the file is not touched; for a reader while a run

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from llmnav_local.fileio import write_atomic, writing
-from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records
+from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records, read_some
 from llmnav_local.bench.metrics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, false_success,
                                         record_success, summarize)
 from llmnav_local.errors import UserError
@@ -174,9 +174,11 @@ def _false_successes(records) -> str:
 
 
 def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark",
-                 unreachable: dict[str, float] | None = None) -> Report:
+                 unreachable: dict[str, float] | None = None, records_path: Path | None = None) -> Report:
     """Write every table and picture into `out`. `unreachable`: scene -> share (0..1) of all the
-    generated point targets (`BenchRun.unreachable_share`); else it is counted over `records`."""
+    generated point targets (`BenchRun.unreachable_share`); else it is counted over `records`.
+    `records_path`: the records file, where `records` are held without their trajectories
+    (`records.slim_record`, as a running bench holds them): the pictures' few are read from it."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if not records:
@@ -228,7 +230,7 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
               _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE1]), "",
               "Table 2 of the paper:", "", _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE2]), ""]
     pngs = [_plot_rates(records, out / "sr_spl.png")]
-    pngs += _plot_trajectories(records, out)
+    pngs += _plot_trajectories(records, out, records_path)
     parts += ["## Pictures", ""] + [f"![{p.stem}]({p.name})" for p in pngs] + [""]
     md = out / "summary.md"
     write_atomic(md, "\n".join(parts))
@@ -355,7 +357,7 @@ def _plot_rates(records, path: Path) -> Path:
     return path
 
 
-def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
+def _plot_trajectories(records, out: Path, records_path: Path | None = None, per_method: int = 8) -> list[Path]:
     from llmnav_local.robotics.grid import build_occupancy
     from llmnav_local.viz.plot import draw_scene, plt
     from llmnav_local.robotics.scene import load_scene_name
@@ -371,8 +373,11 @@ def _plot_trajectories(records, out: Path, per_method: int = 8) -> list[Path]:
             draw_scene(ax, scene, grid, labels=True)
             # a fixed random sample: spread over starts and targets, the same on every report
             pick = sorted(np.random.default_rng(0).choice(len(mrecs), min(per_method, len(mrecs)), replace=False))
-            for r in (mrecs[i] for i in pick):
-                traj = r.get("trajectory") or []
+            picked = [mrecs[i] for i in pick]
+            slim = {r["key"] for r in picked if "trajectory" not in r}
+            full = read_some(records_path, slim) if slim and records_path is not None else {}
+            for r in picked:
+                traj = full.get(r["key"], r).get("trajectory") or []
                 colour = "#2ca02c" if record_success(r) else "#d62728"
                 if len(traj) > 1:
                     xs, ys = zip(*traj)

@@ -37,7 +37,8 @@ from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
-from llmnav_local.bench.records import RECORDS_FILE, Progress, read_manifest, read_records, write_manifest
+from llmnav_local.bench.records import (RECORDS_FILE, Progress, read_manifest, read_records, slim_record,
+                                        write_manifest)
 from llmnav_local.bench.run_trial import Job, ModelFactory, TrialRunner, record_key
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trialset import load_or_generate
@@ -251,7 +252,7 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                 resolve_model(name).require_path()  # missing file: fail before any work
     jobs, shares = plan_jobs(out, scene_names, methods, models, trials, agent_trials, fams, seed)
     path = out / RECORDS_FILE
-    done = read_records(path)
+    done = {k: slim_record(r) for k, r in read_records(path).items()}
     for job in jobs:
         rec = done.get(job.key)
         if rec is not None and rec.get("instruction") != job.task.instruction:
@@ -281,7 +282,7 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
                 append_whole(f, (json.dumps(rec, ensure_ascii=False) + "\n").encode("utf-8"))
             except OSError as exc:
                 raise disk_error(exc, path, kept=_kept(path, jobs, done)) or exc
-            done[rec["key"]] = rec
+            done[rec["key"]] = slim_record(rec)
             bar.step(rec)
 
         try:

@@ -118,7 +118,8 @@ def bench(
                                   "give a longer --time-limit (the same command resumes)")
             raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
         try:
-            rep = write_report(run.records, out / "report", unreachable=run.unreachable_share)
+            rep = write_report(run.records, out / "report", unreachable=run.unreachable_share,
+                               records_path=run.records_path)
         except OSError as exc:
             kept = (f"all {len(run.records)} trial records are complete in {run.records_path}; free some space, "
                     f"then `llmnav-local bench report --out {out}` writes the report")

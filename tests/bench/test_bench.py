@@ -247,7 +247,7 @@ def conventional_run(tmp_path_factory):
 
 
 def test_conventional_records_have_the_metric_fields(conventional_run):
-    recs = conventional_run.records
+    recs = list(read_records(conventional_run.records_path).values())  # as written (the run holds them slim)
     assert [r["id"] for r in recs] == [f"bedroom-coordinates-{k:03d}" for k in range(5)]
     for r in recs:
         assert r["method"] == "conventional" and r["su"] is None and r["model"] is None

@@ -63,7 +63,7 @@ def test_ray_on_one_machine_gives_the_records_of_two_workers_and_leaves_no_proce
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stdout + r.stderr
     assert f"{2 * TRIALS} trials ({2 * TRIALS} run now, 0 resumed)" in r.stdout
     got = read_records(out / RECORDS_FILE)
-    assert strip(got.values()) == strip(two_workers.records)
+    assert strip(got.values()) == strip(read_records(two_workers.records_path).values())  # whole, as written
     assert len((out / RECORDS_FILE).read_text().splitlines()) == 2 * TRIALS
     assert no_ray_left(mark) == []  # ray.shutdown() took the local Ray down
     # the report: the same Table 1 as the workers' run (records in job order), but for the wall time

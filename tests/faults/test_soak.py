@@ -24,3 +24,15 @@ def test_recycling_the_motion_models_client_changes_no_record(tmp_path, monkeypa
     often = run_bench(tmp_path / "often", scenes="bedroom", methods="conventional", trials=10, progress=False)
     assert len(made) >= 3  # rebuilt again and again during the run
     assert strip(often.records) == strip(plain.records)
+
+
+def test_a_running_bench_holds_records_without_their_trajectories_and_the_file_keeps_them(tmp_path):
+    import json
+
+    run = run_bench(tmp_path / "b", scenes="bedroom", methods="conventional", trials=3, progress=False)
+    on_disk = [json.loads(line) for line in run.records_path.read_text().splitlines()]
+    assert len(run.records) == 3 and all(r["trajectory"] for r in on_disk)  # the file: every point kept
+    assert all("trajectory" not in r for r in run.records)  # memory: flat over a long run
+    assert run.records == [{k: v for k, v in r.items() if k != "trajectory"} for r in on_disk]
+    again = run_bench(tmp_path / "b", scenes="bedroom", methods="conventional", trials=4, progress=False)
+    assert again.resumed == 3 and all("trajectory" not in r for r in again.records)
