@@ -86,7 +86,7 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
           f"end {rss['end']:.0f}  ({growth(rss['start'], rss['end'])} start to end, "
           f"{growth(rss.get('middle', rss['start']), rss['end'])} middle to end)")
     print(f"  RSS after the first tenth {rss.get('tenth', float('nan')):.0f} MB -> end {rss['end']:.0f} MB "
-          f"({growth(rss.get('tenth', rss['start']), rss['end'])}): the pictures' matplotlib caches (fonts, "
+          f"({growth(rss.get('tenth', rss['start']), rss['end'])}): the drive images' matplotlib caches (fonts, "
           "glyphs, renderer) fill in the first instructions and are bounded; without pictures the start-to-end "
           "growth is about +2 % (docs/design.md)")
     print(f"  compiled grammars kept by the model: middle {grammars.get('middle', '?')}, end "

@@ -53,6 +53,14 @@ def interp_pmi(r):
     return r["interp_pmi"]
 
 
+def chat_pmi(r):
+    return pmi(r, "chat")
+
+
+def chat(r):
+    return norm(r["chat"])
+
+
 def channel(r):
     return r["channel"] + [r["channel_base"]]
 
@@ -132,9 +140,17 @@ def evaluate(rows, rule, none_from, bias=0.0):
     return got, fr
 
 
-def main(path: str) -> int:
-    rows = [json.loads(line) for line in open(path) if line.strip()]
-    rows = [{**r, **r["rules"]} for r in rows if r.get("meaning")]
+def main(*paths: str) -> int:
+    """Rows of several eval files of the same cases (e.g. one with --terms chat) are merged by key."""
+    merged: dict = {}
+    for path in paths:
+        for line in open(path):
+            if line.strip():
+                r = json.loads(line)
+                old = merged.setdefault(r["key"], r)
+                if old is not r:
+                    old.setdefault("rules", {}).update({k: v for k, v in r.get("rules", {}).items() if k not in old["rules"]})
+    rows = [{**r, **r["rules"]} for r in merged.values() if r.get("meaning")]
     today = defaultdict(lambda: [0, 0])
     for r in rows:
         today[r["kind"]][0] += r["right"]
@@ -170,6 +186,14 @@ def main(path: str) -> int:
         rules += [(f"means PMI + interp PMI w{w}, none by the sum", f, f),
                   (f"means PMI + interp PMI w{w} + need, none by the sum", with_need(f), f),
                   (f"means PMI + interp PMI w{w} + need, none by means PMI", with_need(f), means_pmi)]
+    # a plain chat turn apart from the agent's prompt (decide_eval.py --terms chat)
+    rules += [("chat", chat, chat), ("chat PMI", chat_pmi, chat_pmi), ("chat PMI + need", with_need(chat_pmi), chat_pmi),
+              ("chat + need, none by chat", with_need(chat), chat),
+              ("chat PMI + need, none by interp PMI", with_need(chat_pmi), interp_pmi)]
+    for w in (0.5, 1.0, 2.0):
+        f = plus(norm_of(interp_pmi), norm_of(chat_pmi), w=[1.0, w])
+        rules += [(f"interp PMI + chat PMI w{w} + need, none by the sum", with_need(f), f),
+                  (f"interp PMI + chat PMI w{w} + need, none by interp PMI", with_need(f), interp_pmi)]
     for label, f, nf in list(rules):
         if "interp" in label or label == "means PMI + need (today)":
             rules.append((f"interp names one object, else {label}", named_first(f), named_first(nf)))
@@ -196,4 +220,4 @@ def main(path: str) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1]))
+    raise SystemExit(main(*sys.argv[1:]))

@@ -14,6 +14,9 @@ Rules scored (object names from the scene, "none of them" where the rule has one
            scored after the content-free instruction (the instruction itself is not in view);
 - interp:  the model's own short interpretation, generated first (GoalChooser.interpret), then the
            meaning options with it in the lead, as PMI ("interp_pmi"; the text is "interp");
+- chat:    a plain question apart from the agent's prompt (GoalChooser._aside, in the model's second
+           context): the room's object names, what the person said, "which one do they want to be
+           taken to?", and the meaning options after "The person means"; PMI ("chat_pmi");
 - letters (--letters): a lettered list (A. the sofa ...), the letter's probability (one distribution).
 Rows stream to --out (rerunning resumes). The listed and channel terms are the agent's own
 (GoalChooser._listed, _channel); results/decide-dev/ holds rows of 1129312's copy of them, which
@@ -70,6 +73,8 @@ class Scorer:
         if "interp" in terms:
             out["interp"] = chooser.interpret(prompt, text)
             out["interp_pmi"] = chooser._interpreted(prompt, text, out["interp"], opts)
+        if "chat" in terms:  # the agent's own term (GoalChooser._aside), whatever its weight there
+            out["chat_pmi"] = chooser._aside(text, names, opts)
         if self.letters:
             letters = string.ascii_uppercase[: len(names) + 1]
             listed = "".join(f"{c}. the {n}\n" for c, n in zip(letters, names)) + f"{letters[-1]}. none of them\n"

@@ -75,6 +75,8 @@ class MeaningRule:
             + channel_weight * (log P(instruction | by the object) - log P(instruction | in the room))
             + interpret_weight * the meaning lead with the model's own words for the need (generated
               first, greedy, a few words) in view, PMI against the same content-free instruction
+            + aside_weight * the same options after a plain question outside the agent's prompt
+              (the room's objects, what was said, "which one?"), PMI likewise
             (+ need_weight * the object's best use, as a share of every use's probability)
     "none of them" wins when its score + none_bias beats every object's (its channel term is 0:
     the room itself); two objects closer than unsure_margin are said to be close (chat asks)."""
@@ -87,6 +89,9 @@ class MeaningRule:
     listed_weight: float = 0.0  # the meaning lead that lists the room's objects (PMI like the first)
     channel_weight: float = 0.0  # the instruction's likelihood said by each object (noisy channel)
     interpret_weight: float = 1.0  # the meaning lead after the model's own short interpretation (PMI)
+    # a plain question apart from the agent's conversation (the objects, what was said, which one?),
+    # scored in a second context of the same model, PMI (`_aside`); 0: off (dev: see docs/results.md)
+    aside_weight: float = 0.0
 
 
 def instruction_point(instruction: str) -> str | None:
@@ -294,6 +299,8 @@ class GoalChooser:
             interpretation = self.interpret(prompt, instruction)
             lead = lang.lead("meaning_interpreted", instruction=echo(instruction), interpretation=interpretation)
             terms.append((self._meaning_pmi(prompt, lead, instruction, options), rule.interpret_weight))
+        if rule.aside_weight:
+            terms.append((self._aside(instruction, objects, options), rule.aside_weight))
         if not terms:
             raise ValueError("MeaningRule: every term has weight 0")
         # the first term as it is (a single term keeps its own scale), each other as a share of its total
@@ -370,6 +377,24 @@ class GoalChooser:
         raw = self.model.score_options(prompt + lead, options)
         null = self._null_scores(prompt, instruction, options, "meaning") if self.rule.prior else None
         return [r - self.rule.prior * n for r, n in zip(raw, null)] if null is not None else list(raw)
+
+    def _aside(self, instruction: str, objects: list[str], options: list[str]) -> list[float]:
+        """The meaning options after a plain question of their own (the language's aside_question
+        and aside_answer, in the model's chat template, no agent prompt), as PMI against the same
+        question about the content-free instruction (MeaningRule.prior). Scored in the model's
+        second context (`aside()`, where it has one), so the conversation's KV state stays."""
+        model = self.model.aside() if hasattr(self.model, "aside") else self.model
+
+        def asked(said: str) -> str:
+            question = self.lang.lead("aside_question", objects=", ".join(objects), instruction=said)
+            return model.format_chat([{"role": "user", "content": question}]) + self.lang.lead("aside_answer")
+
+        raw = model.score_options(asked(echo(instruction)), options)
+        if not self.rule.prior:
+            return list(raw)
+        cached = getattr(model, "score_options_cached", model.score_options)
+        null = cached(asked(self.lang.lead("null_instruction")), options)
+        return [r - self.rule.prior * n for r, n in zip(raw, null)]
 
     def _listed(self, prompt: str, instruction: str, objects: list[str], options: list[str]) -> list[float]:
         """The meaning options after the lead that lists the room's objects, as PMI (MeaningRule.prior)."""

@@ -26,7 +26,7 @@ from llmnav_local.robotics.relations import RELATIONS
 
 LEAD_KEYS = ("goal", "first_goal", "next_goal", "finished", "point", "meaning", "meaning_option",
              "meaning_none", "meaning_listed", "channel_by", "channel_option", "channel_room", "null_instruction",
-             "interpret", "meaning_interpreted", "absent", "unsure", "ask")
+             "interpret", "meaning_interpreted", "aside_question", "aside_answer", "absent", "unsure", "ask")
 MAX_PHRASES = 64
 MAX_CHARS = 200
 
@@ -113,6 +113,7 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
                         ("meaning_listed", {"instruction": "x", "objects": "x"}), ("channel_option", {"object": "x"}),
                         ("interpret", {"instruction": "x"}),
                         ("meaning_interpreted", {"instruction": "x", "interpretation": "x"}),
+                        ("aside_question", {"objects": "x", "instruction": "x"}),
                         ("absent", {"instruction": "x", "objects": "x"}), ("unsure", {"first": "x", "second": "x"}),
                         ("ask", {"first": "x", "second": "x"})):
         try:

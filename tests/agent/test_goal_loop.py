@@ -507,3 +507,32 @@ def test_a_relation_of_two_objects_with_one_named_still_competes_with_the_object
     model.enqueue(GRID, plan("sink"), DRIVE1, DONE)
     res = goal_agent(model).run("Stop between the sink and the window.")
     assert "point " in model.option_lists[0] and [d["goal"] for d in res.drives] == ["sink"]
+
+
+def test_the_aside_term_asks_a_plain_question_in_the_models_second_context():
+    """A fake scorer (the loop's logic): weight 0 never asks aside; weight 2 scores the options
+    after the language's aside question, in the model's `aside()` context, as PMI, and the sum ranks."""
+    said = "Where is the chesterfield?"
+    flat = {meaning("fridge"): -2.0, meaning("sink"): -2.0, meaning("dishwasher"): -2.0, NONE: -6.0}
+
+    class Side(MeaningScorer):
+        def score_options(self, prompt, options):
+            self.calls.append((prompt, list(options)))
+            table = self.null if LANG.lead("null_instruction") in prompt else self.scores
+            return [table.get(o, -10.0) for o in options]
+
+    side = Side({meaning("dishwasher"): -1.0, meaning("fridge"): -4.0, NONE: -5.0},
+                null={meaning("dishwasher"): -3.0, meaning("fridge"): -3.0, NONE: -3.0})
+
+    class WithAside(MeaningScorer):
+        def aside(self):
+            return side
+
+    off = _meaning_choice(WithAside(dict(flat), dict(flat)), goals_mod.MeaningRule(need_weight=0.0), said)
+    assert side.calls == [] and off.stated != "dishwasher"  # off: the agent's context alone, and a tie
+    on = _meaning_choice(WithAside(dict(flat), dict(flat)), goals_mod.MeaningRule(need_weight=0.0, aside_weight=2.0), said)
+    assert on.stated == "dishwasher" and not on.absent
+    asked = [p for p, _ in side.calls if LANG.lead("null_instruction") not in p]
+    assert len(asked) == 1 and asked[0].endswith(LANG.lead("aside_answer"))
+    assert f'"{said}"' in asked[0] and "dishwasher" in asked[0] and "<system>rules" not in asked[0]
+    assert any(LANG.lead("null_instruction") in p for p, _ in side.calls)  # its own content-free prior

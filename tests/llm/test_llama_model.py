@@ -568,3 +568,18 @@ def test_the_interpretation_grammar_gives_a_few_lowercase_words_on_the_real_mode
         assert re.fullmatch(r"[a-z ][a-z '-]{0,47}\.?", out.text), out.text  # cut by max_tokens: no stop yet
         assert out.text.endswith(".") or out.stop_reason == "length", out
         assert out.completion_tokens <= INTERPRET_MAX_TOKENS and len(out.text) <= 49
+
+
+def test_aside_scores_in_a_second_context_and_leaves_the_conversations_state(model):
+    from llmnav_local.llm.llama.model import ASIDE_CTX
+    """The real embedded model: a short prompt scored aside gives the same scores as in the main
+    context, and the main context keeps what it had evaluated (no KV eviction)."""
+    convo = model.format_chat([{"role": "user", "content": "Take me to the sink."}]) + "Goal: the"
+    model.score_options(convo, [" sink.", " fridge."])
+    held = model._llama.n_tokens
+    side = model.aside()
+    assert side is not model and side is model.aside() and side.n_ctx == ASIDE_CTX
+    question = model.format_chat([{"role": "user", "content": "Which is cold: the sink or the fridge?"}]) + "The"
+    got = side.score_options(question, [" fridge.", " sink."])
+    assert model._llama.n_tokens == held  # the conversation's context untouched
+    assert got == pytest.approx(model.score_options(question, [" fridge.", " sink."]), abs=1e-3)

@@ -35,6 +35,7 @@ from llmnav_local.llm.llama.vocab import Vocab, check_grammar
 GRAMMAR_CACHE = 64  # compiled grammars kept per model
 SCORE_MEMO = 64  # calibration scores kept per model (score_options_cached)
 MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
+ASIDE_CTX = 1024  # the context of `aside()`: short prompts outside the agent's conversation
 PARALLEL_SEQUENCES = 16  # the context's sequences: the prompt + 15 options scored in one decode
 MIN_PARALLEL_CTX = 512  # below this, one sequence (scored one option at a time)
 
@@ -106,7 +107,21 @@ class LlamaModel(OptionScoring):
         model.prompt_cache = cache
         return model
 
+    def aside(self) -> LlamaModel:
+        """A second context on the same weights (the GGUF mapped again: its pages are shared) for a
+        short prompt outside the agent's conversation, so that scoring it does not evict the
+        conversation's KV state. Loaded on first use; small (ASIDE_CTX), no disk cache."""
+        side = self.__dict__.get("_aside")
+        if side is None:
+            params = self._llama.context_params
+            side = self._aside = LlamaModel.load(self.path, n_ctx=ASIDE_CTX, n_threads=params.n_threads,
+                                                  chat_format=self.chat_format, seed=self.seed, verbose=self.verbose)
+        return side
+
     def close(self) -> None:
+        side = self.__dict__.pop("_aside", None)
+        if side is not None:
+            side.close()
         self._llama.close()
 
     def format_chat(self, messages: list[dict], add_generation_prompt: bool = True) -> str:
