@@ -90,8 +90,8 @@ class MeaningRule:
     channel_weight: float = 0.0  # the instruction's likelihood said by each object (noisy channel)
     interpret_weight: float = 1.0  # the meaning lead after the model's own short interpretation (PMI)
     # a plain question apart from the agent's conversation (the objects, what was said, which one?),
-    # scored in a second context of the same model, PMI (`_aside`); 0: off (dev: see docs/results.md)
-    aside_weight: float = 0.0
+    # scored in a second context of the same model, PMI (`_aside`); chosen on dev (docs/results.md)
+    aside_weight: float = 2.0
 
 
 def instruction_point(instruction: str) -> str | None:

@@ -53,8 +53,9 @@ class ScriptedRanker(Interprets):
         return options.index(self.picks.pop(0)), [None] * len(options)
 
     def score_options(self, prompt, options):  # the meaning step's calibrated ranking: the pick wins
-        if load_language("en").lead("null_instruction") in prompt or prompt.endswith("The need: "):
-            return [0.0] * len(options)  # the calibration and the need lead: no preference
+        en = load_language("en")
+        if en.lead("null_instruction") in prompt or prompt.endswith(("The need: ", en.lead("aside_answer"))):
+            return [0.0] * len(options)  # the calibration, the need lead and the aside question: no preference
         k = self.best_option(prompt, options)[0]
         return [0.0 if i == k else -9.0 for i in range(len(options))]
 
@@ -528,7 +529,7 @@ def test_the_aside_term_asks_a_plain_question_in_the_models_second_context():
         def aside(self):
             return side
 
-    off = _meaning_choice(WithAside(dict(flat), dict(flat)), goals_mod.MeaningRule(need_weight=0.0), said)
+    off = _meaning_choice(WithAside(dict(flat), dict(flat)), goals_mod.MeaningRule(need_weight=0.0, aside_weight=0.0), said)
     assert side.calls == [] and off.stated != "dishwasher"  # off: the agent's context alone, and a tie
     on = _meaning_choice(WithAside(dict(flat), dict(flat)), goals_mod.MeaningRule(need_weight=0.0, aside_weight=2.0), said)
     assert on.stated == "dishwasher" and not on.absent

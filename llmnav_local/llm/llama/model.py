@@ -116,6 +116,7 @@ class LlamaModel(OptionScoring):
             params = self._llama.context_params
             side = self._aside = LlamaModel.load(self.path, n_ctx=ASIDE_CTX, n_threads=params.n_threads,
                                                   chat_format=self.chat_format, seed=self.seed, verbose=self.verbose)
+            side._cost = self.cost  # what it scores counts in this model's decision cost (--profile)
         return side
 
     def close(self) -> None:
