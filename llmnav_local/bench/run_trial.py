@@ -10,6 +10,7 @@ from typing import Callable
 
 from llmnav_local.bench.instructions import Task
 from llmnav_local.bench.metrics import goal_points, goals_reached, understood
+from llmnav_local.memory import release_free_memory
 from llmnav_local.robotics.scene import load_scene
 from llmnav_local.sim.drive_settings import DriveSettings
 
@@ -178,8 +179,13 @@ class DefaultModels:
         return load_model(spec)
 
 
+TRIM_EVERY = 25  # trials between two returns of the freed heap to the OS (memory.release_free_memory)
+
+
 class TrialRunner:
-    """One process's Navigators (one per scene) and models (one per name), reused across trials."""
+    """One process's Navigators (one per scene) and models (one per name), reused across trials.
+    Every TRIM_EVERY trials it gives the heap it freed back to the OS, so a long run's resident
+    memory stays flat instead of climbing to the allocator's high-water mark."""
 
     def __init__(self, model_factory: ModelFactory | None = None, agent_configs: dict | None = None,
                  planner: str = "robust", settings: DriveSettings | None = None,
@@ -191,6 +197,7 @@ class TrialRunner:
         self.agent_configs = agent_configs or {}
         self.navs: dict = {}
         self.models: dict = {}
+        self.trials = 0
 
     def nav(self, scene: str):
         if scene not in self.navs:
@@ -223,6 +230,9 @@ class TrialRunner:
             if folder.exists():  # a trial run again (killed before its record was written): the same bag
                 shutil.rmtree(folder)
             write_bag(rec, folder)
+        self.trials += 1
+        if self.trials % TRIM_EVERY == 0:
+            release_free_memory()
         return record
 
     def close(self) -> None:

@@ -36,3 +36,21 @@ def test_a_running_bench_holds_records_without_their_trajectories_and_the_file_k
     assert run.records == [{k: v for k, v in r.items() if k != "trajectory"} for r in on_disk]
     again = run_bench(tmp_path / "b", scenes="bedroom", methods="conventional", trials=4, progress=False)
     assert again.resumed == 3 and all("trajectory" not in r for r in again.records)
+
+
+def test_a_bench_gives_its_freed_heap_back_every_few_trials(tmp_path, monkeypatch):
+    import platform
+
+    from llmnav_local.bench import run_trial
+    from llmnav_local.memory import release_free_memory
+
+    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
+        assert release_free_memory() is True  # glibc's malloc_trim was found and called
+    calls = []
+    monkeypatch.setattr(run_trial, "TRIM_EVERY", 2)
+    monkeypatch.setattr(run_trial, "release_free_memory", lambda: calls.append(1) or True)
+    plain = run_bench(tmp_path / "a", scenes="bedroom", methods="conventional", trials=5, progress=False)
+    assert len(calls) == 2  # after trials 2 and 4 of 5
+    monkeypatch.setattr(run_trial, "TRIM_EVERY", 10 ** 6)
+    never = run_bench(tmp_path / "b", scenes="bedroom", methods="conventional", trials=5, progress=False)
+    assert len(calls) == 2 and strip(plain.records) == strip(never.records)  # records do not change for it
