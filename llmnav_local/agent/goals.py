@@ -16,12 +16,15 @@ than the one object the person named.
 from __future__ import annotations
 
 import math
-import re
 import time
 from dataclasses import dataclass
 
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
+from llmnav_local.agent.goal_text import (GRAMMAR_NUMBER, MAX_ECHO_CHARS, NUMBER, _plain, cued_relations,  # noqa: F401
+                                          echo, instruction_point, involved_objects, named_objects,
+                                          names_several_goals, objects_in_said_order, objects_named_in,
+                                          says_sequence)
 from llmnav_local.agent.language import ENGLISH, Language, load_language
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
@@ -29,8 +32,6 @@ from llmnav_local.llm.base import Completion
 from llmnav_local.robotics.relations import RELATIONS, TWO_OBJECTS
 from llmnav_local.robotics.scene import normalize_word
 
-NUMBER = re.compile(r"[-+−]?\d+(?:\.\d+)?")
-GRAMMAR_NUMBER = re.compile(r"-?[0-9]{1,3}(?:\.[0-9]{1,3})?")  # grammars/common.gbnf: number
 
 
 FIRST_GOAL = ENGLISH.lead("first_goal")  # ranked, for an instruction that names several goals
@@ -40,7 +41,6 @@ NEXT_GOAL = ENGLISH.lead("next_goal")  # ranked, after an arrival
 #   <thinking>The user said: "I'm thirsty." The need: drink. Goal: the fridge.</thinking>
 NEED_LEAD = '<thinking>The user said: "{instruction}" The need: '
 NEED_GOAL = " Goal: the "
-MAX_ECHO_CHARS = 300  # of the instruction repeated in the need lead
 def interpret_grammar(letters: str) -> str:
     """The interpretation: a few words of the language's letters and a full stop, bounded (the
     model's own words, not the scene's)."""
@@ -92,89 +92,6 @@ class MeaningRule:
     # a plain question apart from the agent's conversation (the objects, what was said, which one?),
     # scored in a second context of the same model, PMI (`_aside`); chosen on dev (docs/results.md)
     aside_weight: float = 2.0
-
-
-def instruction_point(instruction: str) -> str | None:
-    """The first two numbers of an instruction, as written ("x=-0.4 y=2.73" -> "-0.4, 2.73");
-    None when it has fewer than two, or one does not fit the grammar's number rule."""
-    nums = [n.replace("\u2212", "-").lstrip("+") for n in NUMBER.findall(instruction)[:2]]
-    if len(nums) < 2 or not all(GRAMMAR_NUMBER.fullmatch(n) for n in nums):
-        return None
-    return f"{nums[0]}, {nums[1]}"
-
-
-def echo(instruction: str) -> str:
-    """The instruction as the need lead repeats it: one line, no markup, no quotes, at most
-    MAX_ECHO_CHARS (it sits inside <thinking>, so it must not open or close a tag)."""
-    text = " ".join(re.sub(r'[<>"]', " ", instruction).split())
-    return text if len(text) <= MAX_ECHO_CHARS else text[: MAX_ECHO_CHARS - 3].rstrip() + "..."
-
-
-def cued_relations(instruction: str, lang: Language | None = None) -> list[str]:
-    """Relations whose cue phrase (the language file's) the instruction holds: "stop between the
-    bed and the desk" -> ["between"]; "watch the front door" -> [] ("in front of" is said in full)."""
-    return (lang or load_language()).cued_relations(instruction)
-
-
-def says_sequence(instruction: str, lang: Language | None = None) -> bool:
-    """A sequence cue ("then", "after that"): another goal may follow."""
-    return (lang or load_language()).has_sequence(_plain(instruction))
-
-
-def _plain(text: str) -> str:
-    return " " + normalize_word(re.sub(r"[^\w\s-]", " ", text)) + " "
-
-
-def named_objects(instruction: str, session: Session) -> set[str]:
-    """The scene's objects the instruction names, by name or alias ("the couch" -> sofa)."""
-    return objects_named_in(instruction, session.scene)
-
-
-def objects_named_in(text: str, scene) -> set[str]:
-    """The objects of `scene` that `text` names, by name or alias, as whole words."""
-    plain = _plain(text)
-    return {o.name for o in scene.objects for w in o.words if f" {normalize_word(w)} " in plain}
-
-
-def objects_in_said_order(text: str, scene) -> list[str] | None:
-    """The objects `text` names, in the order it first names them ("the dresser, then the
-    wardrobe" -> [dresser, wardrobe]). A word inside a longer object word ("tv" in "tv stand")
-    is that longer word's; None when two objects' words still overlap, so no order is certain."""
-    plain = _plain(text)
-    spans = []  # (start, end, object)
-    for o in scene.objects:
-        for w in o.words:
-            needle = f" {normalize_word(w)} "
-            at = plain.find(needle)
-            while at >= 0:
-                spans.append((at + 1, at + len(needle) - 1, o.name))
-                at = plain.find(needle, at + 1)
-    spans = [a for a in spans if not any(b[2] != a[2] and b[0] <= a[0] and a[1] <= b[1] and b[1] - b[0] > a[1] - a[0]
-                                          for b in spans)]
-    for a in spans:
-        if any(b[2] != a[2] and a[0] < b[1] and b[0] < a[1] for b in spans):
-            return None
-    first: dict[str, int] = {}
-    for start, _, name in sorted(spans):
-        first.setdefault(name, start)
-    return sorted(first, key=first.get)
-
-
-def names_several_goals(instruction: str, session: Session, reached: list[str] = ()) -> bool:
-    """True when the instruction may hold another goal: a sequence word ("then", "after"), or two
-    objects named of which one is in no goal reached so far ("between the sink and the stove" is
-    one goal). Never more goals than the instruction names objects, and at least two."""
-    text = _plain(instruction)
-    named = named_objects(instruction, session)
-    if len(reached) >= max(2, len(named)):
-        return False
-    return says_sequence(instruction) or (len(named) >= 2 and bool(named - involved_objects(reached, session)))
-
-
-def involved_objects(reached: list[str], session: Session) -> set[str]:
-    """The objects the goals reached so far name ("point between the sink and the stove": both)."""
-    return {o.name for goal in reached for o in session.scene.objects
-            if any(f" {normalize_word(w)} " in f" {normalize_word(goal)} " for w in o.words)}
 
 
 class GoalChooser:

@@ -31,7 +31,7 @@ IN_FILE_ONLY = ("trajectory",)  # fields a record keeps on disk but a running be
 def slim_record(rec: dict) -> dict:
     """The record as a bench holds it in memory while it runs: without its trajectory (the
     records file keeps it; no metric or table reads it), so memory stays flat over a long run."""
-    return {k: v for k, v in rec.items() if k not in IN_FILE_ONLY} if any(k in rec for k in IN_FILE_ONLY) else rec
+    return {k: v for k, v in rec.items() if k not in IN_FILE_ONLY}
 
 
 def read_some(path: Path, keys: set[str]) -> dict[str, dict]:

@@ -328,7 +328,7 @@ class LlamaModel(OptionScoring):
         """The raw speed of this model in this process: prompt evaluation in batches and
         generation one token at a time (tokens/s). Empties the context."""
         llama = self._llama
-        text = "The robot drives from the sofa to the fridge and back, past the table and the chairs. "
+        text = "The robot drives from one end of the room to the other and back, past the walls and the door. "
         tokens = self.vocab.tokenize(text * (1 + n_prompt // 8))[:n_prompt]
         empty_context(llama)
         t0 = time.perf_counter()
