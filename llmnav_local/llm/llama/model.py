@@ -36,7 +36,7 @@ GRAMMAR_CACHE = 64  # compiled grammars kept per model
 SCORE_MEMO = 64  # calibration scores kept per model (score_options_cached)
 MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
 ASIDE_CTX = 1024  # the context of `aside()`: short prompts outside the agent's conversation
-PARALLEL_SEQUENCES = 16  # the context's sequences: the prompt + 15 options scored in one decode
+PARALLEL_SEQUENCES = 64  # the context's sequences: the prompt + 63 options scored in one decode
 MIN_PARALLEL_CTX = 512  # below this, one sequence (scored one option at a time)
 
 
