@@ -321,7 +321,7 @@ def rebuild_report(source: str | Path, out: str | Path | None = None) -> Rebuilt
 # --- pictures ---------------------------------------------------------------------------------
 
 def _plot_rates(records, path: Path) -> Path:
-    from llmnav_local.viz.plot import plt
+    from llmnav_local.viz.plot import free_closed_figures, plt
 
     groups = _groups(records, lambda r: (r["scene"], method_label(r)))
     scenes = list(dict.fromkeys(k[0] for k in groups))
@@ -354,12 +354,14 @@ def _plot_rates(records, path: Path) -> Path:
     with writing(path):
         fig.savefig(path)
     plt.close(fig)
+    del fig, axes
+    free_closed_figures()
     return path
 
 
 def _plot_trajectories(records, out: Path, records_path: Path | None = None, per_method: int = 8) -> list[Path]:
     from llmnav_local.robotics.grid import build_occupancy
-    from llmnav_local.viz.plot import draw_scene, plt
+    from llmnav_local.viz.plot import draw_scene, free_closed_figures, plt
     from llmnav_local.robotics.scene import load_scene_name
 
     paths = []
@@ -392,5 +394,7 @@ def _plot_trajectories(records, out: Path, records_path: Path | None = None, per
         with writing(p):
             fig.savefig(p)
         plt.close(fig)
+        del fig, axes
         paths.append(p)
+    free_closed_figures()
     return paths

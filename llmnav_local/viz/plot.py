@@ -1,6 +1,7 @@
 """Top-down pictures of a scene and a run: furniture, inflated grid, paths, trajectory."""
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import matplotlib
@@ -13,6 +14,15 @@ from matplotlib.patches import Polygon  # noqa: E402
 from llmnav_local.fileio import writing  # noqa: E402
 from llmnav_local.robotics.grid import OccupancyGrid  # noqa: E402
 from llmnav_local.robotics.scene import Scene  # noqa: E402
+
+
+def free_closed_figures() -> None:
+    """Free the figures closed so far, now. A matplotlib figure is a web of reference cycles (the
+    figure, its axes, artists, callbacks, canvas and its Agg buffer), so a closed one is freed only
+    when Python's cyclic collector next runs a full pass; in a long `chat` the drive pictures piled
+    up until then (80 -> 164 MB over 40 pictures in a bare process; 80 -> 89 MB with this, called
+    once the caller has closed its figure and dropped its own references)."""
+    gc.collect()
 
 
 def draw_scene(ax, scene: Scene, grid: OccupancyGrid | None = None, labels: bool = True) -> None:
@@ -67,6 +77,8 @@ def plot_run(path: str | Path, scene: Scene, grid: OccupancyGrid | None, *, asta
     with writing(path):
         fig.savefig(path)
     plt.close(fig)
+    del fig, ax
+    free_closed_figures()
     return path
 
 
@@ -129,4 +141,6 @@ def plot_compare(path, scene: Scene, grid: OccupancyGrid, results: dict, title: 
     with writing(path):
         fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
+    del fig, ax
+    free_closed_figures()
     return path
