@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import gc
 from functools import lru_cache
 
 
@@ -25,7 +26,10 @@ def _malloc_trim():
 
 
 def release_free_memory() -> bool:
-    """Return the C heap's free pages to the OS (glibc `malloc_trim(0)`); False where there is none."""
+    """Free unreachable reference cycles (a full `gc.collect()`: the cyclic collector's own
+    schedule can leave them for many trials), then return the C heap's free pages to the OS
+    (glibc `malloc_trim(0)`); False where there is no malloc_trim."""
+    gc.collect()
     trim = _malloc_trim()
     if trim is None:
         return False

@@ -98,8 +98,7 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
 def soak_bench(n: int, scenes: str) -> None:
     names = scenes.split(",")
     per_scene = -(-n // len(names))
-    if per_scene > 600:
-        sys.exit(f"at most 600 trials per scene; {n} over {len(names)} scenes is {per_scene}")
+    # above 600 a scene, the bench draws more targets from the same seed (its first 600 are the paper's)
     out = Path(tempfile.mkdtemp(prefix="soak-bench-"))
     cmd = [sys.executable, "-m", "llmnav_local.cli", "bench", "--method", "conventional", "--scene", scenes,
            "--trials", str(per_scene), "--out", str(out), "--no-progress"]

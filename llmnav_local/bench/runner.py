@@ -41,7 +41,7 @@ from llmnav_local.bench.records import (RECORDS_FILE, Progress, read_manifest, r
                                         write_manifest)
 from llmnav_local.bench.run_trial import Job, ModelFactory, TrialRunner, record_key
 from llmnav_local.bench.reference import ReferencePlanner
-from llmnav_local.bench.trialset import load_or_generate
+from llmnav_local.bench.trialset import MAX_POINT_TRIALS, N_TARGETS, load_or_generate, targets_for
 from llmnav_local.bench.workers import WorkerKilled, run_parallel
 from llmnav_local.sim.profile import PROFILE, bench_profile
 
@@ -119,7 +119,8 @@ def plan_jobs(out: Path, scenes: list[str], methods: list[str], models: list[str
         scene = load_scene(name)
         grid = build_occupancy(scene)
         ref = ReferencePlanner(scene, radius_m=DEFAULT_INFLATION_M)
-        st = load_or_generate(scene, seed, out / "trials", grid=grid, ref=ref)
+        n_targets = targets_for(trials) if "conventional" in methods else N_TARGETS
+        st = load_or_generate(scene, seed, out / "trials", n_targets=n_targets, grid=grid, ref=ref)
         shares[name] = st.unreachable_share
         builder = TaskBuilder(scene, st, grid, ref)
         tasks = {}
@@ -231,6 +232,8 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
         raise UserError(f"--workers must be >= 1, got {workers}")
     if trials < 0 or agent_trials < 0:
         raise UserError("--trials and --agent-trials must be >= 0")
+    if trials > MAX_POINT_TRIALS:
+        raise UserError(f"--trials {trials}: at most {MAX_POINT_TRIALS:,} point trials a scene")
     if time_limit_s is not None and time_limit_s <= 0:
         raise UserError(f"--time-limit must be > 0 minutes, got {time_limit_s / 60:g}")
     deadline = None if time_limit_s is None else time.time() + time_limit_s

@@ -21,6 +21,9 @@ target positions, every start with every target, 600 trials. Here:
 * Object trials: every object from every start. The ground-truth point is the approach point the
   conventional planner uses (`Navigator.plan_to(Target(obj=...), start)[1]`).
 
+A run of more than 600 point trials (`bench --trials N`) draws more targets from the same
+stream (`targets_for`); its first 600 trials are the paper's set, unchanged.
+
 Trial order is round-robin over starts, so the first N trials of a set cover every start:
 point trial k uses start k % S and target k // S; object trial k uses start s = k % S and
 object (s + k // S) % n_objects (a Latin square: every start meets every object once).
@@ -45,6 +48,7 @@ from llmnav_local.fileio import write_atomic
 
 N_STARTS = 10
 N_TARGETS = 60
+MAX_POINT_TRIALS = 100_000  # a scene's point trials in one bench (--trials): 10,000 targets
 START_MARGIN_M = 0.02  # clearance of a start's turning circle [m] (the base settles ~1 cm)
 FORMAT = 2  # version of the saved JSON layout and of the start rule
 
@@ -86,8 +90,10 @@ class SceneTrials:
 
     @property
     def unreachable_share(self) -> float:
-        """Share of point trials whose target is not reachable (the paper: 18.3 %)."""
-        return sum(not t.reachable for t in self.point) / len(self.point) if self.point else 0.0
+        """Share of the paper's point trials (the first 600, however long the set) whose target is
+        not reachable (the paper: 18.3 %)."""
+        paper = self.point[: len(self.starts) * N_TARGETS]
+        return sum(not t.reachable for t in paper) / len(paper) if paper else 0.0
 
     def to_json(self) -> dict:
         return {"format": FORMAT, "scene": self.scene, "seed": self.seed, "wall_margin_m": self.wall_margin_m,
@@ -235,15 +241,31 @@ def generate_trials(scene: Scene, seed: int = 0, n_starts: int = N_STARTS, n_tar
                         "resolution_m": grid.resolution, "start_clearance_m": round(footprint.RADIUS_M + START_MARGIN_M, 4)})
 
 
-def load_or_generate(scene: Scene, seed: int, folder: str | Path, **kw) -> SceneTrials:
-    """The saved trials of `scene` in `folder` (same seed), else generate and save them."""
+def targets_for(point_trials: int) -> int:
+    """The targets a scene's set needs for `point_trials` point trials: the paper's 60 (600 trials
+    over 10 starts), or more for a longer run. More targets keep the first ones (the targets are
+    one seeded stream, and trial k uses target k // N_STARTS), so a longer set begins with the
+    paper's 600 trials, unchanged."""
+    return max(N_TARGETS, -(-point_trials // N_STARTS))
+
+
+def load_or_generate(scene: Scene, seed: int, folder: str | Path, n_targets: int = N_TARGETS, **kw) -> SceneTrials:
+    """The saved trials of `scene` in `folder` (same seed), else generate and save them. A saved
+    set with fewer than `n_targets` targets is extended (its own trials first, checked)."""
     path = Path(folder) / f"trials_{scene.name}.json"
     if path.exists():
         trials = SceneTrials.load(path)
         if trials.seed != seed or trials.scene != scene.name:
             raise UserError(f"{path} holds trials for seed {trials.seed}, not {seed}; "
                             "use another --out folder or the same --seed")
-        return trials
-    trials = generate_trials(scene, seed, **kw)
+        if int(trials.meta.get("n_targets", N_TARGETS)) >= n_targets:
+            return trials
+        longer = generate_trials(scene, seed, n_targets=n_targets, **kw)
+        if longer.point[: len(trials.point)] != trials.point or longer.object != trials.object:
+            raise UserError(f"{path} does not hold the trials this code generates for seed {seed}; "
+                            "use another --out folder")
+        longer.save(path)
+        return longer
+    trials = generate_trials(scene, seed, n_targets=n_targets, **kw)
     trials.save(path)
     return trials

@@ -31,7 +31,7 @@ def bench(
     scene: Annotated[str, typer.Option("--scene", "-s", help="`all` or a comma list of scene names.")] = "all",
     method: Annotated[str, typer.Option(help="Comma list of methods: conventional, agent.")] = "conventional,agent",
     model: Annotated[str, typer.Option("--model", "-m", help="Comma list of models.toml names (or .gguf paths) for the agent.")] = EMBEDDED_MODEL,
-    trials: Annotated[int, typer.Option(help="Point-target trials per scene (the first N of 600, round-robin over the 10 starts).")] = 600,
+    trials: Annotated[int, typer.Option(help="Point-target trials per scene, round-robin over the 10 starts: the first N of the paper's 600, or more (the 600 first, then new targets from the same seed).")] = 600,
     agent_trials: Annotated[int, typer.Option(help="Agent trials per scene per instruction family.")] = 60,
     families: Annotated[Optional[str], typer.Option(help="Comma list of instruction families for the agent (default: all).")] = None,
     workers: Annotated[int, typer.Option(help="Workers: processes (they take the trials from one shared queue), "

@@ -463,3 +463,29 @@ def test_terminating_a_background_run_stops_its_workers_and_keeps_the_records(tm
     done = read_records(records)
     assert 2 <= len(done) < 200
     assert len(done) == len(records.read_text().splitlines())  # every line written is a whole record
+
+
+def test_more_than_600_point_trials_begin_with_the_papers_600(tmp_path):
+    """`--trials` above 600 draws more targets from the same seeded stream: the first 600 trials
+    (and the unreachable share, the paper's measure) are those of a 600-trial set, and a saved
+    600-trial set in the same --out is extended, not replaced by other trials."""
+    import json as _json
+
+    from llmnav_local.bench.runner import plan_jobs
+    from llmnav_local.bench.trialset import MAX_POINT_TRIALS, N_TARGETS, SceneTrials, targets_for
+
+    assert targets_for(1) == targets_for(600) == N_TARGETS and targets_for(601) == N_TARGETS + 1
+    paper, _ = plan_jobs(tmp_path, ["bedroom"], ["conventional"], [], 600, 0, [], 0)
+    saved = tmp_path / "trials" / "trials_bedroom.json"
+    assert _json.loads(saved.read_text())["meta"]["n_targets"] == N_TARGETS
+    share = SceneTrials.load(saved).unreachable_share
+    longer, shares = plan_jobs(tmp_path, ["bedroom"], ["conventional"], [], 1005, 0, [], 0)
+    assert len(paper) == 600 and len(longer) == 1005
+    assert [j.task for j in longer[:600]] == [j.task for j in paper]
+    assert len({j.task.id for j in longer}) == 1005  # new targets, new trial ids
+    extended = SceneTrials.load(saved)
+    assert extended.meta["n_targets"] == 101 and len(extended.point) == 1010
+    assert shares["bedroom"] == share == extended.unreachable_share
+    with pytest.raises(UserError, match="at most"):
+        run_bench(tmp_path / "x", scenes="bedroom", methods="conventional", trials=MAX_POINT_TRIALS + 1,
+                  progress=False)

@@ -54,3 +54,28 @@ def test_a_bench_gives_its_freed_heap_back_every_few_trials(tmp_path, monkeypatc
     monkeypatch.setattr(run_trial, "TRIM_EVERY", 10 ** 6)
     never = run_bench(tmp_path / "b", scenes="bedroom", methods="conventional", trials=5, progress=False)
     assert len(calls) == 2 and strip(plain.records) == strip(never.records)  # records do not change for it
+
+
+def test_giving_memory_back_frees_unreachable_cycles_first():
+    """Garbage in reference cycles (matplotlib figures, PyBullet wrappers) waits for the cyclic
+    collector's own schedule; release_free_memory frees it before trimming the heap."""
+    import gc
+    import weakref
+
+    from llmnav_local.memory import release_free_memory
+
+    class Node:
+        pass
+
+    gc.disable()
+    try:
+        a, b = Node(), Node()
+        a.other, b.other = b, a
+        a.payload = bytearray(1 << 20)
+        gone = weakref.ref(a)
+        del a, b
+        assert gone() is not None  # a cycle: reference counting alone does not free it
+        release_free_memory()
+        assert gone() is None
+    finally:
+        gc.enable()
