@@ -346,37 +346,7 @@ def test_options_that_share_a_prefix_are_scored_once_as_a_trie(model):
     per_option = sum(n - 1 for n in lengths)
     assert spent["calls"] == 1 and spent["options"] == 5 and spent["scored"] == 5
     assert 0 < spent["tokens"] - 1 < per_option  # 1: the prompt's last token, evaluated again
-    assert spent["decodes"] == 1 and spent["seconds"] > 0  # with the last token, in one decode
-
-
-def test_one_decode_scoring_equals_the_stepwise_path_and_leaves_the_same_cache(model, monkeypatch):
-    """score_options folds the prompt's new tokens, its last token and the options' trie into one
-    llama_decode when they fit. The scores are those of the stepwise path (evaluate the prompt,
-    then its last token, then the options), within llama.cpp's batch-composition noise, and the
-    context afterwards holds the same tokens, so the next call reuses the same prefix."""
-    head = model.format_chat([{"role": "user", "content": "I would like a glass of cold milk."}])
-    prompt = head + "Goal: the"
-    options = [" fridge.", " kitchen sink.", " kitchen island.", " sofa.", " tv."]
-    model.complete("Something else entirely.", max_tokens=2)  # the prompt is not cached
-    before = model.cost.snapshot()
-    folded = model.score_options(prompt, options)
-    spent = model.cost.since(before)
-    held = model._llama._input_ids.tolist()
-    assert spent["decodes"] == 1 and spent["tokens"] > len(options)  # the prompt's new part came along
-    assert held == model.tokenize_prompt(prompt)[:-1]
-    monkeypatch.setattr(type(model), "_fits_one_decode", lambda self, n, opts: False)
-    model.complete("Something else entirely.", max_tokens=2)
-    before = model.cost.snapshot()
-    stepwise = model.score_options(prompt, options)
-    assert model.cost.since(before)["decodes"] >= 3
-    assert model._llama._input_ids.tolist() == held
-    assert folded == pytest.approx(stepwise, abs=0.15)
-    assert max(range(5), key=folded.__getitem__) == max(range(5), key=stepwise.__getitem__)
-    # a prompt that extends the held one reuses it on the folded path too
-    monkeypatch.undo()
-    before = model.cost.snapshot()
-    model.score_options(prompt + " kitchen", [" sink.", " island."])
-    assert model.cost.since(before)["tokens"] <= len(model.tokenize_prompt(prompt + " kitchen")) - len(held) + 2
+    assert spent["decodes"] == 2 and spent["seconds"] > 0
 
 
 def alternative_grammar(options):

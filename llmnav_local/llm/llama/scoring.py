@@ -120,10 +120,6 @@ class OptionScoring:
         keep = min(Llama.longest_token_prefix(llama._input_ids.tolist(), prompt_tokens), last)
         _forget(llama, keep)
         llama.n_tokens = keep
-        if self._fits_one_decode(last + 1 - keep, option_tokens):  # every option in one decode: nothing to prune
-            scores = self._score_in_one_decode(prompt_tokens, keep, option_tokens)
-            self.cost.scored += len(options)
-            return max(range(len(options)), key=lambda i: (scores[i], -i)), scores
         if keep < last:
             llama.eval(prompt_tokens[keep:last])
             self.cost.tokens += last - keep
@@ -152,58 +148,6 @@ class OptionScoring:
             llama.n_tokens = last
             llama._requires_eval = True
         return best, scores
-
-    def _fits_one_decode(self, n_tail: int, options: list[list[int]]) -> bool:
-        longer = [tokens for tokens in options if len(tokens) > 1]
-        return (len(longer) <= self.parallel - 1
-                and n_tail + sum(len(tokens) - 1 for tokens in longer) <= self._llama.n_batch)
-
-    def _score_in_one_decode(self, prompt_tokens: list[int], keep: int, options: list[list[int]]) -> list[float]:
-        """`score_options` when every option fits one decode with the prompt's new part: the
-        prompt's tokens after the kept prefix belong to every option's sequence (and to sequence
-        0, which keeps them), the options' trie follows, and one llama_decode gives the first-token
-        distribution (the prompt's last token) and every later token's (the trie entries). The
-        same state after it as the three-step path (evaluate, last token, options): the KV cache
-        and Llama's bookkeeping hold the prompt but its last token."""
-        llama = self._llama
-        last = len(prompt_tokens) - 1
-        seqs = {k: seq for seq, k in enumerate((k for k, t in enumerate(options) if len(t) > 1), start=1)}
-        every = [0, *seqs.values()]
-        entries: list[tuple[int, int, list[int], bool]] = [
-            (prompt_tokens[p], p, every, p == last) for p in range(keep, last + 1)]
-        nodes: dict[tuple[int, ...], int] = {}  # an option's prefix -> its entry's output row
-        for k, seq in seqs.items():
-            llama._ctx.kv_cache_seq_cp(0, seq, 0, keep)
-            tokens = options[k]
-            for j in range(len(tokens) - 1):
-                prefix = tuple(tokens[: j + 1])
-                if prefix in nodes:  # a shared prefix: one entry of several sequences
-                    entries[last - keep + nodes[prefix]][2].append(seq)
-                else:
-                    nodes[prefix] = len(nodes) + 1  # row 0 is the prompt's last token
-                    entries.append((tokens[j], last + 1 + j, [seq], True))
-        try:
-            rows = self._decode_entries(entries)
-        except BaseException:
-            _forget(llama, keep)
-            llama.n_tokens = keep
-            raise
-        finally:
-            for seq in seqs.values():
-                llama_cpp.llama_memory_seq_rm(llama._ctx.memory, seq, -1, -1)
-        llama.input_ids[keep:last] = prompt_tokens[keep:last]
-        _forget(llama, last)
-        llama.n_tokens = last
-        llama._requires_eval = True
-        norms = _log_norms(rows)
-        out = []
-        for tokens in options:
-            if not tokens:
-                out.append(0.0)
-                continue
-            at = [0] + [nodes[tuple(tokens[:j])] for j in range(1, len(tokens))]
-            out.append(float(sum(float(rows[n, t]) - norms[n] for n, t in zip(at, tokens))))
-        return out
 
     def _continue(self, last: int, options: list[list[int]]) -> list[float]:
         """Log-likelihood of each option's tokens after its first, given the prompt through
@@ -242,27 +186,23 @@ class OptionScoring:
                 out[k] = float(sum(float(rows[n, t]) - norms[n] for n, t in zip(at, tokens[1:])))
         return out
 
-    def _decode_entries(self, entries: list[tuple]) -> np.ndarray:
-        """One decode of (token, position, sequences[, wants logits]) entries; the logits of
-        every entry that wants them (all, by default), in order. A
+    def _decode_entries(self, entries: list[tuple[int, int, list[int]]]) -> np.ndarray:
+        """One decode of (token, position, sequences) entries; the logits of every entry. A
         token of several sequences is one KV cell that all of them see (the context's KV cache
         is unified); llama.cpp masks its attention by its first sequence, whose cells are
         exactly the token's prefix in the trie."""
         llama = self._llama
         batch = self._trie_batch()
         batch.n_tokens = len(entries)
-        outputs = 0
-        for i, (token, pos, seqs, *wants) in enumerate(entries):
-            logits = bool(wants[0]) if wants else True
-            batch.token[i], batch.pos[i], batch.logits[i] = token, pos, logits
-            outputs += logits
+        for i, (token, pos, seqs) in enumerate(entries):
+            batch.token[i], batch.pos[i], batch.logits[i] = token, pos, True
             batch.n_seq_id[i] = len(seqs)
             for n, seq in enumerate(seqs):
                 batch.seq_id[i][n] = seq
         llama._ctx.decode(self._trie_batch_owner)
         self.cost.decodes += 1
         self.cost.tokens += len(entries)
-        return np.ctypeslib.as_array(llama._ctx.get_logits(), shape=(outputs, llama.n_vocab())).copy()
+        return np.ctypeslib.as_array(llama._ctx.get_logits(), shape=(len(entries), llama.n_vocab())).copy()
 
     def _trie_batch(self):
         """A batch whose tokens may each belong to every sequence of the context (llama-cpp-python's
