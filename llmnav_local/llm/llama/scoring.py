@@ -90,8 +90,6 @@ class OptionScoring:
         An option's log-likelihood is at most that of its first token, so options are scored
         best first-token first and the search stops when no first token can beat the best
         complete option (branch and bound; exact). Scores of options never scored are None.
-        When every option fits one decode with the prompt's new part, all are scored in it (there
-        is no decode left to save), the same path as `score_options`.
         """
         return self._score(prompt, options, best_only=True)
 
