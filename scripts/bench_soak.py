@@ -86,9 +86,8 @@ def soak_chat(n: int, scene: str, threads: int | None) -> None:
           f"end {rss['end']:.0f}  ({growth(rss['start'], rss['end'])} start to end, "
           f"{growth(rss.get('middle', rss['start']), rss['end'])} middle to end)")
     print(f"  RSS after the first tenth {rss.get('tenth', float('nan')):.0f} MB -> end {rss['end']:.0f} MB "
-          f"({growth(rss.get('tenth', rss['start']), rss['end'])}): the drive images' matplotlib caches (fonts, "
-          "glyphs, renderer) fill in the first instructions and are bounded; without pictures the start-to-end "
-          "growth is about +2 % (docs/design.md)")
+          f"({growth(rss.get('tenth', rss['start']), rss['end'])}); each drive picture's figure is freed as it "
+          "is written (viz.plot.free_closed_figures; docs/design.md)")
     print(f"  compiled grammars kept by the model: middle {grammars.get('middle', '?')}, end "
           f"{grammars.get('end', '?')} (llm.llama.model.GRAMMAR_CACHE bounds them)")
     print(f"  s per instruction  first tenth {a:.2f}  last tenth {b:.2f}  ({growth(a, b)})")
