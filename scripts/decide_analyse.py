@@ -97,7 +97,7 @@ _SCENES: dict = {}
 
 def interp_names(r) -> set:
     """The scene objects the interpretation names by name or alias (the agent's own matching)."""
-    from llmnav_local.agent.goals import objects_named_in
+    from llmnav_local.agent.goal_text import objects_named_in
     from llmnav_local.robotics.scene import load_scene
 
     scene = _SCENES.setdefault(r["scene"], load_scene(r["scene"]))

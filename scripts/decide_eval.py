@@ -31,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-from llmnav_local.agent.goals import echo
+from llmnav_local.agent.goal_text import echo
 from llmnav_local.bench.decide import Decider, in_vocab_cases, oov_cases
 from llmnav_local.agent.config import agent_config
 from llmnav_local.llm.config import resolve_model

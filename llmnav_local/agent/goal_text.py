@@ -84,7 +84,6 @@ def names_several_goals(instruction: str, session: Session, reached: list[str] =
     """True when the instruction may hold another goal: a sequence word ("then", "after"), or two
     objects named of which one is in no goal reached so far ("between the sink and the stove" is
     one goal). Never more goals than the instruction names objects, and at least two."""
-    text = _plain(instruction)
     named = named_objects(instruction, session)
     if len(reached) >= max(2, len(named)):
         return False

@@ -21,10 +21,8 @@ from dataclasses import dataclass
 
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
-from llmnav_local.agent.goal_text import (GRAMMAR_NUMBER, MAX_ECHO_CHARS, NUMBER, _plain, cued_relations,  # noqa: F401
-                                          echo, instruction_point, involved_objects, named_objects,
-                                          names_several_goals, objects_in_said_order, objects_named_in,
-                                          says_sequence)
+from llmnav_local.agent.goal_text import (_plain, cued_relations, echo, instruction_point, involved_objects,
+                                          named_objects, names_several_goals, objects_in_said_order, says_sequence)
 from llmnav_local.agent.language import ENGLISH, Language, load_language
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session

@@ -403,7 +403,8 @@ class RankingModel(QueuedModel):
     ("go to x = 5, y = 1 and then the fridge", "5, 1"),
 ])
 def test_guarded_point_goals_copy_the_instructions_numbers(kitchen, instruction, point):
-    from llmnav_local.agent.goals import FIRST_GOAL, instruction_point
+    from llmnav_local.agent.goal_text import instruction_point
+    from llmnav_local.agent.goals import FIRST_GOAL
 
     assert instruction_point(instruction) == point
     plan = f"<plan_global_path>\n<map_id>map1</map_id>\n<goal>{point}</goal>\n</plan_global_path>"
