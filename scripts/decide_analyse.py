@@ -194,6 +194,27 @@ def main(*paths: str) -> int:
         f = plus(norm_of(interp_pmi), norm_of(chat_pmi), w=[1.0, w])
         rules += [(f"interp PMI + chat PMI w{w} + need, none by the sum", with_need(f), f),
                   (f"interp PMI + chat PMI w{w} + need, none by interp PMI", with_need(f), interp_pmi)]
+    # the aside question with other worked examples (decide_eval.py --aside-only --aside-examples LABEL=...)
+    for key in sorted({k for r in rows for k in r if k.startswith("chat_") and k.endswith("_pmi")}):
+        name = key[len("chat_"):-len("_pmi")]
+        term = (lambda key: lambda r: r[key])(key)
+        term.__name__ = f"chat_{name}"
+        rules += [(f"chat[{name}] PMI", term, term), (f"chat[{name}] PMI + need", with_need(term), term)]
+        for w in (1.0, 2.0, 3.0):
+            f = plus(norm_of(interp_pmi), norm_of(term), w=[1.0, w])
+            rules.append((f"interp PMI + chat[{name}] w{w} + need, none by the sum", with_need(f), f))
+            f = plus(norm_of(interp_pmi), norm_of(chat_pmi), norm_of(term), w=[1.0, 2.0, w])
+            rules.append((f"interp PMI + chat w2 + chat[{name}] w{w} + need, none by the sum", with_need(f), f))
+    # another interpretation in the same lead (interp2_pmi: generated in the aside context with worked examples)
+    if any("interp2_pmi" in r for r in rows):
+        i2 = lambda r: r["interp2_pmi"]
+        i2.__name__ = "interp2"
+        rules += [("interp2 PMI", i2, i2), ("interp2 PMI + need", with_need(i2), i2)]
+        for w in (1.0, 2.0, 3.0):
+            f = plus(norm_of(i2), norm_of(chat_pmi), w=[1.0, w])
+            rules.append((f"interp2 PMI + chat PMI w{w} + need, none by the sum", with_need(f), f))
+            f = plus(norm_of(interp_pmi), norm_of(i2), norm_of(chat_pmi), w=[1.0, 1.0, w])
+            rules.append((f"interp PMI + interp2 PMI + chat PMI w{w} + need, none by the sum", with_need(f), f))
     for label, f, nf in list(rules):
         if "interp" in label or label == "means PMI + need (today)":
             rules.append((f"interp names one object, else {label}", named_first(f), named_first(nf)))

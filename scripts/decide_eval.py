@@ -46,6 +46,7 @@ def null_prompt(prompt: str, instruction: str, null: str) -> str | None:
 class Scorer:
     def __init__(self, model, lang, letters: bool = False, terms: tuple = ("means", "need", "listed", "channel", "interp")):
         self.model, self.lang, self.cache, self.letters, self.terms = model, lang, {}, letters, terms
+        self.example_sets: dict = {}  # label -> the aside question's worked examples (--aside-examples)
 
     def cached(self, head: str, options: list[str]) -> list[float]:
         key = (head, tuple(options))
@@ -75,6 +76,8 @@ class Scorer:
             out["interp_pmi"] = chooser._interpreted(prompt, text, out["interp"], opts)
         if "chat" in terms:  # the agent's own term (GoalChooser._aside), whatever its weight there
             out["chat_pmi"] = chooser._aside(text, names, opts)
+        for label, examples in self.example_sets.items():  # the same with other worked examples
+            out[f"chat_{label}_pmi"] = chooser._aside(text, names, opts, examples=examples)
         if self.letters:
             letters = string.ascii_uppercase[: len(names) + 1]
             listed = "".join(f"{c}. the {n}\n" for c, n in zip(letters, names)) + f"{letters[-1]}. none of them\n"
@@ -82,6 +85,19 @@ class Scorer:
             out["letters"] = m.score_options(prompt + mc.format(i=echo(text)), [" " + c for c in letters])
             out["letters_null"] = self.cached(nprompt + mc.format(i=null), [" " + c for c in letters])
         return out
+
+
+def example_sets(specs: list[str]) -> dict:
+    import tomllib
+
+    from llmnav_local.agent.language import _aside_examples
+
+    out = {}
+    for spec in specs:
+        label, _, path = spec.partition("=")
+        out[label] = () if path in ("", "none") else _aside_examples(path, tomllib.loads(Path(path).read_text())
+                                                                     .get("aside_examples", []))
+    return out
 
 
 def main() -> int:
@@ -93,6 +109,12 @@ def main() -> int:
     ap.add_argument("--terms", default="means,need,listed,channel,interp",
                     help="the terms to score, comma-separated (means is always scored)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N cases (a quick check)")
+    ap.add_argument("--aside-only", action="store_true",
+                    help="score only the aside term of each --aside-examples set (no decision, no other term); "
+                         "merge the rows with a full run's by key in decide_analyse.py")
+    ap.add_argument("--aside-examples", action="append", default=[], metavar="LABEL=FILE.toml",
+                    help="also the aside term with the [[aside_examples]] of FILE (\"chat_LABEL_pmi\"); "
+                         "LABEL=none: with no examples")
     a = ap.parse_args()
     # the benchmark's own scenes (as `bench decide`): their implicit family goes to the meaning step
     cases = oov_cases(a.split) + in_vocab_cases(a.split, ["kitchen", "living_room", "bedroom"], families=("implicit",),
@@ -112,21 +134,35 @@ def main() -> int:
             if c.key in done:
                 continue
             t0 = time.perf_counter()
-            row = decider(c)  # today's decision, exactly as `bench decide`
-            agent = decider.agents[c.scene]
+            if a.aside_only:  # no decision: only the aside term of each --aside-examples set
+                agent = decider._agent(c.scene)
+                agent.session.begin_instruction()
+                row = {"key": c.key, "scene": c.scene, "kind": c.kind, "text": c.text, "target": c.target}
+            else:
+                row = decider(c)  # today's decision, exactly as `bench decide`
+                agent = decider.agents[c.scene]
             chooser = agent.chooser
-            scorer = scorer or Scorer(model, chooser.lang, a.letters, tuple(a.terms.split(",")))
+            if scorer is None:
+                scorer = Scorer(model, chooser.lang, a.letters, tuple(a.terms.split(",")))
+                scorer.example_sets = example_sets(a.aside_examples)
             if not chooser._names_nothing(c.text):
                 row["meaning"] = False  # grounded by name: no meaning step, nothing to compare
             else:
-                prompt = agent._prompt()
                 names = list(dict.fromkeys(agent.session.scene.find(w).name for w in chooser._candidates([], c.text)))
-                row.update(meaning=True, names=names, rules=scorer.rules(prompt, c.text, names, chooser))
+                if a.aside_only:
+                    opts = [chooser.lang.lead("meaning_option", object=n) for n in names] + [chooser.lang.lead("meaning_none")]
+                    rules = {f"chat_{label}_pmi": chooser._aside(c.text, names, opts, examples=examples)
+                             for label, examples in scorer.example_sets.items()}
+                else:
+                    rules = scorer.rules(agent._prompt(), c.text, names, chooser)
+                row.update(meaning=True, names=names, rules=rules)
             row["eval_s"] = round(time.perf_counter() - t0, 2)
             f.write(json.dumps(row) + "\n")
             f.flush()
-            print(f"[{n + 1}/{len(cases)}] {c.scene} {c.vocab}/{c.kind} {c.text[:50]!r} -> {row['object']} "
-                  f"({'right' if row['right'] else 'WRONG'}, truth {c.target}) {row['eval_s']} s", file=sys.stderr, flush=True)
+            said = (f"-> {row['object']} ({'right' if row['right'] else 'WRONG'}, truth {c.target})" if "right" in row
+                    else f"(truth {c.target})")
+            print(f"[{n + 1}/{len(cases)}] {c.scene} {c.vocab}/{c.kind} {c.text[:50]!r} {said} {row['eval_s']} s",
+                  file=sys.stderr, flush=True)
     return 0
 
 

@@ -83,7 +83,9 @@ class MeaningRule:
     means_weight: float = 0.0  # the meaning lead itself, without the interpretation (1 before 0.5)
     need_weight: float = 1.0  # the need lead's share of the object's uses, added (0: the meaning alone)
     none_bias: float = 0.0  # "none of them" competes as one more candidate
-    unsure_margin: float = 1.0
+    # two objects closer than this on the summed scale are said to be close (chat asks, run says so);
+    # chosen on dev: 2.0 flags 13 of the 20 wrong decisions (1.0: 9), asking on 7 of 81 right ones (1.0: 6)
+    unsure_margin: float = 2.0
     listed_weight: float = 0.0  # the meaning lead that lists the room's objects (PMI like the first)
     channel_weight: float = 0.0  # the instruction's likelihood said by each object (noisy channel)
     interpret_weight: float = 1.0  # the meaning lead after the model's own short interpretation (PMI)
@@ -293,16 +295,26 @@ class GoalChooser:
         null = self._null_scores(prompt, instruction, options, "meaning") if self.rule.prior else None
         return [r - self.rule.prior * n for r, n in zip(raw, null)] if null is not None else list(raw)
 
-    def _aside(self, instruction: str, objects: list[str], options: list[str]) -> list[float]:
+    def _aside(self, instruction: str, objects: list[str], options: list[str], examples: tuple | None = None) -> list[float]:
         """The meaning options after a plain question of their own (the language's aside_question
         and aside_answer, in the model's chat template, no agent prompt), as PMI against the same
-        question about the content-free instruction (MeaningRule.prior). Scored in the model's
-        second context (`aside()`, where it has one), so the conversation's KV state stays."""
+        question about the content-free instruction (MeaningRule.prior). The language's worked
+        examples (`aside_examples`, rooms of their own) come first as earlier questions and their
+        answers; they are the same for every room, so their KV state is reused. Scored in the
+        model's second context (`aside()`, where it has one), so the conversation's KV state stays."""
         model = self.model.aside() if hasattr(self.model, "aside") else self.model
+        lang = self.lang
+        examples = lang.aside_examples if examples is None else examples
+        shown: list[dict] = []
+        for names, said, means in examples:
+            shown.append({"role": "user", "content": lang.lead("aside_question", objects=", ".join(names),
+                                                               instruction=said)})
+            answer = lang.lead("meaning_option", object=means) if means else lang.lead("meaning_none")
+            shown.append({"role": "assistant", "content": lang.lead("aside_answer") + answer})
 
         def asked(said: str) -> str:
-            question = self.lang.lead("aside_question", objects=", ".join(objects), instruction=said)
-            return model.format_chat([{"role": "user", "content": question}]) + self.lang.lead("aside_answer")
+            question = lang.lead("aside_question", objects=", ".join(objects), instruction=said)
+            return model.format_chat(shown + [{"role": "user", "content": question}]) + lang.lead("aside_answer")
 
         raw = model.score_options(asked(echo(instruction)), options)
         if not self.rule.prior:

@@ -29,6 +29,7 @@ LEAD_KEYS = ("goal", "first_goal", "next_goal", "finished", "point", "meaning", 
              "interpret", "meaning_interpreted", "aside_question", "aside_answer", "absent", "unsure", "ask")
 MAX_PHRASES = 64
 MAX_CHARS = 200
+MAX_EXAMPLES = 8
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,9 @@ class Language:
     letters: str = "a-z"  # the interpretation's letters: a GBNF character-class body ("a-zà-ÿ")
     in_order: tuple[str, ...] = ()  # cues that the goals follow in the order they are named ("then")
     turned_order: tuple[str, ...] = ()  # cues that may turn that order round ("before", "but first")
+    # worked examples the aside question is shown first, each (objects, what was said, the object
+    # meant or None for none of them): rooms of their own, written as the question and its answer
+    aside_examples: tuple[tuple[tuple[str, ...], str, str | None], ...] = ()
 
     def _pattern(self, phrases) -> re.Pattern | None:
         if not phrases:
@@ -126,7 +130,29 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
                         "(no brackets, backslashes or quotes, at most 64 characters)")
     return Language(name, _phrases(source, cues, "sequence"), _phrases(source, cues, "negation"), relations,
                     {k: leads[k] for k in LEAD_KEYS}, letters, _phrases(source, cues, "in_order"),
-                    _phrases(source, cues, "turned_order"))
+                    _phrases(source, cues, "turned_order"), _aside_examples(source, data.get("aside_examples", [])))
+
+
+def _aside_examples(source: str, value) -> tuple:
+    """[[aside_examples]]: objects (names), said (an instruction), means (one of the objects, or ""
+    for none of them)."""
+    where = f"{source}: [[aside_examples]]"
+    if not isinstance(value, list) or len(value) > MAX_EXAMPLES:
+        raise UserError(f"{where} must be a list of at most {MAX_EXAMPLES} tables")
+    out = []
+    for n, ex in enumerate(value, 1):
+        if not isinstance(ex, dict) or set(ex) - {"objects", "said", "means"}:
+            raise UserError(f"{where} {n}: a table of objects, said and means only")
+        objects = _phrases(f"{where} {n}", ex, "objects")
+        said, means = ex.get("said"), ex.get("means", "")
+        if not objects:
+            raise UserError(f"{where} {n}: 'objects' names at least one object")
+        if not isinstance(said, str) or not said.strip() or len(said) > MAX_CHARS:
+            raise UserError(f"{where} {n}: 'said' must be a non-empty text of at most {MAX_CHARS} characters")
+        if not isinstance(means, str) or (means and " ".join(means.lower().split()) not in objects):
+            raise UserError(f"{where} {n}: 'means' must be one of its objects, or \"\" for none of them")
+        out.append((objects, " ".join(said.split()), " ".join(means.lower().split()) or None))
+    return tuple(out)
 
 
 def language_file(name_or_path: str) -> Path:

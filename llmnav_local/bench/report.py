@@ -168,9 +168,11 @@ def _false_successes(records) -> str:
     checked = [r for r in records if false_success(r) is not None]
     if not checked:
         return ""
-    bad = sum(false_success(r) for r in checked)
-    return (f"False successes: {bad} of {len(checked)} agent records claim arrival while the robot did not reach "
-            f"the task's own target(s) within {SUCCESS_MARGIN_M:g} m. ")
+    bad = [r for r in checked if false_success(r)]
+    said = sum(bool(r.get("unsure")) for r in bad)
+    hedged = f" ({said} of them said the run was unsure between two goals)" if any("unsure" in r for r in checked) else ""
+    return (f"False successes: {len(bad)} of {len(checked)} agent records claim arrival while the robot did not "
+            f"reach the task's own target(s) within {SUCCESS_MARGIN_M:g} m{hedged}. ")
 
 
 def write_report(records: list[dict], out: str | Path, title: str = "llmnav-local benchmark",

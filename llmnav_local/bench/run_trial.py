@@ -141,6 +141,7 @@ def run_agent(nav, model, config, job: Job, rec=None) -> dict:
                    model_s=round(res.model_s, 3), stop=res.stop, goals=goals, result=res.result, planner=nav.planner,
                    **_settings_field(nav),
                    claims_arrival=res.arrived, claim_dist_m=None if claim_dist is None else round(claim_dist, 4),
+                   unsure=list(res.unsure) if res.unsure else None,  # the run said it was unsure between these
                    **_model_cost(res))
 
 

@@ -538,3 +538,32 @@ def test_the_aside_term_asks_a_plain_question_in_the_models_second_context():
     assert len(asked) == 1 and asked[0].endswith(LANG.lead("aside_answer"))
     assert f'"{said}"' in asked[0] and "dishwasher" in asked[0] and "<system>rules" not in asked[0]
     assert any(LANG.lead("null_instruction") in p for p, _ in side.calls)  # its own content-free prior
+
+
+def test_the_aside_question_shows_the_languages_worked_examples_first():
+    """A recording scorer (the prompt's logic): each worked example is an earlier question with its
+    answer in the aside prompt, before the real question; the content-free prior is asked after
+    the same examples, so both prompts share them (one KV prefix)."""
+    calls = []
+
+    class Side(MeaningScorer):
+        def score_options(self, prompt, options):
+            calls.append(prompt)
+            return [-1.0] * len(options)
+
+    model = Side({})
+    chooser = goals_mod.GoalChooser(model, fake_session("kitchen"), guard=True)
+    examples = ((("workbench", "bicycle"), "I fancy a ride.", "bicycle"), (("mirror",), "Go to the aquarium.", None))
+    options = [LANG.lead("meaning_option", object="sink"), NONE]
+    chooser._aside("Where can I rinse this?", ["sink", "fridge"], options, examples=examples)
+    asked, null = calls
+    assert LANG.lead("null_instruction") in null and "Where can I rinse this?" in asked
+    first = asked.index("I fancy a ride.")
+    answer = asked.index(LANG.lead("aside_answer") + LANG.lead("meaning_option", object="bicycle"))
+    refused = asked.index(LANG.lead("aside_answer") + NONE)
+    assert first < answer < asked.index("Go to the aquarium.") < refused < asked.index("Where can I rinse this?")
+    assert asked[: asked.index("Where can I rinse this?")] == null[: asked.index("Where can I rinse this?")]
+    calls.clear()
+    chooser._aside("Where can I rinse this?", ["sink", "fridge"], options, examples=())
+    assert "I fancy a ride." not in calls[0]  # without examples: the question alone (the shipped file)
+    assert load_language("en").aside_examples == ()

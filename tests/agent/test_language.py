@@ -75,3 +75,25 @@ def test_an_unknown_language_name_says_which_file_is_missing(tmp_path):
         load_language("zz")
     with pytest.raises(UserError, match="a name like 'en'"):
         load_language("../etc/passwd")
+
+
+def test_worked_examples_for_the_aside_question_are_checked_like_the_rest():
+    lang = parse_language(_minimal(aside_examples=[
+        {"objects": ["Workbench", "bicycle"], "said": "I fancy  a ride.", "means": "bicycle"},
+        {"objects": ["mirror"], "said": "Go to the aquarium.", "means": ""}]))
+    assert lang.aside_examples == ((("workbench", "bicycle"), "I fancy a ride.", "bicycle"),
+                                   (("mirror",), "Go to the aquarium.", None))
+    assert parse_language(_minimal()).aside_examples == ()
+
+
+@pytest.mark.parametrize("examples, message", [
+    ({"objects": ["mirror"], "said": "x"}, "must be a list"),
+    ([{"objects": ["mirror"], "said": "Go there.", "means": "sofa"}], "'means' must be one of its objects"),
+    ([{"objects": [], "said": "Go there."}], "names at least one object"),
+    ([{"objects": ["mirror"], "said": ""}], "'said' must be a non-empty text"),
+    ([{"objects": ["mirror"], "said": "x", "answer": "mirror"}], "objects, said and means only"),
+    ([{"objects": ["mirror"], "said": "x"}] * 9, "at most 8"),
+])
+def test_a_bad_worked_example_is_a_clear_error(examples, message):
+    with pytest.raises(UserError, match=message):
+        parse_language(_minimal(aside_examples=examples))

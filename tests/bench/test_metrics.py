@@ -297,3 +297,17 @@ def test_false_success_is_judged_against_the_tasks_target():
     assert false_success({"claims_arrival": True, "claim_dist_m": None}) is True  # claims it without a drive
     assert false_success({"claims_arrival": False, "claim_dist_m": 3.0, "success": False}) is False  # honest
     assert false_success({"method": "conventional"}) is None
+
+
+def test_the_report_says_how_many_false_successes_the_run_itself_called_unsure():
+    from llmnav_local.bench.report import _false_successes
+
+    recs = [{"claims_arrival": True, "success": False, "unsure": ["armchair", "sofa"]},
+            {"claims_arrival": True, "success": False, "unsure": None},
+            {"claims_arrival": True, "success": True, "unsure": ["sofa", "armchair"]},
+            {"method": "conventional"}]
+    said = _false_successes(recs)
+    assert said.startswith("False successes: 2 of 3 agent records") and "(1 of them said the run was unsure" in said
+    # records from before the field: the count alone, no claim about what they said
+    old = [{k: v for k, v in r.items() if k != "unsure"} for r in recs]
+    assert "unsure" not in _false_successes(old) and "2 of 3" in _false_successes(old)
