@@ -240,14 +240,20 @@ def _save_bag(rec, beside: Path) -> None:
         typer.secho(f"  ROS 2 bag: {bag}", dim=True)
 
 
-def _report(res) -> None:
+ASK_HINT = {"run": " (`chat` asks which one was meant)", "chat": " (`chat --ask` asks which one was meant)",
+            "asked": ""}
+
+
+def _report(res, asking: str = "run") -> None:
+    """The run's outcome. `asking`: what the unsure line may suggest, "run" (a one-shot run),
+    "chat" (a chat that does not ask, its input not a terminal) or "asked" (the person was asked)."""
     ok = res.completed and res.arrived
     colour = typer.colors.GREEN if ok else typer.colors.YELLOW
     typer.secho(f"\n{res.stop}: {res.result or '(no result message)'}", fg=colour, bold=True)
     if res.unsure and not res.absent:
         first, second = res.unsure
-        typer.secho(f"  unsure: the {first} and the {second} were close; it went with the goal above "
-                    "(`chat` asks which one was meant)", fg=typer.colors.YELLOW)
+        typer.secho(f"  unsure: the {first} and the {second} were close; it went with the goal above"
+                    f"{ASK_HINT[asking]}", fg=typer.colors.YELLOW)
     m = res.model_s
     typer.secho(f"  {len(res.steps)} steps, {res.tokens} tokens evaluated, {m:.1f} s in the model", dim=True)
     if res.drives:
@@ -369,7 +375,7 @@ def chat(
             except UserError as exc:  # e.g. a line too long for the context: say so, take the next one
                 typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
                 continue
-            _report(res)
+            _report(res, "asked" if agent.ask is not None else "chat")
             _add_agent_run(rec, res, agent, spec.name, t_start)
             instructions += 1
     finally:

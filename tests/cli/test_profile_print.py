@@ -25,3 +25,16 @@ def test_the_profile_says_where_the_prefix_came_from_and_what_each_decision_cost
            "evaluated in 4 decodes, 0.61 s" in out
     assert "goal decision (turn 3, all goals reached): nothing to rank" in out
     assert profile_dict(res, None)["decisions"] == costs
+
+
+def test_the_unsure_line_suggests_asking_only_where_nobody_was_asked(capsys):
+    from llmnav_local.cli.app import _report
+
+    close = [{"stated": "stove", "absent": False, "unsure": ["stove", "sink"], "candidates": [["stove", -1.0]]}]
+    for asking, hint in (("run", "(`chat` asks which one was meant)"), ("chat", "(`chat --ask` asks"), ("asked", None)):
+        _report(result(decisions=close, arrived=True), asking)
+        out = capsys.readouterr().out
+        assert "unsure: the stove and the sink were close; it went with the goal above" in out
+        assert (hint in out) if hint else "asks which one" not in out
+    _report(result(decisions=[dict(close[0], unsure=None)], arrived=True))
+    assert "unsure" not in capsys.readouterr().out
