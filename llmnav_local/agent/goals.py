@@ -202,6 +202,8 @@ class GoalChooser:
         if not names:
             return None
         objects = list(names)
+        if rule.aside_weight and hasattr(self.model, "aside_soon"):
+            self.model.aside_soon()  # its context loads while the terms before it are scored
         options = [lang.lead("meaning_option", object=n) for n in objects] + [lang.lead("meaning_none")]
         lead = lang.lead("meaning", instruction=echo(instruction))
         terms: list[tuple[list[float], float]] = []  # (scores over options + none, weight)

@@ -567,3 +567,24 @@ def test_the_aside_question_shows_the_languages_worked_examples_first():
     chooser._aside("Where can I rinse this?", ["sink", "fridge"], options, examples=())
     assert "I fancy a ride." not in calls[0]  # without examples: the question alone (the shipped file)
     assert load_language("en").aside_examples == ()
+
+
+def test_the_meaning_step_starts_loading_the_aside_context_before_its_first_term():
+    """A recording scorer (the loop's logic): with an aside weight, `aside_soon` is called before
+    anything is scored, so the second context loads while the other terms are; without, never."""
+    events = []
+
+    class Soon(MeaningScorer):
+        def aside_soon(self):
+            events.append("soon")
+
+        def score_options(self, prompt, options):
+            events.append("score")
+            return super().score_options(prompt, options)
+
+    said = "Where is the chesterfield?"
+    _meaning_choice(Soon({}), goals_mod.MeaningRule(need_weight=0.0, aside_weight=2.0), said)
+    assert events[0] == "soon" and events.count("soon") == 1 and "score" in events
+    events.clear()
+    _meaning_choice(Soon({}), goals_mod.MeaningRule(need_weight=0.0, aside_weight=0.0), said)
+    assert "soon" not in events and "score" in events

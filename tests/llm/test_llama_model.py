@@ -583,3 +583,29 @@ def test_aside_scores_in_a_second_context_and_leaves_the_conversations_state(mod
     got = side.score_options(question, [" fridge.", " sink."])
     assert model._llama.n_tokens == held  # the conversation's context untouched
     assert got == pytest.approx(model.score_options(question, [" fridge.", " sink."]), abs=1e-3)
+
+
+def test_the_aside_context_loads_in_the_background_to_the_same_scores(model):
+    """The real embedded model: `aside_soon` loads the second context in a thread; `aside()` then
+    waits for it and it scores exactly as one loaded on first use. A model closed while its aside
+    context is still loading waits for the load and frees both."""
+    question = model.format_chat([{"role": "user", "content": "Which is cold: the sink or the fridge?"}]) + "The"
+    want = model.aside().score_options(question, [" fridge.", " sink."])
+    fresh = LlamaModel.load(find_embedded_model(), n_ctx=1024, n_threads=1)
+    try:
+        fresh.aside_soon()
+        thread = fresh._aside_thread[0]
+        fresh.aside_soon()  # loading already: no second thread
+        assert fresh._aside_thread[0] is thread
+        side = fresh.aside()
+        assert not thread.is_alive() and "_aside_thread" not in fresh.__dict__ and side is fresh.aside()
+        assert side.score_options(question, [" fridge.", " sink."]) == pytest.approx(want, abs=1e-6)
+        fresh.aside_soon()  # loaded: a no-op
+        assert "_aside_thread" not in fresh.__dict__
+    finally:
+        fresh.close()
+    other = LlamaModel.load(find_embedded_model(), n_ctx=256, n_threads=1)
+    other.aside_soon()
+    thread = other._aside_thread[0]
+    other.close()
+    assert not thread.is_alive() and "_aside" not in other.__dict__

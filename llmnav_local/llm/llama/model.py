@@ -14,6 +14,7 @@ import contextlib
 import hashlib
 import json
 import os
+import threading
 import time
 from collections import OrderedDict
 from pathlib import Path
@@ -110,17 +111,54 @@ class LlamaModel(OptionScoring):
     def aside(self) -> LlamaModel:
         """A second context on the same weights (the GGUF mapped again: its pages are shared) for a
         short prompt outside the agent's conversation, so that scoring it does not evict the
-        conversation's KV state. Loaded on first use; small (ASIDE_CTX), no disk cache."""
+        conversation's KV state. Loaded on first use, or by `aside_soon`'s thread (then this waits
+        for it); small (ASIDE_CTX), no disk cache."""
         side = self.__dict__.get("_aside")
         if side is None:
-            params = self._llama.context_params
-            side = self._aside = LlamaModel.load(self.path, n_ctx=ASIDE_CTX, n_threads=params.n_threads,
-                                                  chat_format=self.chat_format, seed=self.seed, verbose=self.verbose)
-            side._cost = self.cost  # what it scores counts in this model's decision cost (--profile)
+            side = self._aside = self._pending_aside() or self._load_aside()
+        return side
+
+    def aside_soon(self) -> None:
+        """Start loading the aside context in a background thread (llama.cpp loads outside the GIL),
+        so that it is ready when the meaning step asks its question: about 2.5 s of the 1.5B model's
+        first meaning decision in a process overlap the model's own work before it. What is loaded
+        and computed is the same as on first use. A no-op once loaded or loading."""
+        if self.__dict__.get("_aside") is not None or self.__dict__.get("_aside_thread") is not None:
+            return
+        box: dict = {}
+
+        def load() -> None:
+            try:
+                box["side"] = self._load_aside()
+            except BaseException as exc:  # handed to aside(), which raises it where it is needed
+                box["error"] = exc
+
+        thread = threading.Thread(target=load, name="llmnav-aside-load", daemon=True)
+        self._aside_thread = (thread, box)
+        thread.start()
+
+    def _pending_aside(self) -> LlamaModel | None:
+        """The context `aside_soon` is loading, once loaded (its error raised here); None: none started."""
+        pending = self.__dict__.pop("_aside_thread", None)
+        if pending is None:
+            return None
+        thread, box = pending
+        thread.join()
+        if "error" in box:
+            raise box["error"]
+        return box["side"]
+
+    def _load_aside(self) -> LlamaModel:
+        params = self._llama.context_params
+        side = LlamaModel.load(self.path, n_ctx=ASIDE_CTX, n_threads=params.n_threads,
+                               chat_format=self.chat_format, seed=self.seed, verbose=self.verbose)
+        side._cost = self.cost  # what it scores counts in this model's decision cost (--profile)
         return side
 
     def close(self) -> None:
         side = self.__dict__.pop("_aside", None)
+        with contextlib.suppress(Exception):  # a load still running: wait for it, then free it too
+            side = side or self._pending_aside()
         if side is not None:
             side.close()
         self._llama.close()
