@@ -59,7 +59,7 @@ class Scorer:
         null = lang.lead("null_instruction")
         nprompt = null_prompt(prompt, text, null)
         out: dict = {}
-        opts = [lang.lead("meaning_option", object=n) for n in names] + [lang.lead("meaning_none")]
+        opts = chooser.meaning_options(names)
         # the terms as the agent computes them (agent/goals.py), whatever their weights there
         terms = self.terms
         out["means"] = m.score_options(prompt + lang.lead("meaning", instruction=echo(text)), opts)
@@ -88,9 +88,7 @@ class Scorer:
 
 
 def example_sets(specs: list[str]) -> dict:
-    import tomllib
-
-    from llmnav_local.agent.language import _aside_examples
+    from llmnav_local.agent.language import _aside_examples, tomllib  # tomli on Python 3.10
 
     out = {}
     for spec in specs:
@@ -150,7 +148,7 @@ def main() -> int:
             else:
                 names = list(dict.fromkeys(agent.session.scene.find(w).name for w in chooser._candidates([], c.text)))
                 if a.aside_only:
-                    opts = [chooser.lang.lead("meaning_option", object=n) for n in names] + [chooser.lang.lead("meaning_none")]
+                    opts = chooser.meaning_options(names)
                     rules = {f"chat_{label}_pmi": chooser._aside(c.text, names, opts, examples=examples)
                              for label, examples in scorer.example_sets.items()}
                 else:

@@ -204,7 +204,7 @@ class GoalChooser:
         objects = list(names)
         if rule.aside_weight and hasattr(self.model, "aside_soon"):
             self.model.aside_soon()  # its context loads while the terms before it are scored
-        options = [lang.lead("meaning_option", object=n) for n in objects] + [lang.lead("meaning_none")]
+        options = self.meaning_options(objects)
         lead = lang.lead("meaning", instruction=echo(instruction))
         terms: list[tuple[list[float], float]] = []  # (scores over options + none, weight)
         if rule.means_weight:
@@ -248,6 +248,10 @@ class GoalChooser:
         stated = names[objects[best]]
         return Decision(stated, Completion(text=stated, seconds=spent.seconds), lead + options[best] + NEED_GOAL,
                         later=GOAL_PREFIX, candidates=ranked, unsure=unsure, interpretation=interpretation)
+
+    def meaning_options(self, objects: list[str]) -> list[str]:
+        """The meaning step's options: one per object, then "none of them" (the language's leads)."""
+        return [self.lang.lead("meaning_option", object=n) for n in objects] + [self.lang.lead("meaning_none")]
 
     def restate(self, decision: Decision, name: str) -> Decision:
         """The meaning decision with `name` (one of its close two) as the goal: a person's answer."""
