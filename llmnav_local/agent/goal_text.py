@@ -60,17 +60,7 @@ def objects_in_said_order(text: str, scene) -> list[str] | None:
     """The objects `text` names, in the order it first names them ("the dresser, then the
     wardrobe" -> [dresser, wardrobe]). A word inside a longer object word ("tv" in "tv stand")
     is that longer word's; None when two objects' words still overlap, so no order is certain."""
-    plain = _plain(text)
-    spans = []  # (start, end, object)
-    for o in scene.objects:
-        for w in o.words:
-            needle = f" {normalize_word(w)} "
-            at = plain.find(needle)
-            while at >= 0:
-                spans.append((at + 1, at + len(needle) - 1, o.name))
-                at = plain.find(needle, at + 1)
-    spans = [a for a in spans if not any(b[2] != a[2] and b[0] <= a[0] and a[1] <= b[1] and b[1] - b[0] > a[1] - a[0]
-                                          for b in spans)]
+    spans = [(a, b, name) for a, b, name, _ in _spans(text, ((o.name, o.words) for o in scene.objects))]
     for a in spans:
         if any(b[2] != a[2] and a[0] < b[1] and b[0] < a[1] for b in spans):
             return None
@@ -78,6 +68,34 @@ def objects_in_said_order(text: str, scene) -> list[str] | None:
     for start, _, name in sorted(spans):
         first.setdefault(name, start)
     return sorted(first, key=first.get)
+
+
+def _spans(text: str, phrases) -> list[tuple[int, int, str, str]]:
+    """Where `text` says each phrase, as whole words: (start, end, owner, phrase) for
+    `phrases` = [(owner, [phrase, ...]), ...]. A phrase inside a longer phrase of another owner
+    ("tv" in "tv stand") is the longer one's, so it is left out."""
+    plain = _plain(text)
+    spans = []
+    for owner, words in phrases:
+        for w in words:
+            needle = f" {normalize_word(w)} "
+            at = plain.find(needle)
+            while at >= 0:
+                spans.append((at + 1, at + len(needle) - 1, owner, w))
+                at = plain.find(needle, at + 1)
+    return [a for a in spans if not any(b[2] != a[2] and b[0] <= a[0] and a[1] <= b[1] and b[1] - b[0] > a[1] - a[0]
+                                        for b in spans)]
+
+
+def objects_by_use(text: str, scene) -> dict[str, str]:
+    """The objects whose `uses` (the scene's own words for the needs they serve) `text` says in
+    full, as whole words: object -> the longest use said ("Take me where I can relax." -> {sofa:
+    relax}). A use inside a longer use of another object is that object's."""
+    found: dict[str, str] = {}
+    for _, _, name, use in _spans(text, ((o.name, o.uses) for o in scene.objects)):
+        if len(use) > len(found.get(name, "")):
+            found[name] = use
+    return found
 
 
 def names_several_goals(instruction: str, session: Session, reached: list[str] = ()) -> bool:

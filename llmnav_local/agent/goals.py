@@ -22,7 +22,8 @@ from dataclasses import dataclass
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
 from llmnav_local.agent.goal_text import (_plain, cued_relations, echo, instruction_point, involved_objects,
-                                          named_objects, names_several_goals, objects_in_said_order, says_sequence)
+                                          named_objects, names_several_goals, objects_by_use, objects_in_said_order,
+                                          says_sequence)
 from llmnav_local.agent.language import ENGLISH, Language, load_language
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
@@ -61,6 +62,7 @@ class Decision:
     candidates: list | None = None  # [(candidate, score), ...] best first, when the model ranked a meaning
     unsure: tuple[str, str] | None = None  # the two best were close: (first, second)
     interpretation: str | None = None  # the model's own words for the need, when the rule generates them
+    use: str | None = None  # the scene's use of the goal that the instruction says in full (no model)
 
 
 @dataclass(frozen=True)
@@ -116,7 +118,8 @@ class GoalChooser:
             prefix = NEXT_GOAL if reached else FIRST_GOAL if self._says_several(instruction) else prefix
         t0 = time.perf_counter()
         if self.rank and self.guard and not reached and self._names_nothing(instruction):
-            meaning = self._by_meaning(prompt, instruction, self._candidates(reached, instruction), t0)
+            words = self._candidates(reached, instruction)
+            meaning = self._by_use(instruction, words, t0) or self._by_meaning(prompt, instruction, words, t0)
             if meaning is not None:
                 emit(meaning.prefix + (meaning.stated + GOAL_SUFFIX if meaning.stated else "</thinking>\n"))
                 return meaning
@@ -188,6 +191,28 @@ class GoalChooser:
             mine = [w for w in words if find(w).name == name]
             return self._only_object(mine, instruction) if mine else None
         return None
+
+    def _by_use(self, instruction: str, words: list[str], t0: float) -> Decision | None:
+        """Grounding by use, as by name: an instruction that says in full, as whole words, one of
+        the needs the scene lists for one object (its `uses`) and for no other, with no negation
+        ("Take me where I can relax." -> the sofa, whose uses hold "relax"), goes to that object
+        without the model. The scene's author said what the object is for; the model is not asked
+        to overrule it. Needs said in other words, or uses of several objects ("sit": the sofa and
+        the armchair), go to the meaning step. None: not decided here."""
+        if self.lang.has_negation(instruction):
+            return None
+        used = objects_by_use(instruction, self.session.scene)
+        find = self.session.scene.find
+        names: dict[str, str] = {}
+        for w in words:
+            names.setdefault(find(w).name, w)
+        if len(used) != 1 or next(iter(used)) not in names:
+            return None
+        name, use = next(iter(used.items()))
+        stated = names[name]
+        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0),
+                        NEED_LEAD.format(instruction=echo(instruction)) + use + "." + NEED_GOAL, later=GOAL_PREFIX,
+                        use=use)
 
     def _by_meaning(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
         """An instruction that names nothing of the room (a need, a synonym, a misspelling, or an

@@ -53,7 +53,8 @@ class RunResult:
     drives: list[dict] = field(default_factory=list)
     arrived: bool = False  # every goal of the instruction was driven to and reached
     prime: dict | None = None  # the model's shared-prefix warm-up in this run (see LlamaModel.prime)
-    # every ranked goal decision: {"stated", "candidates": [[candidate, score], ...], "unsure", "absent"}
+    # every ranked goal decision: {"stated", "candidates": [[candidate, score], ...], "unsure", "absent"},
+    # and every goal grounded by its use ("use": the use said; no candidates: the model was not asked)
     decisions: list[dict] = field(default_factory=list)
     # what each goal decision cost: {"turn", "stated", "calls", "options", "scored", "tokens", "decodes",
     # "seconds" (the decision's wall time), "scoring_s"} (the model's ScoringCost over the decision)
@@ -234,12 +235,13 @@ class Agent:
                                   decision.unsure)
                 if answer:
                     decision = self.chooser.restate(decision, answer)
-            if decision.candidates is not None:
+            if decision.candidates is not None or decision.use is not None:
                 self.decisions.append({"stated": decision.stated, "absent": decision.absent,
                                        "unsure": list(decision.unsure) if decision.unsure else None,
-                                       "candidates": [[c, v] for c, v in decision.candidates],
+                                       "candidates": [[c, v] for c, v in decision.candidates or ()],
                                        **({"interpretation": decision.interpretation}
-                                          if decision.interpretation is not None else {})})
+                                          if decision.interpretation is not None else {}),
+                                       **({"use": decision.use} if decision.use is not None else {})})
             if decision.absent:
                 objects = ", ".join(o.name for o in session.scene.objects)
                 self.refused = self.chooser.lang.lead("absent", instruction=self.instruction, objects=objects)

@@ -162,6 +162,8 @@ class Decider:
         spent.pop("seconds", None)
         if d.interpretation is not None:
             spent["interpretation"] = d.interpretation
+        if d.use is not None:
+            spent["use"] = d.use
         return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent,
                          prime_s=round(primed["seconds"], 3) if primed else 0.0)
 

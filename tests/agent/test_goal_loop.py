@@ -2,6 +2,7 @@
 several goals in order, no completion before this instruction's own drive, relation goals planned
 to the geometry's point, and calls the grammar did not offer refused at run time too."""
 import math
+from pathlib import Path
 
 import pytest
 from conftest import fake_session
@@ -588,3 +589,49 @@ def test_the_meaning_step_starts_loading_the_aside_context_before_its_first_term
     events.clear()
     _meaning_choice(Soon({}), goals_mod.MeaningRule(need_weight=0.0, aside_weight=0.0), said)
     assert "soon" not in events and "score" in events
+
+
+# --- grounding by use: the scene's own words for a need, said in full -----------------------
+
+def test_objects_by_use_takes_whole_uses_and_the_longer_of_two_nested_ones(tmp_path):
+    from llmnav_local.agent.goal_text import objects_by_use
+    from llmnav_local.robotics.scene import load_scene
+
+    living = load_scene("living_room")
+    assert objects_by_use("Take me where I can relax.", living) == {"sofa": "relax"}
+    assert objects_by_use("I want to sit.", living).keys() == {"sofa", "armchair"}  # both list "sit"
+    assert objects_by_use("Where do I find the magazines?", living) == {"coffee table": "magazines"}
+    assert objects_by_use("I feel relaxed.", living) == {}  # whole words only
+    text = (Path(__file__).parents[2] / "scenes" / "kitchen.toml").read_text()
+    # a second object whose use holds the fridge's "drink" inside a longer phrase
+    text += '\n[[objects]]\nname = "tray"\ncategory = "surface"\nshape = "box"\ncentre_m = [-3.0, -2.5]\n' \
+            'size_m = [0.4, 0.4, 0.8]\ncolour = [0.5, 0.5, 0.5]\nuses = ["put down a drink"]\n'
+    path = tmp_path / "kitchen_tray.toml"
+    path.write_text(text.replace('name = "kitchen"', 'name = "kitchen_tray"', 1))
+    scene = load_scene(str(path))
+    assert objects_by_use("Somewhere to put down a drink.", scene) == {"tray": "put down a drink"}
+    assert objects_by_use("I want a drink.", scene) == {"fridge": "drink"}
+
+
+def test_a_need_said_in_the_scenes_own_words_goes_to_that_object_without_the_model():
+    model = NoRanking([])  # fails the test if asked to rank
+    model.enqueue(GRID, plan("sofa"), DRIVE1, DONE)
+    res = goal_agent(model, "living_room").run("Take me where I can relax.")
+    assert [d["goal"] for d in res.drives] == ["sofa"] and res.arrived
+    from llmnav_local.agent.goals import NEED_LEAD
+    lead = NEED_LEAD.format(instruction="Take me where I can relax.")
+    assert res.steps[0].raw.startswith(lead + "relax." + NEED_GOAL + "sofa" + GOAL_SUFFIX)
+    assert res.decisions[0]["use"] == "relax" and res.decisions[0]["candidates"] == []
+    assert getattr(model, "interpreted", []) == []  # no interpretation generated either
+
+
+@pytest.mark.parametrize("instruction", ["I want to sit.",  # the use of two objects
+                                         "I don't want to relax.",  # a negation
+                                         "I'd like to unwind."])  # no use said in full
+def test_a_use_of_several_objects_a_negation_or_other_words_go_to_the_meaning_step(instruction):
+    goals_mod._NULL_CACHE.clear()
+    model = MeaningScorer({meaning("armchair"): -1.0, meaning("sofa"): -3.0})
+    model.enqueue(GRID, plan("armchair"), DRIVE1, DONE)
+    res = goal_agent(model, "living_room").run(instruction)
+    assert model.meaning_calls(), instruction
+    assert [d["goal"] for d in res.drives] == ["armchair"] and "use" not in res.decisions[0]
