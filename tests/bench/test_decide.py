@@ -50,16 +50,25 @@ def test_summary_counts_false_refusals_on_present_objects():
 
 @pytest.mark.slow
 def test_a_real_decide_run_on_the_embedded_model(tmp_path):
-    """The embedded model, three kitchen cases, the real chooser: rows with every candidate's score."""
+    """The embedded model, the kitchen's dev cases, the real chooser: a need said in the scene's
+    words is grounded by its use (no candidates scored), the others are rows with every
+    candidate's score."""
     out = tmp_path / "d"
     cmd = [sys.executable, "-m", "llmnav_local.cli", "bench", "decide", "--model", "smollm2-135m", "--scene", "kitchen",
-           "--vocab", "in", "--families", "implicit", "--out", str(out), "--no-progress"]
+           "--vocab", "in,out", "--families", "implicit", "--out", str(out), "--no-progress"]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = [json.loads(line) for line in (out / "decisions.jsonl").read_text().splitlines()]
-    assert len(rows) == 10 and all(r["model"] == "smollm2-135m" and r["vocab"] == "in" for r in rows)
+    assert all(r["model"] == "smollm2-135m" for r in rows)
+    inside = [r for r in rows if r["vocab"] == "in"]
+    assert len(inside) == 10 and len(rows) > 10
+    kitchen = load_scene("kitchen")
+    by_use = [r for r in rows if r.get("use")]
+    assert by_use and all(r["vocab"] == "in" and r["candidates"] is None and r["use"] in kitchen.find(r["object"]).uses
+                          for r in by_use)
     ranked = [r for r in rows if r["candidates"]]
-    assert ranked and all(len(r["candidates"]) == len(load_scene("kitchen").objects) + 1 for r in ranked)
+    assert ranked and all(len(r["candidates"]) == len(kitchen.objects) + 1 for r in ranked)
+    assert len(by_use) + len(ranked) == len(rows)  # every row is one or the other
     assert "| smollm2-135m | dev | in | implicit | 10 |" in (out / "summary.md").read_text()
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # resumes: nothing left to decide
-    assert again.returncode == 0 and len((out / "decisions.jsonl").read_text().splitlines()) == 10
+    assert again.returncode == 0 and len((out / "decisions.jsonl").read_text().splitlines()) == len(rows)
