@@ -38,8 +38,8 @@ NEXT_GOAL = ENGLISH.lead("next_goal")  # ranked, after an arrival
 # An instruction that names no object, point or relation (an implicit need, "I'm thirsty") is first
 # matched to one of the scene's uses, then the use's object is the goal:
 #   <thinking>The user said: "I'm thirsty." The need: drink. Goal: the fridge.</thinking>
-NEED_LEAD = '<thinking>The user said: "{instruction}" The need: '
-NEED_GOAL = " Goal: the "
+NEED_LEAD = ENGLISH.leads["need"]  # the language file's `need` lead, with its {instruction} field
+NEED_GOAL = ENGLISH.lead("need_goal")
 def interpret_grammar(letters: str) -> str:
     """The interpretation: a few words of the language's letters and a full stop, bounded (the
     model's own words, not the scene's)."""
@@ -211,7 +211,8 @@ class GoalChooser:
         name, use = next(iter(used.items()))
         stated = names[name]
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0),
-                        NEED_LEAD.format(instruction=echo(instruction)) + use + "." + NEED_GOAL, later=GOAL_PREFIX,
+                        self.lang.lead("need", instruction=echo(instruction)) + use + "." + self.lang.lead("need_goal"),
+                        later=GOAL_PREFIX,
                         use=use)
 
     def _by_meaning(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
@@ -271,7 +272,7 @@ class GoalChooser:
         if len(order) > 1 and obj_scores[best] - obj_scores[order[1]] < rule.unsure_margin:
             unsure = (objects[best], objects[order[1]])
         stated = names[objects[best]]
-        return Decision(stated, Completion(text=stated, seconds=spent.seconds), lead + options[best] + NEED_GOAL,
+        return Decision(stated, Completion(text=stated, seconds=spent.seconds), lead + options[best] + lang.lead("need_goal"),
                         later=GOAL_PREFIX, candidates=ranked, unsure=unsure, interpretation=interpretation)
 
     def meaning_options(self, objects: list[str]) -> list[str]:
@@ -283,9 +284,10 @@ class GoalChooser:
         find, option = self.session.scene.find, (lambda n: self.lang.lead("meaning_option", object=n))
         if not decision.unsure or name not in decision.unsure or decision.stated is None:
             return decision
-        tail = option(find(decision.stated).name) + NEED_GOAL
+        tail = option(find(decision.stated).name) + self.lang.lead("need_goal")
         lead = decision.prefix[: -len(tail)] if decision.prefix.endswith(tail) else decision.prefix
-        return Decision(name, decision.completion, lead + option(name) + NEED_GOAL, later=decision.later,
+        return Decision(name, decision.completion, lead + option(name) + self.lang.lead("need_goal"),
+                        later=decision.later,
                         candidates=decision.candidates, unsure=decision.unsure,
                         interpretation=decision.interpretation)
 
@@ -295,7 +297,7 @@ class GoalChooser:
         uses = [(i, u) for i, n in enumerate(objects) for u in find(n).uses]
         if not uses:
             return [0.0] * len(objects)
-        lead = NEED_LEAD.format(instruction=echo(instruction))
+        lead = self.lang.lead("need", instruction=echo(instruction))
         got = self.model.score_options(prompt + lead, [u + "." for _, u in uses])
         per: list[list[float]] = [[] for _ in objects]
         for (i, _), v in zip(uses, got):
@@ -412,7 +414,7 @@ class GoalChooser:
         if null_prompt is None:
             return None
         null = self.lang.lead("null_instruction")
-        head = null_prompt + (NEED_LEAD.format(instruction=null) if lead == "need"
+        head = null_prompt + (self.lang.lead("need", instruction=null) if lead == "need"
                               else self.lang.lead("meaning", instruction=null))
         return self._cached(head, options)
 

@@ -26,7 +26,8 @@ from llmnav_local.robotics.relations import RELATIONS
 
 LEAD_KEYS = ("goal", "first_goal", "next_goal", "finished", "point", "meaning", "meaning_option",
              "meaning_none", "meaning_listed", "channel_by", "channel_option", "channel_room", "null_instruction",
-             "interpret", "meaning_interpreted", "aside_question", "aside_answer", "absent", "unsure", "ask")
+             "interpret", "meaning_interpreted", "aside_question", "aside_answer", "absent", "unsure", "ask",
+             "need", "need_goal")
 MAX_PHRASES = 64
 MAX_CHARS = 200
 MAX_EXAMPLES = 8
@@ -115,7 +116,7 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
         raise UserError(f"{source}: [leads] needs text for {', '.join(missing)}")
     for key, fields in (("meaning", {"instruction": "x"}), ("meaning_option", {"object": "x"}),
                         ("meaning_listed", {"instruction": "x", "objects": "x"}), ("channel_option", {"object": "x"}),
-                        ("interpret", {"instruction": "x"}),
+                        ("interpret", {"instruction": "x"}), ("need", {"instruction": "x"}),
                         ("meaning_interpreted", {"instruction": "x", "interpretation": "x"}),
                         ("aside_question", {"objects": "x", "instruction": "x"}),
                         ("absent", {"instruction": "x", "objects": "x"}), ("unsure", {"first": "x", "second": "x"}),
