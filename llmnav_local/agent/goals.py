@@ -25,6 +25,7 @@ from llmnav_local.agent.goal_text import (_plain, cued_relations, echo, instruct
                                           named_objects, names_several_goals, objects_by_use, objects_in_said_order,
                                           says_sequence)
 from llmnav_local.agent.language import ENGLISH, Language, load_language
+from llmnav_local.agent.meaning_rule import MeaningRule
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
 from llmnav_local.llm.base import Completion
@@ -63,37 +64,6 @@ class Decision:
     unsure: tuple[str, str] | None = None  # the two best were close: (first, second)
     interpretation: str | None = None  # the model's own words for the need, when the rule generates them
     use: str | None = None  # the scene's use of the goal that the instruction says in full (no model)
-
-
-@dataclass(frozen=True)
-class MeaningRule:
-    """How the meaning step scores an instruction that names nothing of the room (chosen on the
-    out-of-vocabulary dev set; see docs/results.md, "Understanding what people say").
-
-    score = means_weight * (log P(option | instruction) - prior * log P(option | content-free instruction))
-            + listed_weight * the same with the room's objects listed in the lead
-            + channel_weight * (log P(instruction | by the object) - log P(instruction | in the room))
-            + interpret_weight * the meaning lead with the model's own words for the need (generated
-              first, greedy, a few words) in view, PMI against the same content-free instruction
-            + aside_weight * the same options after a plain question outside the agent's prompt
-              (the room's objects, what was said, "which one?"), PMI likewise
-            (+ need_weight * the object's best use, as a share of every use's probability)
-    "none of them" wins when its score + none_bias beats every object's (its channel term is 0:
-    the room itself); two objects closer than unsure_margin are said to be close (chat asks)."""
-
-    prior: float = 1.0  # 1: PMI against the content-free instruction; 0: likelihood alone
-    means_weight: float = 0.0  # the meaning lead itself, without the interpretation (1 before 0.5)
-    need_weight: float = 1.0  # the need lead's share of the object's uses, added (0: the meaning alone)
-    none_bias: float = 0.0  # "none of them" competes as one more candidate
-    # two objects closer than this on the summed scale are said to be close (chat asks, run says so);
-    # chosen on dev: 2.0 flags 13 of the 20 wrong decisions (1.0: 9), asking on 7 of 81 right ones (1.0: 6)
-    unsure_margin: float = 2.0
-    listed_weight: float = 0.0  # the meaning lead that lists the room's objects (PMI like the first)
-    channel_weight: float = 0.0  # the instruction's likelihood said by each object (noisy channel)
-    interpret_weight: float = 1.0  # the meaning lead after the model's own short interpretation (PMI)
-    # a plain question apart from the agent's conversation (the objects, what was said, which one?),
-    # scored in a second context of the same model, PMI (`_aside`); chosen on dev (docs/results.md)
-    aside_weight: float = 2.0
 
 
 class GoalChooser:
@@ -201,19 +171,20 @@ class GoalChooser:
         the armchair), go to the meaning step. None: not decided here."""
         if self.lang.has_negation(instruction):
             return None
-        used = objects_by_use(instruction, self.session.scene)
-        find = self.session.scene.find
-        names: dict[str, str] = {}
-        for w in words:
-            names.setdefault(find(w).name, w)
+        used, names = objects_by_use(instruction, self.session.scene), self._object_words(words)
         if len(used) != 1 or next(iter(used)) not in names:
             return None
-        name, use = next(iter(used.items()))
-        stated = names[name]
-        return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0),
-                        self.lang.lead("need", instruction=echo(instruction)) + use + "." + self.lang.lead("need_goal"),
-                        later=GOAL_PREFIX,
-                        use=use)
+        (name, use), = used.items()
+        lead = self.lang.lead("need", instruction=echo(instruction)) + use + "." + self.lang.lead("need_goal")
+        return Decision(names[name], Completion(text=names[name], seconds=time.perf_counter() - t0), lead,
+                        later=GOAL_PREFIX, use=use)
+
+    def _object_words(self, words: list[str]) -> dict[str, str]:
+        """The candidates' objects, in order: object name -> its first candidate word."""
+        find, names = self.session.scene.find, {}
+        for w in words:
+            names.setdefault(find(w).name, w)
+        return names
 
     def _by_meaning(self, prompt: str, instruction: str, words: list[str], t0: float) -> Decision | None:
         """An instruction that names nothing of the room (a need, a synonym, a misspelling, or an
@@ -221,10 +192,8 @@ class GoalChooser:
         "none of them". Scored per object name (one option per object, so an object with many
         aliases does not split its mass), calibrated by the content-free instruction (PMI, so a
         short or generic name is not likelier after every instruction), see MeaningRule."""
-        find, lang, rule = self.session.scene.find, self.lang, self.rule
-        names: dict[str, str] = {}  # object name -> its first candidate word
-        for w in words:
-            names.setdefault(find(w).name, w)
+        lang, rule = self.lang, self.rule
+        names = self._object_words(words)  # object name -> its first candidate word
         if not names:
             return None
         objects = list(names)
