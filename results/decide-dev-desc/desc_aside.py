@@ -5,7 +5,7 @@ the bare names. Terms chat_desc_pmi (aliases and uses) and chat_names_pmi (alias
 against the same question about the content-free instruction, as GoalChooser._aside does."""
 import json, sys, time
 sys.path.insert(0, str(__import__('pathlib').Path(__import__('pathlib').Path(__file__).parent.parent / "decide-dev-examples")))
-from common import dev_setup
+from common import dev_setup, meaning_cases
 from llmnav_local.agent.goal_text import echo
 
 Q = """The objects in a room:
@@ -25,25 +25,18 @@ def line(obj, uses=True):
 
 out, cases, dec, side, done = dev_setup()
 memo = {}
-with out.open("a") as f:
-    for n, c in enumerate(cases):
-        if c.key in done: continue
-        t0 = time.perf_counter()
-        agent = dec._agent(c.scene); ch = agent.chooser
-        if not ch._names_nothing(c.text):
-            f.write(json.dumps({"key": c.key, "meaning": False}) + "\n"); continue
-        scene = agent.session.scene
-        names = list(dict.fromkeys(scene.find(w).name for w in ch._candidates([], c.text)))
-        opts = ch.meaning_options(names)
-        rules = {}
-        for label, uses in (("desc", True), ("names", False)):
-            listing = "\n".join(line(scene.find(x), uses) for x in names)
-            asked = lambda said: side.format_chat([{"role": "user", "content": Q.format(objects=listing, instruction=said)}]) + ch.lang.lead("aside_answer")
-            raw = side.score_options(asked(echo(c.text)), opts)
-            key = (c.scene, label)
-            if key not in memo:
-                memo[key] = side.score_options(asked(ch.lang.lead("null_instruction")), opts)
-            rules[f"chat_{label}_pmi"] = [r - v for r, v in zip(raw, memo[key])]
-        f.write(json.dumps({"key": c.key, "meaning": True, "rules": rules}) + "\n"); f.flush()
-        s = rules["chat_desc_pmi"]; best = max(range(len(s)), key=s.__getitem__)
-        print(f"[{n+1}/{len(cases)}] {c.kind} {c.text[:50]!r} -> {(names+['none'])[best]} (truth {c.target}) | {time.perf_counter()-t0:.1f}s", file=sys.stderr, flush=True)
+for n, c, agent, ch, names, opts, f in meaning_cases(out, cases, dec, done):
+    t0 = time.perf_counter()
+    scene = agent.session.scene
+    rules = {}
+    for label, uses in (("desc", True), ("names", False)):
+        listing = "\n".join(line(scene.find(x), uses) for x in names)
+        asked = lambda said: side.format_chat([{"role": "user", "content": Q.format(objects=listing, instruction=said)}]) + ch.lang.lead("aside_answer")
+        raw = side.score_options(asked(echo(c.text)), opts)
+        key = (c.scene, label)
+        if key not in memo:
+            memo[key] = side.score_options(asked(ch.lang.lead("null_instruction")), opts)
+        rules[f"chat_{label}_pmi"] = [r - v for r, v in zip(raw, memo[key])]
+    f.write(json.dumps({"key": c.key, "meaning": True, "rules": rules}) + "\n"); f.flush()
+    s = rules["chat_desc_pmi"]; best = max(range(len(s)), key=s.__getitem__)
+    print(f"[{n+1}/{len(cases)}] {c.kind} {c.text[:50]!r} -> {(names+['none'])[best]} (truth {c.target}) | {time.perf_counter()-t0:.1f}s", file=sys.stderr, flush=True)

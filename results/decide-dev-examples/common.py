@@ -21,3 +21,21 @@ def dev_setup():
     model = load_model(spec)
     done = {json.loads(line)["key"] for line in out.read_text().splitlines()} if out.exists() else set()
     return out, cases, Decider(model, agent_config(spec)), model.aside(), done
+
+
+def meaning_cases(out, cases, dec, done):
+    """The dev cases not yet written, each as the agent meets it: (n, case, agent, chooser, names,
+    options, file). A case that names something of the room is written as no meaning case and
+    skipped; the caller writes each meaning case's row to `file`."""
+    with out.open("a") as f:
+        for n, c in enumerate(cases):
+            if c.key in done:
+                continue
+            agent = dec._agent(c.scene)
+            agent.session.begin_instruction()
+            ch = agent.chooser
+            if not ch._names_nothing(c.text):
+                f.write(json.dumps({"key": c.key, "meaning": False}) + "\n")
+                continue
+            names = list(dict.fromkeys(agent.session.scene.find(w).name for w in ch._candidates([], c.text)))
+            yield n, c, agent, ch, names, ch.meaning_options(names), f

@@ -2,7 +2,7 @@
 writes its own reason, then the meaning options are scored after "The person means"."""
 import json, sys, time
 sys.path.insert(0, str(__import__('pathlib').Path(__file__).parent))
-from common import dev_setup
+from common import dev_setup, meaning_cases
 from llmnav_local.agent.goal_text import echo
 from llmnav_local.agent.language import load_language
 
@@ -24,23 +24,16 @@ for objs, said, reason, means in SHOTS:
     shown += [{"role": "user", "content": q(objs, said)}, {"role": "assistant", "content": reason + THEN + ans}]
 out, cases, dec, side, done = dev_setup()
 null_memo = {}
-with out.open("a") as f:
-    for n, c in enumerate(cases):
-        if c.key in done: continue
-        t0 = time.perf_counter()
-        agent = dec._agent(c.scene); agent.session.begin_instruction(); ch = agent.chooser
-        if not ch._names_nothing(c.text):
-            f.write(json.dumps({"key": c.key, "meaning": False}) + "\n"); continue
-        names = list(dict.fromkeys(agent.session.scene.find(w).name for w in ch._candidates([], c.text)))
-        opts = [lang.lead("meaning_option", object=x) for x in names] + [lang.lead("meaning_none")]
-        def run(said):
-            head = side.format_chat(shown + [{"role": "user", "content": q(names, said)}])
-            reason = side.complete(head, GRAMMAR, max_tokens=40, temperature=0.0).text.strip()
-            return reason, side.score_options(head + reason + THEN, opts)
-        reason, raw = run(echo(c.text))
-        nk = tuple(names)
-        if nk not in null_memo: null_memo[nk] = run(lang.lead("null_instruction"))
-        nreason, null = null_memo[nk]
-        f.write(json.dumps({"key": c.key, "meaning": True, "rules": {"cot": raw, "cot_null": null}, "cot_reason": reason}) + "\n"); f.flush()
-        best = max(range(len(raw)), key=raw.__getitem__)
-        print(f"[{n+1}/{len(cases)}] {c.kind} {c.text[:50]!r} -> {(names+['none'])[best]} (truth {c.target}) | {reason} | {time.perf_counter()-t0:.1f}s", file=sys.stderr, flush=True)
+for n, c, agent, ch, names, opts, f in meaning_cases(out, cases, dec, done):
+    t0 = time.perf_counter()
+    def run(said):
+        head = side.format_chat(shown + [{"role": "user", "content": q(names, said)}])
+        reason = side.complete(head, GRAMMAR, max_tokens=40, temperature=0.0).text.strip()
+        return reason, side.score_options(head + reason + THEN, opts)
+    reason, raw = run(echo(c.text))
+    nk = tuple(names)
+    if nk not in null_memo: null_memo[nk] = run(lang.lead("null_instruction"))
+    nreason, null = null_memo[nk]
+    f.write(json.dumps({"key": c.key, "meaning": True, "rules": {"cot": raw, "cot_null": null}, "cot_reason": reason}) + "\n"); f.flush()
+    best = max(range(len(raw)), key=raw.__getitem__)
+    print(f"[{n+1}/{len(cases)}] {c.kind} {c.text[:50]!r} -> {(names+['none'])[best]} (truth {c.target}) | {reason} | {time.perf_counter()-t0:.1f}s", file=sys.stderr, flush=True)
