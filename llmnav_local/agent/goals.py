@@ -24,7 +24,9 @@ from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POIN
 from llmnav_local.agent.goal_text import (_plain, cued_relations, echo, instruction_point, involved_objects,
                                           named_objects, names_several_goals, objects_by_use, objects_in_said_order,
                                           says_sequence)
+from llmnav_local.agent.kinds import nearest_kind, object_senses, objects_by_kind
 from llmnav_local.agent.language import ENGLISH, Language, load_language
+from llmnav_local.agent.lexicon import Lexicon, load_lexicon
 from llmnav_local.agent.meaning_rule import MeaningRule
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
@@ -64,18 +66,22 @@ class Decision:
     unsure: tuple[str, str] | None = None  # the two best were close: (first, second)
     interpretation: str | None = None  # the model's own words for the need, when the rule generates them
     use: str | None = None  # the scene's use of the goal that the instruction says in full (no model)
+    kind: dict | None = None  # grounded by kind (no model): {"phrase", "word", "steps"} (agent.kinds)
 
 
 class GoalChooser:
     """Decides the stated goal of a "goal" turn with the model (ranked when it can score)."""
 
     def __init__(self, model, session: Session, guard: bool, rank: bool = True, calibrate: bool = True,
-                 rule: MeaningRule | None = None, lang: Language | None = None):
+                 rule: MeaningRule | None = None, lang: Language | None = None, lexicon: Lexicon | None | str = "auto"):
         self.model, self.session, self.guard = model, session, guard
         self.rank = rank and getattr(model, "supports_scoring", False)
         # the meaning step's calibration against a content-free instruction (PMI); off: likelihood alone
         self.rule = rule or (MeaningRule() if calibrate else MeaningRule(prior=0.0))
         self.lang = lang or load_language()
+        # the word list of grounding by kind ("auto": the installed one, if any; None: off)
+        self.lexicon = load_lexicon() if lexicon == "auto" else lexicon
+        self._senses = None  # the scene objects' senses in the lexicon, read once
         self.considered: list[list[str]] = []  # the candidate words of each goal decision, in order
 
     def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
@@ -89,7 +95,8 @@ class GoalChooser:
         t0 = time.perf_counter()
         if self.rank and self.guard and not reached and self._names_nothing(instruction):
             words = self._candidates(reached, instruction)
-            meaning = self._by_use(instruction, words, t0) or self._by_meaning(prompt, instruction, words, t0)
+            meaning = (self._by_use(instruction, words, t0) or self._by_kind(instruction, words, t0)
+                       or self._by_meaning(prompt, instruction, words, t0))
             if meaning is not None:
                 emit(meaning.prefix + (meaning.stated + GOAL_SUFFIX if meaning.stated else "</thinking>\n"))
                 return meaning
@@ -178,6 +185,26 @@ class GoalChooser:
         lead = self.lang.lead("need", instruction=echo(instruction)) + use + "." + self.lang.lead("need_goal")
         return Decision(names[name], Completion(text=names[name], seconds=time.perf_counter() - t0), lead,
                         later=GOAL_PREFIX, use=use)
+
+    def _by_kind(self, instruction: str, words: list[str], t0: float) -> Decision | None:
+        """Grounding by kind, as by name: the thing the instruction refers to is, in the lexicon's
+        most common sense, one object's word or a kind of it, and of no other object as near ("Go to
+        the tallboy." -> the dresser: a tallboy is a chest of drawers). No model; off without a
+        lexicon, the language file's determiners or its `kind` lead, and for a negation. None: not
+        decided here (agent.kinds)."""
+        lang = self.lang
+        if self.lexicon is None or not lang.determiners or "kind" not in lang.leads or lang.has_negation(instruction):
+            return None
+        if self._senses is None:
+            self._senses = object_senses(self.session.scene, self.lexicon)
+        found = nearest_kind(objects_by_kind(instruction, self.session.scene, self.lexicon, lang, self._senses))
+        names = self._object_words(words)
+        if found is None or found[0] not in names:
+            return None
+        name, kind = found
+        lead = lang.lead("kind", instruction=echo(instruction), phrase=kind.phrase, word=kind.word) + lang.lead("need_goal")
+        return Decision(names[name], Completion(text=names[name], seconds=time.perf_counter() - t0), lead,
+                        later=GOAL_PREFIX, kind={"phrase": kind.phrase, "word": kind.word, "steps": kind.steps})
 
     def _object_words(self, words: list[str]) -> dict[str, str]:
         """The candidates' objects, in order: object name -> its first candidate word."""

@@ -28,6 +28,8 @@ LEAD_KEYS = ("goal", "first_goal", "next_goal", "finished", "point", "meaning", 
              "meaning_none", "meaning_listed", "channel_by", "channel_option", "channel_room", "null_instruction",
              "interpret", "meaning_interpreted", "aside_question", "aside_answer", "absent", "unsure", "ask",
              "need", "need_goal")
+# leads a language file may leave out; without one, what it leads is off ("kind": grounding by kind)
+OPTIONAL_LEAD_KEYS = ("kind",)
 MAX_PHRASES = 64
 MAX_CHARS = 200
 MAX_EXAMPLES = 8
@@ -46,6 +48,9 @@ class Language:
     # worked examples the aside question is shown first, each (objects, what was said, the object
     # meant or None for none of them): rooms of their own, written as the question and its answer
     aside_examples: tuple[tuple[tuple[str, ...], str, str | None], ...] = ()
+    # the words that introduce what an instruction refers to ("the", "a", "my"): grounding by kind
+    # reads the phrase after one (agent.kinds); none: it is off
+    determiners: tuple[str, ...] = ()
 
     def _pattern(self, phrases) -> re.Pattern | None:
         if not phrases:
@@ -120,7 +125,12 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
                         ("meaning_interpreted", {"instruction": "x", "interpretation": "x"}),
                         ("aside_question", {"objects": "x", "instruction": "x"}),
                         ("absent", {"instruction": "x", "objects": "x"}), ("unsure", {"first": "x", "second": "x"}),
-                        ("ask", {"first": "x", "second": "x"})):
+                        ("ask", {"first": "x", "second": "x"}),
+                        ("kind", {"instruction": "x", "phrase": "x", "word": "x"})):
+        if key in OPTIONAL_LEAD_KEYS and key not in leads:
+            continue
+        if key in OPTIONAL_LEAD_KEYS and (not isinstance(leads[key], str) or not leads[key]):
+            raise UserError(f"{source}: [leads] '{key}' must be text")
         try:
             leads[key].format(**fields)
         except (KeyError, IndexError, ValueError) as exc:
@@ -130,8 +140,9 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
         raise UserError(f"{source}: 'letters' must be the body of a character class like \"a-z\" "
                         "(no brackets, backslashes or quotes, at most 64 characters)")
     return Language(name, _phrases(source, cues, "sequence"), _phrases(source, cues, "negation"), relations,
-                    {k: leads[k] for k in LEAD_KEYS}, letters, _phrases(source, cues, "in_order"),
-                    _phrases(source, cues, "turned_order"), _aside_examples(source, data.get("aside_examples", [])))
+                    {k: leads[k] for k in LEAD_KEYS + OPTIONAL_LEAD_KEYS if k in leads}, letters, _phrases(source, cues, "in_order"),
+                    _phrases(source, cues, "turned_order"), _aside_examples(source, data.get("aside_examples", [])),
+                    _phrases(source, cues, "determiners"))
 
 
 def _aside_examples(source: str, value) -> tuple:

@@ -164,6 +164,8 @@ class Decider:
             spent["interpretation"] = d.interpretation
         if d.use is not None:
             spent["use"] = d.use
+        if d.kind is not None:
+            spent["kind"] = d.kind
         return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent,
                          prime_s=round(primed["seconds"], 3) if primed else 0.0)
 

@@ -635,3 +635,100 @@ def test_a_use_of_several_objects_a_negation_or_other_words_go_to_the_meaning_st
     res = goal_agent(model, "living_room").run(instruction)
     assert model.meaning_calls(), instruction
     assert [d["goal"] for d in res.drives] == ["armchair"] and "use" not in res.decisions[0]
+
+
+# --- grounding by kind: what the instruction refers to is, in the lexicon, a kind of one object --
+
+HALL = """name = "test_hall"
+title = "A hall of the test's own"
+size_m = [6.0, 5.0]
+wall_thickness_m = 0.15
+wall_height_m = 1.0
+robot_start = [0.0, 0.0, 0.0]
+
+[[objects]]
+name = "bench"
+category = "furniture"
+shape = "box"
+centre_m = [-2.0, 1.5]
+size_m = [1.2, 0.4, 0.5]
+colour = [0.5, 0.3, 0.2]
+uses = ["sit down"]
+
+[[objects]]
+name = "chest"
+aliases = ["coffer"]
+category = "storage"
+shape = "box"
+centre_m = [2.0, 1.5]
+size_m = [0.8, 0.5, 0.7]
+colour = [0.4, 0.3, 0.2]
+uses = ["keep blankets"]
+
+[[objects]]
+name = "crate"
+category = "storage"
+shape = "box"
+centre_m = [2.0, -1.5]
+size_m = [0.5, 0.5, 0.5]
+colour = [0.6, 0.5, 0.3]
+"""
+
+
+@pytest.fixture
+def hall(tmp_path, monkeypatch):
+    """A scene and a WordNet of the test's own (tests/agent/tiny_wordnet.py), the lexicon chosen
+    by its environment variable as a user would."""
+    from llmnav_local.agent import lexicon as lexicon_mod
+    from llmnav_local.robotics.scene import load_scene
+    from tiny_wordnet import FURNITURE, write_wordnet
+
+    monkeypatch.setenv(lexicon_mod.ENV, str(write_wordnet(tmp_path / "dict", FURNITURE)))
+    path = tmp_path / "test_hall.toml"
+    path.write_text(HALL)
+    return load_scene(str(path))
+
+
+def test_objects_by_kind_reads_the_phrase_after_a_determiner_in_its_common_sense(hall):
+    from llmnav_local.agent.kinds import Kind, nearest_kind, objects_by_kind
+    from llmnav_local.agent.lexicon import load_lexicon
+
+    lx = load_lexicon()
+    assert objects_by_kind("Take me to the settee.", hall, lx, LANG) == {"bench": Kind("settee", "bench", 1)}
+    # "settle" is most often a town (a named thing): its first kind of thing, the bench, counts
+    assert objects_by_kind("Go to the settle, please.", hall, lx, LANG) == {"bench": Kind("settle", "bench", 1)}
+    assert objects_by_kind("Drive to my lowboy.", hall, lx, LANG) == {"chest": Kind("lowboy", "chest", 1)}
+    assert objects_by_kind("Settle me somewhere.", hall, lx, LANG) == {}  # no determiner: a verb
+    assert objects_by_kind("Take me to the seat.", hall, lx, LANG) == {}  # what a bench is, not a kind of it
+    assert objects_by_kind("Take me to the settee.", hall, lx, LANG, depth=0) == {}
+    assert objects_by_kind("Where are the church benches?", hall, lx, LANG) == {
+        "bench": Kind("church benches", "bench", 1)}  # the longest phrase it has, by its base form
+    assert nearest_kind({"bench": Kind("pew", "bench", 1), "chest": Kind("pew", "chest", 1)}) is None
+    assert nearest_kind({"bench": Kind("pew", "bench", 1), "chest": Kind("x", "chest", 3)})[0] == "bench"
+
+
+def test_a_kind_of_one_object_goes_to_it_without_the_model_and_the_record_says_why(hall):
+    model = NoRanking([])  # fails the test if asked to rank
+    model.enqueue(GRID, plan("bench"), DRIVE1, DONE)
+    res = goal_agent(model, hall).run("Take me to the settee.")
+    assert [d["goal"] for d in res.drives] == ["bench"] and res.arrived
+    lead = LANG.lead("kind", instruction="Take me to the settee.", phrase="settee", word="bench")
+    assert res.steps[0].raw.startswith(lead + NEED_GOAL + "bench" + GOAL_SUFFIX)
+    assert res.decisions[0]["kind"] == {"phrase": "settee", "word": "bench", "steps": 1}
+    assert res.decisions[0]["candidates"] == []
+
+
+@pytest.mark.parametrize("instruction, lexicon", [
+    ("Take me to the settee.", "none"),  # the lexicon turned off
+    ("Not the settee.", None),  # a negation
+    ("Take me to the seat.", None),  # a kind of nothing here
+])
+def test_without_the_lexicon_a_negation_or_no_kind_the_meaning_step_decides(hall, monkeypatch, instruction, lexicon):
+    if lexicon:
+        monkeypatch.setenv("LLMNAV_LEXICON", lexicon)
+    goals_mod._NULL_CACHE.clear()
+    model = MeaningScorer({meaning("crate"): -1.0, meaning("bench"): -3.0})
+    model.enqueue(GRID, plan("crate"), DRIVE1, DONE)
+    res = goal_agent(model, hall).run(instruction)
+    assert model.meaning_calls(), instruction
+    assert [d["goal"] for d in res.drives] == ["crate"] and "kind" not in res.decisions[0]
