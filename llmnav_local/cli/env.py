@@ -72,6 +72,17 @@ def _language(name: str) -> None:
             raise UserError(f"{name}={value}: {exc}") from None
 
 
+def _lexicon(name: str) -> None:
+    value = os.environ.get(name, "").strip()
+    if value:
+        from llmnav_local.agent.lexicon import load_lexicon  # the loader the agent uses: same errors
+
+        try:
+            load_lexicon()
+        except UserError as exc:
+            raise UserError(f"{name}: {exc} (a WordNet dict folder, or none to turn the lexicon off)") from None
+
+
 SETTINGS = {
     "LLMNAV_LOCAL_THREADS": _threads,
     "LLMNAV_LOCAL_KV_DIR": _folder,
@@ -83,6 +94,7 @@ SETTINGS = {
     "LLMNAV_SIM": _sim,
     "LLMNAV_DEBUG": _debug,
     "LLMNAV_LANGUAGE": _language,
+    "LLMNAV_LEXICON": _lexicon,
     "LLMNAV_WHEEL_CACHE": lambda name: None,  # scripts/setup.sh's, not the program's
 }
 

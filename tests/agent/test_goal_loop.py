@@ -639,40 +639,6 @@ def test_a_use_of_several_objects_a_negation_or_other_words_go_to_the_meaning_st
 
 # --- grounding by kind: what the instruction refers to is, in the lexicon, a kind of one object --
 
-HALL = """name = "test_hall"
-title = "A hall of the test's own"
-size_m = [6.0, 5.0]
-wall_thickness_m = 0.15
-wall_height_m = 1.0
-robot_start = [0.0, 0.0, 0.0]
-
-[[objects]]
-name = "bench"
-category = "furniture"
-shape = "box"
-centre_m = [-2.0, 1.5]
-size_m = [1.2, 0.4, 0.5]
-colour = [0.5, 0.3, 0.2]
-uses = ["sit down"]
-
-[[objects]]
-name = "chest"
-aliases = ["coffer"]
-category = "storage"
-shape = "box"
-centre_m = [2.0, 1.5]
-size_m = [0.8, 0.5, 0.7]
-colour = [0.4, 0.3, 0.2]
-uses = ["keep blankets"]
-
-[[objects]]
-name = "crate"
-category = "storage"
-shape = "box"
-centre_m = [2.0, -1.5]
-size_m = [0.5, 0.5, 0.5]
-colour = [0.6, 0.5, 0.3]
-"""
 
 
 @pytest.fixture
@@ -681,7 +647,7 @@ def hall(tmp_path, monkeypatch):
     by its environment variable as a user would."""
     from llmnav_local.agent import lexicon as lexicon_mod
     from llmnav_local.robotics.scene import load_scene
-    from tiny_wordnet import FURNITURE, write_wordnet
+    from tiny_wordnet import FURNITURE, HALL, write_wordnet
 
     monkeypatch.setenv(lexicon_mod.ENV, str(write_wordnet(tmp_path / "dict", FURNITURE)))
     path = tmp_path / "test_hall.toml"

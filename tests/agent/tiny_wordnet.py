@@ -61,3 +61,40 @@ FURNITURE = {
     "crate": {"words": ["crate"], "kinds": ["entity"]},
     "mouse": {"words": ["mouse"], "kinds": ["entity"]},
 }
+
+
+# A scene of its own whose objects are words of FURNITURE: bench, chest (alias coffer), crate.
+HALL = """name = "test_hall"
+title = "A hall of the test's own"
+size_m = [6.0, 5.0]
+wall_thickness_m = 0.15
+wall_height_m = 1.0
+robot_start = [0.0, 0.0, 0.0]
+
+[[objects]]
+name = "bench"
+category = "furniture"
+shape = "box"
+centre_m = [-2.0, 1.5]
+size_m = [1.2, 0.4, 0.5]
+colour = [0.5, 0.3, 0.2]
+uses = ["sit down"]
+
+[[objects]]
+name = "chest"
+aliases = ["coffer"]
+category = "storage"
+shape = "box"
+centre_m = [2.0, 1.5]
+size_m = [0.8, 0.5, 0.7]
+colour = [0.4, 0.3, 0.2]
+uses = ["keep blankets"]
+
+[[objects]]
+name = "crate"
+category = "storage"
+shape = "box"
+centre_m = [2.0, -1.5]
+size_m = [0.5, 0.5, 0.5]
+colour = [0.6, 0.5, 0.3]
+"""
