@@ -66,7 +66,7 @@ class Decision:
     unsure: tuple[str, str] | None = None  # the two best were close: (first, second)
     interpretation: str | None = None  # the model's own words for the need, when the rule generates them
     use: str | None = None  # the scene's use of the goal that the instruction says in full (no model)
-    kind: dict | None = None  # grounded by kind (no model): {"phrase", "word", "steps"} (agent.kinds)
+    kind_of: dict | None = None  # grounded by kind (no model): {"phrase", "word", "steps"} (agent.kinds)
 
 
 class GoalChooser:
@@ -204,7 +204,7 @@ class GoalChooser:
         name, kind = found
         lead = lang.lead("kind", instruction=echo(instruction), phrase=kind.phrase, word=kind.word) + lang.lead("need_goal")
         return Decision(names[name], Completion(text=names[name], seconds=time.perf_counter() - t0), lead,
-                        later=GOAL_PREFIX, kind={"phrase": kind.phrase, "word": kind.word, "steps": kind.steps})
+                        later=GOAL_PREFIX, kind_of={"phrase": kind.phrase, "word": kind.word, "steps": kind.steps})
 
     def _object_words(self, words: list[str]) -> dict[str, str]:
         """The candidates' objects, in order: object name -> its first candidate word."""

@@ -235,14 +235,14 @@ class Agent:
                                   decision.unsure)
                 if answer:
                     decision = self.chooser.restate(decision, answer)
-            if decision.candidates is not None or decision.use is not None or decision.kind is not None:
+            if decision.candidates is not None or decision.use is not None or decision.kind_of is not None:
                 self.decisions.append({"stated": decision.stated, "absent": decision.absent,
                                        "unsure": list(decision.unsure) if decision.unsure else None,
                                        "candidates": [[c, v] for c, v in decision.candidates or ()],
                                        **({"interpretation": decision.interpretation}
                                           if decision.interpretation is not None else {}),
                                        **({"use": decision.use} if decision.use is not None else {}),
-                                       **({"kind": decision.kind} if decision.kind is not None else {})})
+                                       **({"kind_of": decision.kind_of} if decision.kind_of is not None else {})})
             if decision.absent:
                 objects = ", ".join(o.name for o in session.scene.objects)
                 self.refused = self.chooser.lang.lead("absent", instruction=self.instruction, objects=objects)

@@ -164,8 +164,8 @@ class Decider:
             spent["interpretation"] = d.interpretation
         if d.use is not None:
             spent["use"] = d.use
-        if d.kind is not None:
-            spent["kind"] = d.kind
+        if d.kind_of is not None:
+            spent["kind_of"] = d.kind_of
         return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent,
                          prime_s=round(primed["seconds"], 3) if primed else 0.0)
 

@@ -680,7 +680,7 @@ def test_a_kind_of_one_object_goes_to_it_without_the_model_and_the_record_says_w
     assert [d["goal"] for d in res.drives] == ["bench"] and res.arrived
     lead = LANG.lead("kind", instruction="Take me to the settee.", phrase="settee", word="bench")
     assert res.steps[0].raw.startswith(lead + NEED_GOAL + "bench" + GOAL_SUFFIX)
-    assert res.decisions[0]["kind"] == {"phrase": "settee", "word": "bench", "steps": 1}
+    assert res.decisions[0]["kind_of"] == {"phrase": "settee", "word": "bench", "steps": 1}
     assert res.decisions[0]["candidates"] == []
 
 
@@ -697,4 +697,4 @@ def test_without_the_lexicon_a_negation_or_no_kind_the_meaning_step_decides(hall
     model.enqueue(GRID, plan("crate"), DRIVE1, DONE)
     res = goal_agent(model, hall).run(instruction)
     assert model.meaning_calls(), instruction
-    assert [d["goal"] for d in res.drives] == ["crate"] and "kind" not in res.decisions[0]
+    assert [d["goal"] for d in res.drives] == ["crate"] and "kind_of" not in res.decisions[0]

@@ -5,6 +5,7 @@ import sys
 
 import pytest
 
+from llmnav_local.agent.lexicon import load_lexicon
 from llmnav_local.bench.decide import DecisionCase, in_vocab_cases, judge, oov_cases, summary
 from llmnav_local.robotics.scene import load_scene
 
@@ -51,8 +52,8 @@ def test_summary_counts_false_refusals_on_present_objects():
 @pytest.mark.slow
 def test_a_real_decide_run_on_the_embedded_model(tmp_path):
     """The embedded model, the kitchen's dev cases, the real chooser: a need said in the scene's
-    words is grounded by its use (no candidates scored), the others are rows with every
-    candidate's score."""
+    words is grounded by its use, a synonym the lexicon knows by its kind (no candidates scored),
+    the others are rows with every candidate's score."""
     out = tmp_path / "d"
     cmd = [sys.executable, "-m", "llmnav_local.cli", "bench", "decide", "--model", "smollm2-135m", "--scene", "kitchen",
            "--vocab", "in,out", "--families", "implicit", "--out", str(out), "--no-progress"]
@@ -66,9 +67,14 @@ def test_a_real_decide_run_on_the_embedded_model(tmp_path):
     by_use = [r for r in rows if r.get("use")]
     assert by_use and all(r["vocab"] == "in" and r["candidates"] is None and r["use"] in kitchen.find(r["object"]).uses
                           for r in by_use)
+    # a synonym the lexicon knows ("The spigot, please.": a tap, one of the sink's words) is grounded by kind
+    by_kind = [r for r in rows if r.get("kind_of")]
+    if load_lexicon() is not None:
+        assert by_kind and all(r["vocab"] == "out" and r["candidates"] is None and r["kind_of"]["phrase"] in r["text"].lower()
+                               and r["right"] for r in by_kind)
     ranked = [r for r in rows if r["candidates"]]
     assert ranked and all(len(r["candidates"]) == len(kitchen.objects) + 1 for r in ranked)
-    assert len(by_use) + len(ranked) == len(rows)  # every row is one or the other
+    assert len(by_use) + len(by_kind) + len(ranked) == len(rows)  # every row is one of them
     assert "| smollm2-135m | dev | in | implicit | 10 |" in (out / "summary.md").read_text()
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # resumes: nothing left to decide
     assert again.returncode == 0 and len((out / "decisions.jsonl").read_text().splitlines()) == len(rows)
