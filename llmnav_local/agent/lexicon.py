@@ -87,8 +87,11 @@ class Lexicon:
     def kinds(self, synset: int) -> tuple[int, ...]:
         """The synsets one step up: what `synset` is a kind (or an instance) of."""
         if synset not in self._kinds:
-            self._kinds[synset] = tuple(int(off) for sym, off, pos in self._pointers(synset)
-                                        if sym in _KIND_OF and pos == "n")
+            try:
+                self._kinds[synset] = tuple(int(off) for sym, off, pos in self._pointers(synset)
+                                            if sym in _KIND_OF and pos == "n")
+            except ValueError as err:
+                raise LexiconError(f"{self.folder / 'data.noun'}: unreadable synset at offset {synset}") from err
         return self._kinds[synset]
 
     def up(self, synset: int, depth: int = MAX_DEPTH) -> dict[int, int]:
@@ -104,8 +107,10 @@ class Lexicon:
     def words(self, synset: int) -> list[str]:
         """The synset's words, as WordNet writes them ("camp_bed" -> "camp bed")."""
         fields = self._record(synset).split(" ", 4 + 2 * 255)
-        count = int(fields[3], 16)
-        return [fields[4 + 2 * i].replace("_", " ") for i in range(count)]
+        try:
+            return [fields[4 + 2 * i].replace("_", " ") for i in range(int(fields[3], 16))]
+        except (IndexError, ValueError) as err:
+            raise LexiconError(f"{self.folder / 'data.noun'}: unreadable synset at offset {synset}") from err
 
     def gloss(self, synset: int) -> str:
         """The synset's definition and examples, as WordNet writes them."""
@@ -149,9 +154,12 @@ class Lexicon:
     def _pointers(self, synset: int) -> list[tuple[str, str, str]]:
         fields = self._record(synset).split(" | ", 1)[0].split()
         # offset lex_filenum ss_type w_cnt (word lex_id)* p_cnt (symbol offset pos source/target)*
-        at = 4 + 2 * int(fields[3], 16)
-        count = int(fields[at])
-        return [(fields[at + 1 + 4 * i], fields[at + 2 + 4 * i], fields[at + 3 + 4 * i]) for i in range(count)]
+        try:
+            at = 4 + 2 * int(fields[3], 16)
+            return [(fields[at + 1 + 4 * i], fields[at + 2 + 4 * i], fields[at + 3 + 4 * i])
+                    for i in range(int(fields[at]))]
+        except (IndexError, ValueError) as err:
+            raise LexiconError(f"{self.folder / 'data.noun'}: unreadable synset at offset {synset}") from err
 
 
 def _key(phrase: str) -> str:

@@ -96,3 +96,20 @@ def test_the_installed_wordnet_answers_every_sampled_lemma_and_the_kinds_of_real
     assert any(s in lx.up(c, 1) for c in cot for s in lx.senses("bed"))
     assert any(s in lx.up(lx.common_sense("tallboy"), 1) for s in lx.senses("dresser"))
     assert not lx.is_instance(lx.common_sense("davenport")) and lx.is_instance(lx.senses("davenport")[0])
+
+
+def test_a_corrupt_record_is_a_lexicon_error_naming_the_file(tmp_path):
+    folder = write_wordnet(tmp_path / "d", FURNITURE)
+    good = Lexicon(folder)
+    bench = good.common_sense("bench")
+    data = (folder / "data.noun").read_bytes()
+    start = bench  # LF lines: the offset is the record's byte position
+    end = data.index(b"\n", start)
+    record = data[start:end]
+    broken = record[:9] + b"06 n zz" + record[16:]  # a word count that is not hexadecimal
+    (folder / "data.noun").write_bytes(data[:start] + broken + data[end:])
+    lx = Lexicon(folder)
+    with pytest.raises(LexiconError, match=r"data.noun: unreadable synset at offset"):
+        lx.words(bench)
+    with pytest.raises(LexiconError, match=r"data.noun: unreadable synset at offset"):
+        lx.kinds(bench)
