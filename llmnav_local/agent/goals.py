@@ -79,8 +79,9 @@ class GoalChooser:
         # the meaning step's calibration against a content-free instruction (PMI); off: likelihood alone
         self.rule = rule or (MeaningRule() if calibrate else MeaningRule(prior=0.0))
         self.lang = lang or load_language()
-        # the word list of grounding by kind ("auto": the installed one, if any; None: off)
-        self.lexicon = load_lexicon() if lexicon == "auto" else lexicon
+        # the word list of grounding by kind ("auto": the installed one, if any, opened when first
+        # needed, so an instruction that names its object never waits for it; None: off)
+        self._lexicon = lexicon
         self._senses = None  # the scene objects' senses in the lexicon, read once
         self.considered: list[list[str]] = []  # the candidate words of each goal decision, in order
 
@@ -193,7 +194,7 @@ class GoalChooser:
         lexicon, the language file's determiners or its `kind` lead, and for a negation. None: not
         decided here (agent.kinds)."""
         lang = self.lang
-        if self.lexicon is None or not lang.determiners or "kind" not in lang.leads or lang.has_negation(instruction):
+        if not lang.determiners or "kind" not in lang.leads or lang.has_negation(instruction) or self.lexicon is None:
             return None
         if self._senses is None:
             self._senses = object_senses(self.session.scene, self.lexicon)
@@ -205,6 +206,12 @@ class GoalChooser:
         lead = lang.lead("kind", instruction=echo(instruction), phrase=kind.phrase, word=kind.word) + lang.lead("need_goal")
         return Decision(names[name], Completion(text=names[name], seconds=time.perf_counter() - t0), lead,
                         later=GOAL_PREFIX, kind_of={"phrase": kind.phrase, "word": kind.word, "steps": kind.steps})
+
+    @property
+    def lexicon(self) -> Lexicon | None:
+        if self._lexicon == "auto":
+            self._lexicon = load_lexicon()
+        return self._lexicon
 
     def _object_words(self, words: list[str]) -> dict[str, str]:
         """The candidates' objects, in order: object name -> its first candidate word."""
