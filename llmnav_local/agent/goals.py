@@ -17,16 +17,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
 from llmnav_local.agent.goal_text import (_plain, cued_relations, echo, instruction_point, involved_objects,
-                                          named_objects, names_several_goals, objects_by_use, objects_in_said_order,
+                                          named_objects, names_several_goals, objects_in_said_order,
                                           says_sequence)
-from llmnav_local.agent.kinds import nearest_kind, object_senses, objects_by_kind
+from llmnav_local.agent.grounding import Decision, by_kind, by_use
+from llmnav_local.agent.kinds import KindGrounder
 from llmnav_local.agent.language import ENGLISH, Language, load_language
-from llmnav_local.agent.lexicon import Lexicon, load_lexicon
+from llmnav_local.agent.lexicon import Lexicon
 from llmnav_local.agent.meaning_rule import MeaningRule
 from llmnav_local.agent.navtools import arrived_at
 from llmnav_local.agent.session import Session
@@ -55,20 +55,6 @@ NULL_CACHE_SIZE = 64
 _NULL_CACHE: dict[tuple, list[float]] = {}  # (model, prompt, options) -> null scores
 
 
-@dataclass
-class Decision:
-    stated: str | None  # "fridge", "point 1.2, -0.5", "point left of the bed"; None: all goals reached
-    completion: Completion
-    prefix: str = GOAL_PREFIX  # the thinking text before the stated goal, in this turn
-    later: str | None = None  # ... in the later turns toward the same goal (None: `prefix` again)
-    absent: bool = False  # the instruction's object is not in the room: nothing to drive to
-    candidates: list | None = None  # [(candidate, score), ...] best first, when the model ranked a meaning
-    unsure: tuple[str, str] | None = None  # the two best were close: (first, second)
-    interpretation: str | None = None  # the model's own words for the need, when the rule generates them
-    use: str | None = None  # the scene's use of the goal that the instruction says in full (no model)
-    kind_of: dict | None = None  # grounded by kind (no model): {"phrase", "word", "steps"} (agent.kinds)
-
-
 class GoalChooser:
     """Decides the stated goal of a "goal" turn with the model (ranked when it can score)."""
 
@@ -79,10 +65,9 @@ class GoalChooser:
         # the meaning step's calibration against a content-free instruction (PMI); off: likelihood alone
         self.rule = rule or (MeaningRule() if calibrate else MeaningRule(prior=0.0))
         self.lang = lang or load_language()
-        # the word list of grounding by kind ("auto": the installed one, if any, opened when first
-        # needed, so an instruction that names its object never waits for it; None: off)
-        self._lexicon = lexicon
-        self._senses = None  # the scene objects' senses in the lexicon, read once
+        # grounding by kind; its lexicon ("auto": the installed one; None: off) opens when first
+        # needed, so an instruction that names its object never waits for it
+        self.kinds = KindGrounder(session.scene, self.lang, lexicon)
         self.considered: list[list[str]] = []  # the candidate words of each goal decision, in order
 
     def first(self, prompt: str, instruction: str, reached: list[str], kw: dict) -> Decision:
@@ -171,47 +156,12 @@ class GoalChooser:
         return None
 
     def _by_use(self, instruction: str, words: list[str], t0: float) -> Decision | None:
-        """Grounding by use, as by name: an instruction that says in full, as whole words, one of
-        the needs the scene lists for one object (its `uses`) and for no other, with no negation
-        ("Take me where I can relax." -> the sofa, whose uses hold "relax"), goes to that object
-        without the model. The scene's author said what the object is for; the model is not asked
-        to overrule it. Needs said in other words, or uses of several objects ("sit": the sofa and
-        the armchair), go to the meaning step. None: not decided here."""
-        if self.lang.has_negation(instruction):
-            return None
-        used, names = objects_by_use(instruction, self.session.scene), self._object_words(words)
-        if len(used) != 1 or next(iter(used)) not in names:
-            return None
-        (name, use), = used.items()
-        lead = self.lang.lead("need", instruction=echo(instruction)) + use + "." + self.lang.lead("need_goal")
-        return Decision(names[name], Completion(text=names[name], seconds=time.perf_counter() - t0), lead,
-                        later=GOAL_PREFIX, use=use)
+        """Grounding by use (agent.grounding.by_use); None: not decided here."""
+        return by_use(instruction, self.session.scene, self.lang, self._object_words(words), t0)
 
     def _by_kind(self, instruction: str, words: list[str], t0: float) -> Decision | None:
-        """Grounding by kind, as by name: the thing the instruction refers to is, in the lexicon's
-        most common sense, one object's word or a kind of it, and of no other object as near ("Go to
-        the tallboy." -> the dresser: a tallboy is a chest of drawers). No model; off without a
-        lexicon, the language file's determiners or its `kind` lead, and for a negation. None: not
-        decided here (agent.kinds)."""
-        lang = self.lang
-        if not lang.determiners or "kind" not in lang.leads or lang.has_negation(instruction) or self.lexicon is None:
-            return None
-        if self._senses is None:
-            self._senses = object_senses(self.session.scene, self.lexicon)
-        found = nearest_kind(objects_by_kind(instruction, self.session.scene, self.lexicon, lang, self._senses))
-        names = self._object_words(words)
-        if found is None or found[0] not in names:
-            return None
-        name, kind = found
-        lead = lang.lead("kind", instruction=echo(instruction), phrase=kind.phrase, word=kind.word) + lang.lead("need_goal")
-        return Decision(names[name], Completion(text=names[name], seconds=time.perf_counter() - t0), lead,
-                        later=GOAL_PREFIX, kind_of={"phrase": kind.phrase, "word": kind.word, "steps": kind.steps})
-
-    @property
-    def lexicon(self) -> Lexicon | None:
-        if self._lexicon == "auto":
-            self._lexicon = load_lexicon()
-        return self._lexicon
+        """Grounding by kind (agent.grounding.by_kind); None: not decided here."""
+        return by_kind(instruction, self.kinds, self.lang, self._object_words(words), t0)
 
     def _object_words(self, words: list[str]) -> dict[str, str]:
         """The candidates' objects, in order: object name -> its first candidate word."""

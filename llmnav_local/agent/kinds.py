@@ -68,6 +68,22 @@ def object_senses(scene, lexicon: Lexicon) -> dict[str, dict[int, str]]:
     return table
 
 
+def phrase_kinds(phrase: str, senses: dict, lexicon: Lexicon, depth: int = KIND_DEPTH) -> dict[str, Kind]:
+    """The objects one phrase is, or is a kind of, in its common sense: object -> its `Kind`
+    ({} when the phrase has no such sense or reaches no object). `senses`: `object_senses`."""
+    sense = lexicon.common_sense(phrase)
+    if sense is None:
+        return {}
+    up = lexicon.up(sense, depth)
+    found: dict[str, Kind] = {}
+    for name, mine in senses.items():
+        hits = [(up[s], s, word) for s, word in mine.items() if s in up]
+        if hits:
+            steps, synset, word = min(hits)
+            found[name] = Kind(phrase, _said_as(lexicon, synset, word), steps)
+    return found
+
+
 def objects_by_kind(text: str, scene, lexicon: Lexicon, lang: Language, senses=None,
                     depth: int = KIND_DEPTH) -> dict[str, Kind]:
     """The objects a phrase the instruction refers to is, or is a kind of: object -> the nearest
@@ -75,17 +91,36 @@ def objects_by_kind(text: str, scene, lexicon: Lexicon, lang: Language, senses=N
     senses = object_senses(scene, lexicon) if senses is None else senses
     found: dict[str, Kind] = {}
     for phrase in referring_phrases(text, lang, lexicon):
-        sense = lexicon.common_sense(phrase)
-        if sense is None:
-            continue
-        up = lexicon.up(sense, depth)
-        for name, mine in senses.items():
-            hits = [(up[s], s, word) for s, word in mine.items() if s in up]
-            if hits:
-                steps, synset, word = min(hits)
-                if name not in found or steps < found[name].steps:
-                    found[name] = Kind(phrase, _said_as(lexicon, synset, word), steps)
+        for name, kind in phrase_kinds(phrase, senses, lexicon, depth).items():
+            if name not in found or kind.steps < found[name].steps:
+                found[name] = kind
     return found
+
+
+class KindGrounder:
+    """Grounding by kind for one scene: the lexicon opened when first needed ("auto": the
+    installed one, if any; None: off), and the scene objects' senses read once."""
+
+    def __init__(self, scene, lang: Language, lexicon="auto"):
+        self.scene, self.lang, self._lexicon, self._senses = scene, lang, lexicon, None
+
+    @property
+    def lexicon(self) -> Lexicon | None:
+        if self._lexicon == "auto":
+            from llmnav_local.agent.lexicon import load_lexicon
+
+            self._lexicon = load_lexicon()
+        return self._lexicon
+
+    def usable(self) -> bool:
+        """The language file has determiners and a `kind` lead, and a lexicon is installed."""
+        return bool(self.lang.determiners) and "kind" in self.lang.leads and self.lexicon is not None
+
+    def nearest(self, text: str) -> tuple[str, Kind] | None:
+        """The one object nearest in kind to what `text` refers to (see `nearest_kind`)."""
+        if self._senses is None:
+            self._senses = object_senses(self.scene, self.lexicon)
+        return nearest_kind(objects_by_kind(text, self.scene, self.lexicon, self.lang, self._senses))
 
 
 def _said_as(lexicon: Lexicon, synset: int, word: str) -> str:

@@ -14,6 +14,8 @@ from llmnav_local.cli import bags
 from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
 from llmnav_local.cli.env import check_env
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
+from llmnav_local.cli.lexicon import lexicon
+from llmnav_local.cli.options import SceneOpt
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
 from llmnav_local.fileio import disk_error, write_atomic
@@ -33,7 +35,6 @@ def _settings() -> None:
         check_env()
 
 
-SceneOpt = Annotated[str, typer.Option("--scene", "-s", help="Scene name (see `llmnav-local scenes`) or a .toml path.")]
 GuiOpt = Annotated[bool, typer.Option("--gui", help="Open the PyBullet window (needs a display).")]
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Folder for pictures and transcripts.")]
 
@@ -55,58 +56,7 @@ def scenes() -> None:
         typer.echo(f"{'':<14} objects: {', '.join(o.name for o in s.objects)}")
 
 
-@app.command()
-@friendly
-def lexicon(
-    text: Annotated[Optional[str], typer.Argument(
-        help="An instruction (\"Go to the tallboy.\"): what the lexicon makes of it in the scene.")] = None,
-    scene: SceneOpt = "living_room",
-) -> None:
-    """The lexicon of grounding by kind (WordNet 3.0, offline): where it is read from and, for an
-    instruction, each phrase it refers to, that phrase's common sense, and the objects it is a kind of."""
-    from llmnav_local.agent.goal_text import objects_by_use, objects_named_in
-    from llmnav_local.agent.kinds import KIND_DEPTH, nearest_kind, object_senses, objects_by_kind, referring_phrases
-    from llmnav_local.agent.language import load_language
-    from llmnav_local.agent.lexicon import ENV, load_lexicon
-    from llmnav_local.robotics.scene import load_scene
-
-    lx = load_lexicon()
-    if lx is None:
-        typer.echo(f"no lexicon: grounding by kind is off ({ENV}=none, or WordNet is not installed:"
-                   " pip install 'llmnav-local[lexicon]', or bash scripts/setup.sh)")
-        raise typer.Exit(1)
-    typer.echo(f"lexicon: WordNet noun database at {lx.folder} (choose another with {ENV}=FOLDER, off with {ENV}=none)")
-    if text is None:
-        return
-    room, lang = load_scene(scene), load_language()
-    typer.echo(f"in {room.name}: {text!r}")
-    named = objects_named_in(text, room)
-    if named:
-        typer.echo(f"  names {', '.join(sorted(named))}: decided by name, not by kind")
-    used = objects_by_use(text, room)
-    if used and not named:
-        typer.echo(f"  says the use of {', '.join(f'{o} ({u!r})' for o, u in used.items())}: grounding by use comes first")
-    if not lang.determiners or "kind" not in lang.leads:
-        typer.echo(f"  the language file {lang.name!r} has no determiners or no kind lead: grounding by kind is off")
-        return
-    senses = object_senses(room, lx)
-    for phrase in referring_phrases(text, lang, lx):
-        sense = lx.common_sense(phrase)
-        if sense is None:
-            typer.echo(f"  {phrase}: only named things (no kind of thing)")
-            continue
-        typer.echo(f"  {phrase}: {', '.join(lx.words(sense)[:4])} - {lx.gloss(sense)[:100]}")
-        mine = objects_by_kind(f"the {phrase}", room, lx, lang, senses) if "the" in lang.determiners else {}
-        for name, kind in sorted(mine.items(), key=lambda kv: kv[1].steps):
-            how = "the same sense" if kind.steps == 0 else f"a kind of it, {kind.steps} step{'s' * (kind.steps > 1)} up"
-            typer.echo(f"      the {name}: {kind.word!r} ({how})")
-        if not mine:
-            typer.echo(f"      no object of the room within {KIND_DEPTH} steps")
-    found = nearest_kind(objects_by_kind(text, room, lx, lang, senses))
-    if named or used:
-        return
-    typer.echo(f"  -> the {found[0]} (grounded by kind; no model asked)" if found else
-               "  -> not grounded by kind (no object, or several as near): the model's meaning step decides")
+app.command()(lexicon)
 
 
 @app.command()
