@@ -13,7 +13,8 @@ MAX_TEMPERATURE = 5.0
 INT_RANGES = {"max_steps": (1, 1000), "max_tokens": (1, 32768), "seed": (0, 2**31 - 1),
               "max_consecutive_errors": (1, 1000), "observation_chars": (100, 1_000_000)}
 
-_DEFAULTS = ModelSpec(name="")  # the built-in defaults of a models.toml entry
+_DEFAULTS = ModelSpec(name="")
+UNSURE_POLICIES = ("guess", "stop")  # the built-in defaults of a models.toml entry
 
 
 @dataclass
@@ -36,8 +37,14 @@ class AgentConfig:
     # world (the robot's pose, the maps and paths the tools made), not the previous turns' text,
     # which a small model reads as evidence about the new goal (and which costs evaluation)
     keep_history: bool = False
+    # a goal decision whose calibrated set holds several candidates, with nobody to ask: "guess"
+    # drives the likeliest and says it was unsure; "stop" drives nowhere and says what it was
+    # unsure between (`run` without --best-guess)
+    unsure: str = "guess"
 
     def __post_init__(self):
+        if self.unsure not in UNSURE_POLICIES:
+            raise UserError(f"unsure must be one of {', '.join(UNSURE_POLICIES)}, got {self.unsure!r}")
         if self.reasoning not in REASONING_MODES:
             raise UserError(f"reasoning must be one of {', '.join(REASONING_MODES)}, got {self.reasoning!r}")
         for name in ("guard", "grammar", "rank_goals", "calibrate_needs", "keep_history"):

@@ -116,11 +116,15 @@ class KindGrounder:
         """The language file has determiners and a `kind` lead, and a lexicon is installed."""
         return bool(self.lang.determiners) and "kind" in self.lang.leads and self.lexicon is not None
 
-    def nearest(self, text: str) -> tuple[str, Kind] | None:
-        """The one object nearest in kind to what `text` refers to (see `nearest_kind`)."""
+    def found(self, text: str) -> dict[str, Kind]:
+        """Every object `text` refers to by kind (see `objects_by_kind`); the senses read once."""
         if self._senses is None:
             self._senses = object_senses(self.scene, self.lexicon)
-        return nearest_kind(objects_by_kind(text, self.scene, self.lexicon, self.lang, self._senses))
+        return objects_by_kind(text, self.scene, self.lexicon, self.lang, self._senses)
+
+    def nearest(self, text: str) -> tuple[str, Kind] | None:
+        """The one object nearest in kind to what `text` refers to (see `nearest_kind`)."""
+        return nearest_kind(self.found(text))
 
 
 def _said_as(lexicon: Lexicon, synset: int, word: str) -> str:

@@ -27,7 +27,7 @@ from llmnav_local.robotics.relations import RELATIONS
 LEAD_KEYS = ("goal", "first_goal", "next_goal", "finished", "point", "meaning", "meaning_option",
              "meaning_none", "meaning_listed", "channel_by", "channel_option", "channel_room", "null_instruction",
              "interpret", "meaning_interpreted", "aside_question", "aside_answer", "absent", "unsure", "ask",
-             "need", "need_goal")
+             "unsure_stop", "need", "need_goal")
 # leads a language file may leave out; without one, what it leads is off ("kind": grounding by kind)
 OPTIONAL_LEAD_KEYS = ("kind",)
 MAX_PHRASES = 64
@@ -51,6 +51,9 @@ class Language:
     # the words that introduce what an instruction refers to ("the", "a", "my"): grounding by kind
     # reads the phrase after one (agent.kinds); none: it is off
     determiners: tuple[str, ...] = ()
+    # cues that the person changes their mind ("no wait", "I meant"): what follows the last one is
+    # what they want (agent.goal.reading); none: the whole instruction is read
+    correction: tuple[str, ...] = ()
 
     def _pattern(self, phrases) -> re.Pattern | None:
         if not phrases:
@@ -71,6 +74,11 @@ class Language:
             return False
         turn = self._pattern(self.turned_order)
         return not (turn and turn.search(keep.sub(" ", text)))
+
+    def cue_spans(self, key: str, text: str) -> list[tuple[int, int]]:
+        """Where the text says the cues of `key` ("in_order", "correction", ...), as (start, end)."""
+        p = self._pattern(getattr(self, key))
+        return [m.span() for m in p.finditer(_apostrophes(text))] if p else []
 
     def has_negation(self, text: str) -> bool:
         p = self._pattern(self.negation)
@@ -125,7 +133,7 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
                         ("meaning_interpreted", {"instruction": "x", "interpretation": "x"}),
                         ("aside_question", {"objects": "x", "instruction": "x"}),
                         ("absent", {"instruction": "x", "objects": "x"}), ("unsure", {"first": "x", "second": "x"}),
-                        ("ask", {"first": "x", "second": "x"}),
+                        ("ask", {"options": "x"}), ("unsure_stop", {"options": "x"}),
                         ("kind", {"instruction": "x", "phrase": "x", "word": "x"})):
         if key in OPTIONAL_LEAD_KEYS and key not in leads:
             continue
@@ -142,7 +150,7 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
     return Language(name, _phrases(source, cues, "sequence"), _phrases(source, cues, "negation"), relations,
                     {k: leads[k] for k in LEAD_KEYS + OPTIONAL_LEAD_KEYS if k in leads}, letters, _phrases(source, cues, "in_order"),
                     _phrases(source, cues, "turned_order"), _aside_examples(source, data.get("aside_examples", [])),
-                    _phrases(source, cues, "determiners"))
+                    _phrases(source, cues, "determiners"), _phrases(source, cues, "correction"))
 
 
 def _aside_examples(source: str, value) -> tuple:

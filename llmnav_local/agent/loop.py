@@ -91,7 +91,7 @@ Event = Callable[[str, object], None]  # ("text", str) ("call", dict) ("observat
 
 class Agent:
     def __init__(self, model, session: Session, config: AgentConfig | None = None,
-                 reg: Registry | None = None, ask: Callable[[str, tuple[str, str]], str | None] | None = None):
+                 reg: Registry | None = None, ask: Callable[[str, list[str]], str | None] | None = None):
         self.model = model
         self.session = session
         self.config = config or AgentConfig()
@@ -105,12 +105,15 @@ class Agent:
         self.reached: list[str] = []  # goals of the current instruction the robot arrived at
         self.offered: list[str] | None = None  # the tools this turn's grammar offers
         self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals,
-                                  self.config.calibrate_needs)
+                                  prior=1.0 if self.config.calibrate_needs else 0.0)
         self.instruction = ""
         self.prime_info: dict | None = None
         self.decisions: list[dict] = []
-        self.ask = ask  # chat: asks the person which of two close goals was meant ("The sofa or the armchair?")
+        # chat: asks the person which of the offered goals was meant ("The sofa or the armchair?")
+        # and returns their answer as typed (None: no answer); agent.answers reads it
+        self.ask = ask
         self.refused: str | None = None  # the absent-object message of this instruction
+        self.unsure_stop: list[str] | None = None  # stopped, unsure between these (nobody to ask)
         self.decision_costs: list[dict] = []
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
@@ -124,7 +127,7 @@ class Agent:
             self.messages, self.state = self.messages[:1], TurnState()  # the system prompt's KV state is kept
         self.state.new_goal()
         self.goal, self.reached = None, []
-        self.decisions, self.refused, self.decision_costs = [], None, []
+        self.decisions, self.refused, self.decision_costs, self.unsure_stop = [], None, [], None
         self.instruction = instruction
         self.messages.append({"role": "user", "content": instruction})
         steps: list[Step] = []
@@ -144,11 +147,11 @@ class Agent:
             out = self._generate(prompt, index, emit)
             model_s = time.perf_counter() - t0
             raw = out.text
-            if self.refused is not None:  # nothing here is what the user named: say so, drive nowhere
+            if self.refused is not None:  # nothing here is what the user named, or unsure: say so, drive nowhere
                 emit("observation", self.refused)
                 steps.append(Step(index, raw, None, self.refused, None, out.prompt_tokens, out.completion_tokens,
                                   out.cached_tokens, model_s, 0.0, out.forced_tokens))
-                session.result, stop = self.refused, "absent"
+                session.result, stop = self.refused, "unsure" if self.unsure_stop else "absent"
                 break
             self.messages.append({"role": "assistant", "content": raw})
             call, error, ended, t1 = None, None, False, time.perf_counter()
@@ -194,6 +197,27 @@ class Agent:
                          [{k: v for k, v in d.items() if k != "trajectory"} for d in drives], session.arrived(),
                          primed, list(self.decisions), list(self.decision_costs))
 
+    def decide_goal(self, instruction: str) -> tuple:
+        """The first goal decision of an instruction alone, exactly as `run` makes it (the same
+        prompt, chooser and warm KV state), without driving: (Decision, cost). The cost holds the
+        model's tokens and seconds over the decision, and `prime_s` for a first warm-up."""
+        self.messages = self.messages[:1] + [{"role": "user", "content": instruction}]
+        self.instruction = instruction
+        self.session.begin_instruction()
+        prompt = self._prompt()
+        if prompt is None:
+            raise self._context_error()
+        primed = self._prime()
+        kw = dict(max_tokens=self.config.max_tokens, temperature=0.0, seed=self.config.seed, on_text=lambda t: None)
+        cost = getattr(self.model, "cost", None)
+        before, t0 = (cost.snapshot() if cost is not None else None), time.perf_counter()
+        decision = self.chooser.first(prompt, instruction, [], kw)
+        spent = cost.since(before) if cost is not None else {}
+        spent["scoring_s"] = spent.pop("seconds", 0.0)
+        spent["seconds"] = round(time.perf_counter() - t0, 4)
+        spent["prime_s"] = round(primed["seconds"], 3) if primed else 0.0
+        return decision, spent
+
     def _prime(self) -> dict | None:
         """Once per agent: a model that can (`prime`) puts the system prompt's KV state in place,
         from its disk cache when an earlier process saved it; the part before the room is a cache
@@ -230,19 +254,12 @@ class Agent:
             self.decision_costs.append({"turn": index, "stated": decision.stated, **spent,
                                         "seconds": round(time.perf_counter() - t0, 4)})
             first = decision.completion
-            if decision.unsure and self.ask is not None and not self.reached:
-                answer = self.ask(self.chooser.lang.lead("ask", first=decision.unsure[0], second=decision.unsure[1]),
-                                  decision.unsure)
-                if answer:
-                    decision = self.chooser.restate(decision, answer)
-            if decision.candidates is not None or decision.use is not None or decision.kind_of is not None:
-                self.decisions.append({"stated": decision.stated, "absent": decision.absent,
-                                       "unsure": list(decision.unsure) if decision.unsure else None,
-                                       "candidates": [[c, v] for c, v in decision.candidates or ()],
-                                       **({"interpretation": decision.interpretation}
-                                          if decision.interpretation is not None else {}),
-                                       **({"use": decision.use} if decision.use is not None else {}),
-                                       **({"kind_of": decision.kind_of} if decision.kind_of is not None else {})})
+            decision = self._resolve(decision, prompt)
+            if decision.candidates is not None or decision.trace is not None:
+                self.decisions.append(decision_record(decision))
+            if self.unsure_stop:
+                self.refused = self.chooser.lang.lead("unsure_stop", options=_or_list(self.unsure_stop))
+                return first.then(Completion.empty(), text=decision.prefix + "</thinking>")
             if decision.absent:
                 objects = ", ".join(o.name for o in session.scene.objects)
                 self.refused = self.chooser.lang.lead("absent", instruction=self.instruction, objects=objects)
@@ -264,6 +281,25 @@ class Agent:
                                 stated_goal=stated)
         second = self.model.complete(prompt + thinking, grammar, **kw)
         return first.then(second, text=thinking + second.text)
+
+    def _resolve(self, decision, prompt: str):
+        """A decision whose set holds several candidates: ask (chat), stop as unsure (`unsure =
+        "stop"`), or keep the likeliest (`"guess"`, said to be unsure)."""
+        if not decision.offered or self.reached:
+            return decision
+        if self.ask is not None:
+            from llmnav_local.agent.answers import read_answer
+
+            question = self.chooser.lang.lead("ask", options=_or_list(decision.offered))
+            said = self.ask(question[:1].upper() + question[1:], list(decision.offered))
+            choice = read_answer(said, decision.offered, self.session.scene, self.chooser, prompt) if said else None
+            if choice is not None and choice not in decision.offered and choice != "none":
+                # a new goal named in the answer: the person's word, no longer unsure
+                return self.chooser.answer(_with_offered(decision, choice), choice)
+            return self.chooser.answer(decision, choice)
+        if self.config.unsure == "stop":
+            self.unsure_stop = list(decision.offered)
+        return decision
 
     def _goal_name(self, stated: str) -> str:
         """What `reached` records: the object's name for an object goal, else the stated text."""
@@ -293,6 +329,29 @@ class Agent:
             self.messages[k] = {"role": "user", "content": DROPPED}
         prompt = self.model.format_chat(self.messages)
         return prompt if self.model.count_tokens(prompt) <= budget else None
+
+
+def decision_record(d) -> dict:
+    """A goal decision as the run's record keeps it: the stated goal, the set, the trace."""
+    rec = {"stated": d.stated, "absent": d.absent, "unsure": list(d.unsure) if d.unsure else None,
+           "offered": d.offered, "candidates": [[c, v] for c, v in d.candidates or ()]}
+    for key in ("interpretation", "use", "kind_of", "plan", "trace"):
+        if getattr(d, key) is not None:
+            rec[key] = getattr(d, key)
+    return rec
+
+
+def _or_list(options: list[str]) -> str:
+    """"the sofa or the armchair"; "the sofa, the armchair or is it not here?" with "none"."""
+    objs = [f"the {o}" for o in options if o != "none"]
+    said = objs[0] if len(objs) == 1 else ", ".join(objs[:-1]) + " or " + objs[-1]
+    return said + (" or is it not here" if "none" in options else "")
+
+
+def _with_offered(decision, choice: str):
+    from dataclasses import replace
+
+    return replace(decision, offered=list(decision.offered) + [choice])
 
 
 def _compact(result: dict, limit: int) -> str:

@@ -37,7 +37,8 @@ class DecisionCase:
     vocab: str  # "in" (the benchmark's own families) | "out" (written without the scene files)
     kind: str  # family (in) or oov kind: paraphrase, synonym, absent, negation, typo
     text: str
-    target: str  # object name, "none" (absent), "point X, Y", or "between A|B"
+    target: str  # object name, "none" (absent), "point X, Y", "seq: A | B" or "between: A | B"
+    also: str = ""  # kind "two": the other object the words fit
 
     @property
     def key(self) -> str:
@@ -45,8 +46,11 @@ class DecisionCase:
 
 
 def oov_cases(split: str, scenes: list[str] | None = None) -> list[DecisionCase]:
-    return [DecisionCase(split, c.scene, "out", c.kind, c.text, c.target) for c in load_cases(split)
-            if scenes is None or c.scene in scenes]
+    """The split's written cases (bench.oov): in-vocabulary kinds are "in", the rest "out"."""
+    from llmnav_local.bench.oov import IN_KINDS
+
+    return [DecisionCase(split, c.scene, "in" if c.kind in IN_KINDS else "out", c.kind, c.text, c.target, c.also)
+            for c in load_cases(split) if scenes is None or c.scene in scenes]
 
 
 def in_vocab_cases(split: str, scenes: list[str], families: tuple[str, ...] = IN_VOCAB, seed: int = 0,
@@ -83,12 +87,25 @@ def _truth(task) -> str:
     return f"point {x:g}, {y:g}"
 
 
-def judge(case: DecisionCase, stated: str | None, absent: bool, scene) -> bool:
-    """Is the first decision the task's own goal?"""
+def judge(case: DecisionCase, stated: str | None, absent: bool, scene, plan: list[str] | None = None) -> bool:
+    """Is the decision the task's own goal (and, for a sequence, the later goals in order)?"""
     if case.target == "none":
         return absent
     if absent or stated is None:
         return False
+    if case.target.startswith("seq:"):
+        from llmnav_local.bench.oov import target_objects
+
+        said = [stated] + list(plan or [])
+        found = [scene.find(s) for s in said]
+        return [o.name if o else s for o, s in zip(found, said)] == target_objects(case.target)
+    if case.target.startswith("between:"):
+        from llmnav_local.bench.oov import target_objects
+        from llmnav_local.robotics.relations import relation_point
+
+        a, b = (scene.find(n) for n in target_objects(case.target))
+        xy = _stated_point(stated, scene)
+        return xy is not None and math.dist(xy, relation_point("between", a, b, viewer_xy=(0.0, 0.0))) <= 0.05
     if not case.target.startswith("point "):
         obj = scene.find(stated)
         return obj is not None and obj.name == case.target
@@ -117,8 +134,9 @@ class Decider:
     `drive`, the whole run in the simulator from the scene's robot start (the real loop, the
     robust planner), so "right goal and arrived" and false successes are measured too."""
 
-    def __init__(self, model, config, drive: bool = False):
+    def __init__(self, model, config, drive: bool = False, all_terms: bool = False, calibration=None):
         self.model, self.config, self.drive, self.agents, self.navs = model, config, drive, {}, {}
+        self.all_terms, self.calibration = all_terms, calibration  # None: the model's own calibration
 
     def close(self) -> None:
         for nav in self.navs.values():
@@ -138,7 +156,13 @@ class Decider:
 
                 self.navs[scene_name] = Navigator(scene)
                 world = self.navs[scene_name].world
-            self.agents[scene_name] = Agent(self.model, Session(scene, world), self.config)
+            agent = Agent(self.model, Session(scene, world), self.config)
+            if self.all_terms or self.calibration is not None:
+                from llmnav_local.agent.goals import GoalChooser
+
+                agent.chooser = GoalChooser(self.model, agent.session, self.config.guard, self.config.rank_goals,
+                                            calibration=self.calibration, all_terms=self.all_terms)
+            self.agents[scene_name] = agent
         return self.agents[scene_name]
 
     def __call__(self, case: DecisionCase) -> dict:
@@ -147,27 +171,15 @@ class Decider:
         t0 = time.perf_counter()
         if self.drive:
             return self._run(agent, case, t0)
-        agent.messages = agent.messages[:1] + [{"role": "user", "content": case.text}]
-        agent.instruction = case.text
-        agent.session.begin_instruction()
-        prompt = agent._prompt()
-        if prompt is None:
-            raise UserError(f"the instruction does not fit the context: {case.text[:60]!r}")
-        primed = agent._prime()  # once per scene: not the decision's time ("prime_s")
-        kw = dict(max_tokens=self.config.max_tokens, temperature=0.0, seed=self.config.seed, on_text=lambda t: None)
-        cost = getattr(self.model, "cost", None)
-        before, t0 = (cost.snapshot() if cost is not None else None), time.perf_counter()
-        d = agent.chooser.first(prompt, case.text, [], kw)
-        spent = cost.since(before) if cost is not None else {}
-        spent.pop("seconds", None)
-        if d.interpretation is not None:
-            spent["interpretation"] = d.interpretation
-        if d.use is not None:
-            spent["use"] = d.use
-        if d.kind_of is not None:
-            spent["kind_of"] = d.kind_of
-        return self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent,
-                         prime_s=round(primed["seconds"], 3) if primed else 0.0)
+        d, spent = agent.decide_goal(case.text)
+        seconds = spent.pop("seconds")
+        for key in ("interpretation", "use", "kind_of", "plan", "offered", "trace"):
+            if getattr(d, key) is not None:
+                spent[key] = getattr(d, key)
+        row = self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent)
+        row["seconds"] = round(seconds, 3)
+        row["right"] = judge(case, d.stated, d.absent, scene, d.plan)
+        return row | simulated_user(row)
 
     def _row(self, case, scene, stated, absent, unsure, candidates, t0, **extra) -> dict:
         obj = scene.find(stated) if stated else None
@@ -198,7 +210,8 @@ class Decider:
 
 
 def run_decide(out: Path, model_name: str, cases: list[DecisionCase], progress: bool = True,
-               model=None, config=None, drive: bool = False) -> list[dict]:
+               model=None, config=None, drive: bool = False, all_terms: bool = False,
+               calibration=None) -> list[dict]:
     """Decide every case not yet in <out>/decisions.jsonl; returns all rows of these cases."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "decisions.jsonl"
@@ -220,7 +233,7 @@ def run_decide(out: Path, model_name: str, cases: list[DecisionCase], progress: 
 
             spec = resolve_model(model_name)
             model, config = load_model(spec), agent_config(spec)
-        decide = Decider(model, config, drive=drive)
+        decide = Decider(model, config, drive=drive, all_terms=all_terms, calibration=calibration)
         todo.sort(key=lambda c: c.scene)  # one scene's prompt at a time stays warm
         with path.open("a", encoding="utf-8") as f, _closing(decide):
             for n, case in enumerate(todo, 1):
@@ -230,6 +243,8 @@ def run_decide(out: Path, model_name: str, cases: list[DecisionCase], progress: 
                 rows[row["key"]] = row
                 if progress:
                     mark = "right" if row["right"] else "WRONG"
+                    if row.get("offered"):
+                        mark += f", asks {' / '.join(row['offered'])}"
                     if drive:
                         mark += ", done" if row["done"] else ", not done"
                     print(f"[{n}/{len(todo)}] {case.scene} {case.vocab}/{case.kind}: {case.text[:48]!r} -> "
@@ -276,4 +291,72 @@ def summary(rows: list[dict]) -> str:
         fr = sum(r["absent"] for r in pos)
         lines.append(f"| {model} | {split} | {'in' if vocab == 'in' else 'out of'} | all present | {n} | "
                      f"{right}/{n} = {right / max(n, 1):.2f} | false refusals {fr}/{n} | | |")
+    return "\n".join(lines)
+
+
+def _truth_first(target: str) -> str:
+    from llmnav_local.bench.oov import target_objects
+
+    names = target_objects(target)
+    return names[0] if names else "none"
+
+
+def simulated_user(row: dict) -> dict:
+    """The decision after at most one question, answered by a person who knows the case's truth:
+    the truth's name when it is offered, "neither" when it is not (the robot then drives nowhere).
+    Also: whether it drove to a wrong goal without asking (silent wrong), refused an object that
+    is here without asking (wrong refusal), its set's size and whether the set held the truth."""
+    target, offered = row["target"], row.get("offered")
+    first = _truth_first(target)
+    trace = row.get("trace") or {}
+    chosen = trace.get("set")
+    if chosen is None and trace.get("parts"):
+        chosen = (trace["parts"][0] or {}).get("set")
+    covered = (first in chosen) if chosen is not None and not target.startswith("between:") else None
+    asked = bool(offered)
+    if asked:
+        if target == "none":
+            success = True  # "neither": nothing is driven to
+        elif first in offered:
+            success = True if not target.startswith("seq:") else _rest_right(row)
+        else:
+            success = False
+        return {"asked": True, "success": success, "silent_wrong": False, "wrong_refusal": False,
+                "set_size": len(chosen) if chosen else len(offered), "covered": covered}
+    right = bool(row["right"])
+    return {"asked": False, "success": right, "silent_wrong": not right and not row["absent"],
+            "wrong_refusal": bool(row["absent"]) and target != "none",
+            "set_size": len(chosen) if chosen else 1, "covered": covered}
+
+
+def _rest_right(row: dict) -> bool:
+    from llmnav_local.bench.oov import target_objects
+
+    return list(row.get("plan") or []) == target_objects(row["target"])[1:]
+
+
+def asking_summary(rows: list[dict]) -> str:
+    """Per model, split, vocabulary and kind: success after at most one question, help rate,
+    silent wrong, wrong refusals, mean set size and empirical coverage (bench decide --user simulated)."""
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        r = r if "success" in r else r | simulated_user(r)
+        groups.setdefault((r["model"], r["split"], r["vocab"], r["kind"]), []).append(r)
+        groups.setdefault((r["model"], r["split"], r["vocab"], "all"), []).append(r)
+    lines = ["| model | split | vocabulary | kind | n | success (≤ 1 question) | help rate | silent wrong | "
+             "wrong refusals | mean set | coverage | median s |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key in sorted(groups, key=lambda k: (k[0], k[1], k[2] != "in", k[3] == "all", k[3])):
+        g = groups[key]
+        n = len(g)
+        ok, asked = sum(r["success"] for r in g), sum(r["asked"] for r in g)
+        lo, hi = wilson(ok, n)
+        cov = [r["covered"] for r in g if r["covered"] is not None]
+        secs = sorted(r["seconds"] for r in g)
+        present = [r for r in g if r["target"] != "none"]
+        lines.append(f"| {key[0]} | {key[1]} | {'in' if key[2] == 'in' else 'out of'} | {key[3]} | {n} | "
+                     f"{ok}/{n} = {ok / n:.2f} ({lo:.2f}-{hi:.2f}) | {asked / n:.2f} | "
+                     f"{sum(r['silent_wrong'] for r in g) / n:.2f} | "
+                     f"{sum(r['wrong_refusal'] for r in present)}/{len(present)} | "
+                     f"{sum(r['set_size'] for r in g) / n:.2f} | "
+                     f"{(sum(cov) / len(cov)) if cov else float('nan'):.2f} ({len(cov)}) | {secs[len(secs) // 2]:.2f} |")
     return "\n".join(lines)

@@ -29,10 +29,21 @@ from llmnav_local.paths import data_path
 from llmnav_local.robotics.scene import load_scene_name
 
 KINDS = ("paraphrase", "synonym", "absent", "negation", "typo")
+# the goal-decision sets (instructions/decide/KINDS.md holds their rules): in-vocabulary kinds,
+# out-of-vocabulary ones, and structure said with other words
+IN_KINDS = ("object", "alias", "use")
+STRUCTURE_KINDS = ("sequence", "between", "correction")
+DECIDE_KINDS = IN_KINDS + KINDS + ("absent_related", "two") + STRUCTURE_KINDS
+ABSENT_KINDS = ("absent", "absent_related")
 NONE = "none"  # the target of an absent object: the right answer is to say there is none
-SPLITS = ("dev", "test")
+SPLITS = ("dev", "calibration", "test")
+# dev: tune on it (the first out-of-vocabulary set and the old test set, whose texts were read);
+# calibration: fit the calibration on it; test: sealed, run once (instructions/decide/KINDS.md)
+SPLIT_FILES = {"dev": ("oov/dev.toml", "oov/dev_more.toml"), "calibration": ("decide/calibration.toml",),
+               "test": ("decide/test.toml",)}
 _SPLIT_RE = re.compile(r"^[a-z0-9_]{1,64}$")
 _KEYS = ("scene", "kind", "text", "target")
+_OPTIONAL = ("also",)
 MAX_TEXT_CHARS = 300
 
 
@@ -41,7 +52,8 @@ class Case:
     scene: str
     kind: str
     text: str
-    target: str  # an object name of the scene, or NONE
+    target: str  # an object name of the scene, NONE, "seq: A | B" or "between: A | B"
+    also: str = ""  # kind "two": the other object the words fit as well
 
 
 def oov_dir() -> Path:
@@ -49,14 +61,24 @@ def oov_dir() -> Path:
 
 
 def load_cases(split: str) -> list[Case]:
-    """The cases of `instructions/oov/{split}.toml`, validated (scene and target checked against
-    the shipped scenes); a bad file raises UserError naming the file, the case and the field."""
+    """The cases of a split (`SPLIT_FILES`; any other name: `instructions/oov/{split}.toml`),
+    validated (scene and target checked against the shipped scenes); a bad file raises UserError
+    naming the file, the case and the field."""
     if not isinstance(split, str) or not _SPLIT_RE.match(split):
         raise UserError(f"out-of-vocabulary split must be a name like {' or '.join(SPLITS)}, got {split!r}")
-    path = oov_dir() / f"{split}.toml"
-    if not path.is_file():
-        have = sorted(p.stem for p in oov_dir().glob("*.toml")) if oov_dir().is_dir() else []
-        raise UserError(f"no out-of-vocabulary split '{split}' ({path}); available: {', '.join(have) or '(none)'}")
+    root = data_path("instructions")
+    files = SPLIT_FILES.get(split, (f"oov/{split}.toml",))
+    out: list[Case] = []
+    for name in files:
+        path = root / name
+        if not path.is_file():
+            have = sorted(SPLITS) + sorted(p.stem for p in oov_dir().glob("*.toml") if p.stem not in ("dev", "dev_more"))
+            raise UserError(f"no case file for split '{split}' ({path}); available: {', '.join(have)}")
+        out += read_case_file(path)
+    return out
+
+
+def read_case_file(path: Path) -> list[Case]:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
@@ -84,8 +106,8 @@ def parse_cases(data: dict, source: str = "<cases>") -> list[Case]:
         if not isinstance(item, dict):
             raise UserError(f"{where}: must be a table")
         for key in item:
-            if key not in _KEYS:
-                raise UserError(f"{where}: {key}: unknown field (allowed: {', '.join(_KEYS)})")
+            if key not in _KEYS + _OPTIONAL:
+                raise UserError(f"{where}: {key}: unknown field (allowed: {', '.join(_KEYS + _OPTIONAL)})")
         values = {}
         for key in _KEYS:
             value = item.get(key)
@@ -94,26 +116,50 @@ def parse_cases(data: dict, source: str = "<cases>") -> list[Case]:
             if not isinstance(value, str) or not value.strip():
                 raise UserError(f"{where}: {key}: expected a non-empty string, got {value!r}")
             values[key] = value.strip()
+        if "also" in item:
+            if not isinstance(item["also"], str):
+                raise UserError(f"{where}: also: expected an object name")
+            values["also"] = item["also"].strip()
         case = Case(**values)
         if len(case.text) > MAX_TEXT_CHARS:
             raise UserError(f"{where}: text: longer than {MAX_TEXT_CHARS} characters")
-        if case.kind not in KINDS:
-            raise UserError(f"{where}: kind: must be one of {', '.join(KINDS)}, got {case.kind!r}")
+        if case.kind not in DECIDE_KINDS:
+            raise UserError(f"{where}: kind: must be one of {', '.join(DECIDE_KINDS)}, got {case.kind!r}")
         if case.scene not in scenes:
             try:
                 scenes[case.scene] = frozenset(o.name for o in load_scene_name(case.scene).objects)
             except UserError as exc:
                 raise UserError(f"{where}: scene: {exc}") from None
-        if case.kind == "absent":
-            if case.target != NONE:
-                raise UserError(f"{where}: target: an absent case has target {NONE!r}, got {case.target!r}")
-        elif case.target not in scenes[case.scene]:
-            raise UserError(f"{where}: target: {case.target!r} is no object of scene '{case.scene}'; objects: "
-                            f"{', '.join(sorted(scenes[case.scene]))}"
-                            + (f" ({NONE!r} is only for kind = \"absent\")" if case.target == NONE else ""))
+        _check_target(where, case, scenes[case.scene])
         key = " ".join(case.text.lower().split())
         if key in seen:
             raise UserError(f"{where}: text: the same as cases[{seen[key]}] ({case.text!r})")
         seen[key] = k
         out.append(case)
     return out
+
+
+def target_objects(target: str) -> list[str]:
+    """The objects a target names: ["fridge"], ["sink", "stove"] for "seq: sink | stove" or
+    "between: sink | stove", [] for NONE."""
+    if target == NONE:
+        return []
+    for lead in ("seq:", "between:"):
+        if target.startswith(lead):
+            return [p.strip() for p in target[len(lead):].split("|")]
+    return [target]
+
+
+def _check_target(where: str, case: Case, objects: frozenset[str]) -> None:
+    if case.kind in ABSENT_KINDS:
+        if case.target != NONE:
+            raise UserError(f"{where}: target: an absent case has target {NONE!r}, got {case.target!r}")
+        return
+    names = target_objects(case.target)
+    if case.target.startswith("seq:") and len(names) < 2 or case.target.startswith("between:") and len(names) != 2:
+        raise UserError(f"{where}: target: {case.target!r} needs two objects (three at most in a sequence)")
+    for name in names + ([case.also] if case.also else []):
+        if name not in objects:
+            raise UserError(f"{where}: target: {name!r} is no object of scene '{case.scene}'; objects: "
+                            f"{', '.join(sorted(objects))}"
+                            + (f" ({NONE!r} is only for the absent kinds)" if name == NONE else ""))

@@ -189,7 +189,8 @@ def report(
 @friendly(interrupted=INTERRUPTED)
 def decide(
     model: Annotated[str, typer.Option("--model", "-m", help="A models.toml name or a .gguf path.")] = EMBEDDED_MODEL,
-    split: Annotated[str, typer.Option(help="dev (tune on it) or test (run once, report it).")] = "dev",
+    split: Annotated[str, typer.Option(help="dev (tune on it), calibration (fit the calibration on it) or test "
+                                            "(sealed: run once, report it).")] = "dev",
     vocab: Annotated[str, typer.Option(help="Comma list: in (the benchmark's own families, words from the scene "
                                             "files), out (instructions/oov/: words not in the scene files).")] = "in,out",
     scene: Annotated[str, typer.Option("--scene", "-s", help="`all` or a comma list of scene names.")] = "all",
@@ -198,11 +199,19 @@ def decide(
     drive: Annotated[bool, typer.Option(help="Run the whole instruction in the simulator from the scene's robot "
                                              "start (robust planner): right goal and arrived, false successes.")] = False,
     progress: Annotated[bool, typer.Option(help="A line per decision on stderr.")] = True,
+    user: Annotated[str, typer.Option(help="simulated: a person who knows each case's truth answers the robot's "
+                                           "question (the offered truth, else \"neither\"), and the asking table "
+                                           "is printed; none: the decision table only.")] = "simulated",
+    all_terms: Annotated[bool, typer.Option("--all-terms", help="Score every meaning term, also those the "
+                                            "calibration weighs 0 (for `bench calibrate`).")] = False,
+    calibration: Annotated[Optional[Path], typer.Option(help="A calibration file (default: the model's own, "
+                                                             "else calibration/default.json).")] = None,
 ) -> None:
-    """The agent's first goal decision alone, no driving: right goal, refusals of absent objects,
-    close calls, for in-vocabulary and out-of-vocabulary instructions (one row per decision, every
-    candidate's score kept)."""
-    from llmnav_local.bench.decide import IN_VOCAB, SPLITS, in_vocab_cases, oov_cases, run_decide, summary
+    """The agent's first goal decision alone, no driving: right goal, the calibrated set, what a
+    simulated person's answer makes of it, refusals of absent objects, for in-vocabulary and
+    out-of-vocabulary instructions (one row per decision, with its trace)."""
+    from llmnav_local.bench.decide import (IN_VOCAB, SPLITS, asking_summary, in_vocab_cases, oov_cases, run_decide,
+                                           summary)
     from llmnav_local.bench.runner import resolve_scenes
     from llmnav_local.errors import UserError
 
@@ -217,13 +226,19 @@ def decide(
     scenes = resolve_scenes(scene)
     check_out_dir(out, "--out")
     cases = []
-    if "in" in kinds:
+    if user not in ("simulated", "none"):
+        raise UserError(f"--user must be simulated or none, got {user!r}")
+    cal = None
+    if calibration is not None:
+        from llmnav_local.agent.goal.calibrate import read_calibration
+
+        cal = read_calibration(calibration)
+    if "in" in kinds and split == "dev":  # the calibration and test files hold in-vocabulary kinds of their own
         base = [s for s in scenes if s in ("kitchen", "living_room", "bedroom")] if scene == "all" else scenes
         cases += in_vocab_cases(split, base, fams, trials_dir=out / "trials")
-    if "out" in kinds:
-        cases += oov_cases(split, scenes)
-    rows = run_decide(out, model, cases, progress=progress, drive=drive)
-    text = summary(rows)
+    cases += [c for c in oov_cases(split, scenes) if c.vocab in kinds]
+    rows = run_decide(out, model, cases, progress=progress, drive=drive, all_terms=all_terms, calibration=cal)
+    text = summary(rows) + ("\n\n" + asking_summary(rows) if user == "simulated" and not drive else "")
     (out / "summary.md").write_text(text + "\n", encoding="utf-8")
     typer.echo(text)
 

@@ -28,7 +28,7 @@ def _minimal(**over):
             "leads": {k: "x" for k in LEAD_KEYS}}
     data["leads"].update(meaning="{instruction}", meaning_option="{object}", meaning_listed="{instruction} {objects}",
                          channel_option="{object}", absent="{instruction} {objects}",
-                         unsure="{first} {second}", ask="{first} {second}")
+                         unsure="{first} {second}", ask="{options}", unsure_stop="{options}")
     data.update(over)
     return data
 
@@ -53,14 +53,14 @@ def test_a_bad_language_file_is_a_clear_error(bad, message):
 
 
 def test_the_interpretation_grammar_takes_the_languages_letters():
-    from llmnav_local.agent.goals import INTERPRET_GRAMMAR, interpret_grammar
+    from llmnav_local.agent.goal.terms import interpret_grammar
     from llmnav_local.llm.gbnf_syntax import parse_gbnf
 
     assert parse_language(_minimal()).letters == "a-z" and load_language("en").letters == "a-z"
     french = parse_language(_minimal(letters="a-zàâçéèêëîïôûùüÿœ"))
     grammar = interpret_grammar(french.letters)
-    assert "é" in grammar and grammar != INTERPRET_GRAMMAR and parse_gbnf(grammar)
-    assert interpret_grammar(load_language("en").letters) == INTERPRET_GRAMMAR
+    english = interpret_grammar(load_language("en").letters)
+    assert "é" in grammar and grammar != english and parse_gbnf(grammar) and parse_gbnf(english)
 
 
 def test_a_lead_with_an_unknown_field_is_refused():

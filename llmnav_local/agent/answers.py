@@ -1,0 +1,41 @@
+"""A person's answer to "The sofa or the armchair?": a number, a name, "neither", or other words.
+
+Other words are decided by the same calibrated decision as an instruction, among the offered
+objects and "none" ("the comfy one" -> the armchair), so an answer never needs the scene's words.
+"""
+from __future__ import annotations
+
+import re
+
+from llmnav_local.agent.goal.reading import read
+from llmnav_local.agent.goal_text import objects_named_in
+
+NEITHER = re.compile(r"^\s*(neither|none|nope|no|nothing|not here|none of (them|those|these)|neither of (them|those|these)"
+                     r"|it'?s not here|it is not here|not there)\b", re.IGNORECASE)
+MAX_ANSWER_CHARS = 300
+
+
+def read_answer(said: str, offered: list[str], scene, chooser, prompt: str = "") -> str | None:
+    """The object meant (maybe one not offered, when the answer names it), "none", or None (no
+    answer that can be read: the question stands unanswered)."""
+    text = " ".join((said or "").split())[:MAX_ANSWER_CHARS]
+    if not text:
+        return None
+    if text.rstrip(".!)").isdigit():
+        i = int(text.rstrip(".!)"))
+        return offered[i - 1] if 1 <= i <= len(offered) else None
+    if NEITHER.match(text):
+        return "none"
+    named = objects_named_in(text, scene)
+    if len(named) == 1 and not chooser.lang.has_negation(text):
+        return next(iter(named))
+    objs = [o for o in offered if o != "none"]
+    if not objs or not chooser.rank:
+        return None
+    reading = read(text, scene, chooser.lang)
+    d = chooser.meaning.decide(prompt or text, reading, {o: o for o in objs}, 0.0)
+    if d is None:
+        return None
+    if d.absent:
+        return "none"
+    return scene.find(d.stated).name if d.stated else None
