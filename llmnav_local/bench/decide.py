@@ -24,7 +24,7 @@ from llmnav_local.errors import UserError
 
 IN_VOCAB = ("object", "alias", "implicit", "spatial", "multi", "coordinates")
 STRUCTURAL = ("spatial", "multi", "coordinates")
-SPLITS = ("dev", "test")
+SPLITS = ("dev", "calibration", "test")
 # the in-vocabulary tasks of a split: indices [first, first + per) of each (scene, family), the
 # same tasks `bench --method agent` draws (seed 0); dev takes the first ten, test the next ten
 IV_PER_SPLIT = 10
