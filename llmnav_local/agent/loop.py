@@ -86,7 +86,7 @@ class RunResult:
         return sum(s.model_s for s in self.steps)
 
 
-Event = Callable[[str, object], None]  # ("text", str) ("call", dict) ("observation", str) ("error", str)
+Event = Callable[[str, object], None]  # ("text", str) ("call", dict) ("observation", str) ("error", str) ("step", Step)
 
 
 class Agent:
@@ -148,6 +148,7 @@ class Agent:
                 emit("observation", self.refused)
                 steps.append(Step(index, raw, None, self.refused, None, out.prompt_tokens, out.completion_tokens,
                                   out.cached_tokens, model_s, 0.0, out.forced_tokens))
+                emit("step", steps[-1])
                 session.result, stop = self.refused, "absent"
                 break
             self.messages.append({"role": "assistant", "content": raw})
@@ -177,6 +178,7 @@ class Agent:
             emit("error" if error else "observation", observation)
             steps.append(Step(index, raw, call, observation, error, out.prompt_tokens, out.completion_tokens,
                               out.cached_tokens, model_s, tool_s, out.forced_tokens))
+            emit("step", steps[-1])  # the whole step, for a live view (a bag takes them all at the end)
             errors_in_a_row = errors_in_a_row + 1 if error else 0
             self.messages.append({"role": "user", "content": observation})
             if ended or session.done:

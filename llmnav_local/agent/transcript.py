@@ -14,7 +14,12 @@ from llmnav_local.llm.fakes import ReplayModel
 
 def transcript_header(result: RunResult, *, scene: str, model: str, config: AgentConfig) -> dict:
     """What a replay needs besides the model's outputs: the instruction, the scene, the model, the settings."""
-    return {"instruction": result.instruction, "scene": scene, "model": model, "config": asdict(config)}
+    return instruction_header(result.instruction, scene=scene, model=model, config=config)
+
+
+def instruction_header(instruction: str, *, scene: str, model: str, config: AgentConfig) -> dict:
+    """The transcript's header as it is known before the run (a live view shows it at the start)."""
+    return {"instruction": instruction, "scene": scene, "model": model, "config": asdict(config)}
 
 
 def save_transcript(path: str | Path, result: RunResult, *, scene: str, model: str, config: AgentConfig) -> Path:

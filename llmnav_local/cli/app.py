@@ -15,6 +15,8 @@ from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
 from llmnav_local.cli.env import check_env
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.lexicon import lexicon
+from llmnav_local.cli.live import (LiveHostOpt, LiveOpt, LivePortOpt, LiveWaitOpt, RealTimeOpt, check_live, live_layout,
+                                   live_stream)
 from llmnav_local.cli.options import SceneOpt
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
@@ -57,6 +59,7 @@ def scenes() -> None:
 
 
 app.command()(lexicon)
+app.command("live-layout")(friendly(live_layout))
 
 
 @app.command()
@@ -70,6 +73,11 @@ def navigate(
     as_json: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
     planner: Annotated[str, typer.Option(help="robust: cost-aware A*, progress checks, replanning, recoveries; "
                                               "paper: the paper's pipeline unchanged.")] = "robust",
+    live: LiveOpt = False,
+    live_port: LivePortOpt = None,
+    live_host: LiveHostOpt = None,
+    real_time: RealTimeOpt = False,
+    live_wait: LiveWaitOpt = False,
 ) -> None:
     """Conventional navigation, no model: grid map -> A* -> shorten -> PID drive. Writes a PNG."""
     from llmnav_local.errors import UserError
@@ -94,12 +102,14 @@ def navigate(
         start_pose = (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
     check_out_dir(out)
     check_gui(gui)
-    with Navigator(sc, gui=gui, planner=planner) as nav:
-        rec = bags.recorder(sc, nav.world, sample=False)  # the start pose comes with the result
+    check_live(live, live_host, live_port, real_time, live_wait)
+    with live_stream(live, live_host, live_port, real_time, live_wait) as stream, \
+            Navigator(sc, gui=gui, planner=planner) as nav:
+        rec = bags.recorder(sc, nav.world, sample=False, stream=stream)  # the start pose comes with the plan
+        if rec is not None:
+            nav.on_plan = rec.nav_hook(nav.grid, target.label)
         res = nav.go(target, start=start_pose)
         png = plot_nav_result(unique_path(out, f"navigate_{sc.name}_{_slug(target.label)}", ".png"), sc, nav.grid, res)
-    if rec is not None:
-        rec.add_nav_result(res, nav.grid)
     bag = bags.save(rec, png)
     summary = res.summary() | {"png": str(png)} | ({"bag": str(bag)} if bag else {})
     if as_json:
@@ -224,9 +234,15 @@ def _ask_which(question: str, options: tuple[str, str]) -> str | None:
     return said[0] if len(said) == 1 else None
 
 
-def _events(rec, session):
-    """The agent's events: printed, and (with a recorder) the session's maps, plans and step times recorded."""
-    return _printer() if rec is None else rec.events(session, _printer())
+def _events(rec, agent, instruction: str, model_name: str):
+    """The agent's events: printed, and (with a recorder) the session's maps, plans and step times
+    recorded; streaming, the instruction's header goes out first."""
+    from llmnav_local.agent.transcript import instruction_header
+
+    if rec is None:
+        return _printer()
+    header = instruction_header(instruction, scene=agent.session.scene.name, model=model_name, config=agent.config)
+    return rec.events(agent.session, _printer(), header if rec.sink is not None else None)
 
 
 def _add_agent_run(rec, res, agent, model_name: str, t_start: float = 0.0) -> None:
@@ -285,6 +301,11 @@ def run(
     profile: Annotated[bool, typer.Option(
         "--profile", help="After the run, print per turn the tokens evaluated, reused, generated and forced, model "
                           "and tool seconds, and the model's raw rates (also written as profile_*.json).")] = False,
+    live: LiveOpt = False,
+    live_port: LivePortOpt = None,
+    live_host: LiveHostOpt = None,
+    real_time: RealTimeOpt = False,
+    live_wait: LiveWaitOpt = False,
 ) -> None:
     """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived."""
     from llmnav_local.agent.transcript import save_transcript
@@ -293,20 +314,12 @@ def run(
     _check_instruction(instruction)
     if transcript is not None:
         check_new_file(transcript, "--transcript")  # before the run, so a bad path loses no run
-    agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose,
-                                      cache_dir, no_cache, threads)
-    rec = bags.recorder(agent.session.scene, world)
-    try:
-        # measured first: it empties the context, which the run then fills (from the cache if warm)
-        rates = agent.model.measure_rates() if profile and hasattr(agent.model, "measure_rates") else None
-        shown = instruction if len(instruction) <= 300 else f"{instruction[:300]} ... ({len(instruction):,} characters)"
-        typer.secho(f"[{agent.session.scene.title}] {shown}", bold=True)
-        try:
-            res = agent.run(instruction, on_event=_events(rec, agent.session))
-        except OSError as exc:  # a map or a picture the disk would not take
-            raise disk_error(exc, exc.filename or out, kept="the run stopped there; no transcript was written") or exc
-    finally:
-        world.close()
+    check_live(live, live_host, live_port, real_time, live_wait)
+    with live_stream(live, live_host, live_port, real_time, live_wait) as stream:  # a taken port: before the model
+        agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose,
+                                          cache_dir, no_cache, threads)
+        rec = bags.recorder(agent.session.scene, world, stream=stream)
+        res, rates = _run_once(agent, world, rec, instruction, spec.name, out, profile)
     _report(res)
     if profile:
         print_profile(res, rates)
@@ -344,14 +357,25 @@ def chat(
     ask: Annotated[Optional[bool], typer.Option(
         "--ask/--no-ask", help="When the two likeliest goals are close, ask which one was meant "
                                "(default: when the input is a terminal).")] = None,
+    live: LiveOpt = False,
+    live_port: LivePortOpt = None,
+    live_host: LiveHostOpt = None,
+    real_time: RealTimeOpt = False,
+    live_wait: LiveWaitOpt = False,
 ) -> None:
     """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave."""
+    check_live(live, live_host, live_port, real_time, live_wait)
+    with live_stream(live, live_host, live_port, real_time, live_wait) as stream:  # one server for the session
+        _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no_cache, threads, ask, stream)
+
+
+def _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no_cache, threads, ask, stream) -> None:
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose,
                                       cache_dir, no_cache, threads)
     sc = agent.session.scene
     if ask if ask is not None else sys.stdin.isatty():
         agent.ask = _ask_which
-    rec = bags.recorder(sc, world)
+    rec = bags.recorder(sc, world, stream=stream)
     instructions = 0
     typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
     typer.secho("Type an instruction (\"take me to the sofa\"), /pose, or quit (also exit, bye).", dim=True)
@@ -375,7 +399,7 @@ def chat(
                 continue
             t_start = rec.now() if rec is not None else 0.0
             try:
-                res = agent.run(line, on_event=_events(rec, agent.session))
+                res = agent.run(line, on_event=_events(rec, agent, line, spec.name))
             except UserError as exc:  # e.g. a line too long for the context: say so, take the next one
                 typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
                 continue
@@ -394,6 +418,11 @@ def demo(
     gui: GuiOpt = False,
     out: OutOpt = Path("runs/demo"),
     profile: Annotated[bool, typer.Option("--profile", help="Print the per-turn profile (see `run --help`).")] = False,
+    live: LiveOpt = False,
+    live_port: LivePortOpt = None,
+    live_host: LiveHostOpt = None,
+    real_time: RealTimeOpt = False,
+    live_wait: LiveWaitOpt = False,
 ) -> None:
     """One-command demo: the embedded SmolLM2-135M agent takes you to the fridge, fully offline.
 
@@ -402,7 +431,8 @@ def demo(
     typer.secho("llmnav-local demo: SmolLM2-135M (embedded) drives the Husky in the kitchen.", bold=True)
     run.__wrapped__("I'm thirsty, take me to the fridge", scene="kitchen", model=EMBEDDED_MODEL, gui=gui, out=out,
                     reasoning=None, temperature=None, max_steps=None, transcript=None, verbose=False,
-                    cache_dir=None, no_cache=False, profile=profile, threads=None)
+                    cache_dir=None, no_cache=False, profile=profile, threads=None, live=live, live_port=live_port,
+                    live_host=live_host, real_time=real_time, live_wait=live_wait)
 
 
 @app.command()
@@ -412,6 +442,14 @@ def replay(
                                                      "folder or .mcap) of `run`, `chat`, `demo` or `replay`.")],
     gui: GuiOpt = False,
     out: OutOpt = Path("runs/replay"),
+    live: Annotated[bool, typer.Option("--live", help="Stream to Foxglove (see `run --help`); a bag is played back "
+                                                      "as recorded, at its own pace, not run again.")] = False,
+    live_port: LivePortOpt = None,
+    live_host: LiveHostOpt = None,
+    real_time: RealTimeOpt = False,
+    live_wait: LiveWaitOpt = False,
+    rate: Annotated[Optional[float], typer.Option(help="With --live and a bag: play it this many times faster "
+                                                       "than recorded (default 1).")] = None,
 ) -> None:
     """Re-run a saved transcript or bag in the simulator without any model (offline reproduction); writes a bag too."""
     from llmnav_local.agent.config import AgentConfig
@@ -423,6 +461,16 @@ def replay(
     from llmnav_local.viz.bag import bag_file
 
     check_gui(gui)
+    check_live(live, live_host, live_port, real_time, live_wait, rate)
+    if live and bag_file(transcript) is not None:  # a recorded run, played back through the live path
+        from llmnav_local.cli.live import play
+
+        if real_time or gui:
+            raise UserError("replay --live of a bag plays it back at its own pace (--rate): "
+                            "--real-time and --gui are for a run in the simulator")
+        return play(bag_file(transcript), live_host, live_port, live_wait, rate)
+    if rate is not None:
+        raise UserError("--rate is for replay --live of a bag; a transcript is run again in the simulator")
     if bag_file(transcript) is None and transcript.is_file():  # a transcript (a bag holds no result line)
         _, _, result = load_transcript(transcript)
         if (result or {}).get("stop") == "absent":  # the run refused: nothing was driven, nothing to replay
@@ -435,20 +483,36 @@ def replay(
         raise UserError(f"{transcript}: its instructions are in several scenes ({', '.join(sorted(scenes))})")
     sc = load_scene_name(runs[0][1]["scene"])  # a name from a file: never read as a path
     check_out_dir(out / "maps", "--out")
-    with World(sc, gui=gui) as world:
+    with live_stream(live, live_host, live_port, real_time, live_wait) as stream, World(sc, gui=gui) as world:
         session = Session(sc, world, out_dir=unique_path(out / "maps", f"replay_{sc.name}", ""))
         session.on_drive = _drive_picture(out)
-        rec = bags.recorder(sc, world)
+        rec = bags.recorder(sc, world, stream=stream)
         for model, h in runs:  # a chat's instructions one after the other, in one world
             cfg = AgentConfig(**{**h.get("config", {}), "grammar": False, "reasoning": "off"})
             cfg.max_steps = len(model.outputs)
             typer.secho(f"[replay {h.get('model')}] {h['instruction']}", bold=True)
             t_start = rec.now() if rec is not None else 0.0
             agent = Agent(model, session, cfg)
-            res = agent.run(h["instruction"], on_event=_events(rec, session))
+            res = agent.run(h["instruction"], on_event=_events(rec, agent, h["instruction"], h.get("model", "?")))
             _report(res)
             _add_agent_run(rec, res, agent, h.get("model", "?"), t_start)
     _save_bag(rec, unique_path(out, f"replay_{sc.name}", ""))
+
+
+def _run_once(agent, world, rec, instruction: str, model_name: str, out: Path, profile: bool):
+    """`run`'s one instruction in its world (closed after): (result, the model's raw rates or None)."""
+    try:
+        # measured first: it empties the context, which the run then fills (from the cache if warm)
+        rates = agent.model.measure_rates() if profile and hasattr(agent.model, "measure_rates") else None
+        shown = instruction if len(instruction) <= 300 else f"{instruction[:300]} ... ({len(instruction):,} characters)"
+        typer.secho(f"[{agent.session.scene.title}] {shown}", bold=True)
+        try:
+            res = agent.run(instruction, on_event=_events(rec, agent, instruction, model_name))
+        except OSError as exc:  # a map or a picture the disk would not take
+            raise disk_error(exc, exc.filename or out, kept="the run stopped there; no transcript was written") or exc
+    finally:
+        world.close()
+    return res, rates
 
 
 def _check_instruction(text: str) -> None:

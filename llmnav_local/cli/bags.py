@@ -7,9 +7,9 @@ from pathlib import Path
 import typer
 
 
-def recorder(scene, world, sample: bool = True):
+def recorder(scene, world, sample: bool = True, stream=None):
     """A recorder on `world` from now (with `sample`, the robot's pose now is its first /odom), or
-    None without mcap."""
+    None without mcap; with a `stream` (viz.live.LiveStream, or None) it streams as it records."""
     from llmnav_local.viz.bag import INSTALL_HINT, bag_support
     from llmnav_local.viz.recorder import RunRecorder
 
@@ -17,6 +17,8 @@ def recorder(scene, world, sample: bool = True):
         typer.secho(f"  (no ROS 2 bag: {INSTALL_HINT} adds it)", dim=True, err=True)
         return None
     rec = RunRecorder(scene, world)
+    if stream is not None:
+        rec.stream_to(stream)
     if sample:
         rec.sample_pose()
     return rec

@@ -12,7 +12,7 @@ import typer
 
 from llmnav_local.cli.errors import friendly
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
-from llmnav_local.errors import LlmnavError
+from llmnav_local.errors import LlmnavError, UserError
 from llmnav_local.fileio import FolderLock, disk_error
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
@@ -64,6 +64,7 @@ def bench(
                                                             "is the seconds all workers spent in the world's PyBullet "
                                                             "stepSimulation divided by the number of workers "
                                                             "(docs/results.md, Speed).")] = False,
+    live: Annotated[bool, typer.Option("--live", hidden=True, help="Refused: a bench is many worlds at once.")] = False,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2).
 
@@ -74,6 +75,10 @@ def bench(
     """
     if ctx.invoked_subcommand is not None:
         return
+    if live:  # a live view follows one world; a bench runs many, in several workers, at once
+        raise UserError("bench has no --live: it runs many worlds at once (in several workers), and a live view "
+                        "follows one run. Watch one trial with `navigate --live` or `run --live`, or record "
+                        "them (--record) and play a bag back with `replay --live BAG`")
     from llmnav_local.bench.report import write_report
     from llmnav_local.bench.runner import BACKENDS, run_bench
 

@@ -84,6 +84,9 @@ class Navigator:
         self.search = planner_named(self.world.path_planner, self.settings.planner)
         self.world.driver.use_map(self.grid)
         self.params = params or self.world.driver.default_params()
+        # called as on_plan(start (x, y, yaw), plan, shortened waypoints, goal xy) once the plan is
+        # made, before the drive: a live view shows the plan the robot is about to follow
+        self.on_plan = None
         PROFILE.switch(prev)
 
     def plan_to(self, target: Target, start_xy) -> tuple[Plan, tuple[float, float]]:
@@ -128,6 +131,8 @@ class Navigator:
         if moved is not None and target.obj is not None:
             notes.append(f"goal moved: {moved['why']}; driving to ({moved['to'][0]:.2f}, {moved['to'][1]:.2f})")
         if not p.ok:
+            if self.on_plan is not None:
+                self.on_plan((pose.x, pose.y, pose.yaw), p, [], goal_xy)
             dist = math.dist((pose.x, pose.y), goal_xy) if not math.isnan(goal_xy[0]) else math.inf
             return NavResult(self.scene.name, target.label, (pose.x, pose.y, pose.yaw), p, [], 0.0, None,
                              goal_xy, dist, False, plan_s, time.perf_counter() - t0, notes + [p.reason],
@@ -136,6 +141,8 @@ class Navigator:
         short_cells = self.search.shorten(p.cells, self.grid)
         PROFILE.switch(prev)
         waypoints = [(pose.x, pose.y)] + [self.grid.to_world(c) for c in short_cells[1:]]
+        if self.on_plan is not None:
+            self.on_plan((pose.x, pose.y, pose.yaw), p, waypoints, goal_xy)
         drive = self.world.drive(waypoints, self.params, goal=goal_xy)
         final = math.dist((drive.final.x, drive.final.y), goal_xy)
         if drive.reason != "arrived":

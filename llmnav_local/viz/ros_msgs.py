@@ -94,6 +94,24 @@ geometry_msgs/TwistWithCovariance twist
 std_msgs/Header header
 geometry_msgs/PoseStamped[] poses
 """,
+    # `byte` constants in the .msg file, written uint8 as rosbags' copy of it does (the same one-byte layout)
+    "rcl_interfaces/msg/Log": """\
+uint8 DEBUG=10
+uint8 INFO=20
+uint8 WARN=30
+uint8 ERROR=40
+uint8 FATAL=50
+builtin_interfaces/Time stamp
+uint8 level
+string name
+string msg
+string file
+string function
+uint32 line
+""",
+    "rosgraph_msgs/msg/Clock": """\
+builtin_interfaces/Time clock
+""",
     "sensor_msgs/msg/CompressedImage": """\
 std_msgs/Header header
 string format
@@ -104,6 +122,9 @@ float32 r
 float32 g
 float32 b
 float32 a
+""",
+    "std_msgs/msg/Float64": """\
+float64 data
 """,
     "std_msgs/msg/Header": """\
 builtin_interfaces/Time stamp
