@@ -86,6 +86,7 @@ def navigate(
     from llmnav_local.viz.plot import plot_nav_result
     from llmnav_local.robotics.scene import load_scene
 
+    check_live(live, live_host, live_port, real_time, live_wait)
     sc = load_scene(scene)
     target = parse_target(sc, to)
     start_pose = None
@@ -102,7 +103,6 @@ def navigate(
         start_pose = (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
     check_out_dir(out)
     check_gui(gui)
-    check_live(live, live_host, live_port, real_time, live_wait)
     with live_stream(live, live_host, live_port, real_time, live_wait) as stream, \
             Navigator(sc, gui=gui, planner=planner) as nav:
         rec = bags.recorder(sc, nav.world, sample=False, stream=stream)  # the start pose comes with the plan

@@ -19,7 +19,7 @@ class FoxgloveClient:
         end = time.monotonic() + timeout
         while True:  # the command may still be starting its server
             try:
-                self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5, max_size=None)
+                self.ws = connect(url, subprotocols=[SUBPROTOCOL], open_timeout=5, max_size=None).__enter__()
                 break
             except OSError:
                 if time.monotonic() > end:
