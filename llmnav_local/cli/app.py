@@ -80,8 +80,7 @@ def navigate(
     live_wait: LiveWaitOpt = False,
 ) -> None:
     """Conventional navigation, no model: grid map -> A* -> shorten -> PID drive. Writes a PNG."""
-    from llmnav_local.errors import UserError
-    from llmnav_local.robotics.goals import check_in_room, parse_target
+    from llmnav_local.robotics.goals import parse_target
     from llmnav_local.sim.navigate import Navigator
     from llmnav_local.viz.plot import plot_nav_result
     from llmnav_local.robotics.scene import load_scene
@@ -89,18 +88,7 @@ def navigate(
     check_live(live, live_host, live_port, real_time, live_wait)
     sc = load_scene(scene)
     target = parse_target(sc, to)
-    start_pose = None
-    if start is not None:  # `--start ''` is an error, not the default
-        try:
-            vals = [float(v) for v in start.split(",")]
-        except ValueError:
-            raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}") from None
-        if len(vals) not in (2, 3):
-            raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}")
-        if not all(math.isfinite(v) for v in vals):
-            raise UserError(f"--start must be finite numbers (no nan or inf), got {start!r}")
-        check_in_room(sc, vals[0], vals[1], what="start")
-        start_pose = (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
+    start_pose = _start_pose(sc, start)
     check_out_dir(out)
     check_gui(gui)
     with live_stream(live, live_host, live_port, real_time, live_wait) as stream, \
@@ -131,6 +119,24 @@ def navigate(
             typer.echo(f"  ROS 2 bag           {bag}")
     if not res.success:
         raise typer.Exit(2)
+
+
+def _start_pose(sc, start: Optional[str]):
+    """`--start X,Y[,YAW_DEG]` as (x, y, yaw [rad]) in the room; None: the scene's own start."""
+    from llmnav_local.robotics.goals import check_in_room
+
+    if start is None:  # `--start ''` is an error, not the default
+        return None
+    try:
+        vals = [float(v) for v in start.split(",")]
+    except ValueError:
+        raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}") from None
+    if len(vals) not in (2, 3):
+        raise UserError(f"--start must be X,Y or X,Y,YAW_DEG, got {start!r}")
+    if not all(math.isfinite(v) for v in vals):
+        raise UserError(f"--start must be finite numbers (no nan or inf), got {start!r}")
+    check_in_room(sc, vals[0], vals[1], what="start")
+    return (vals[0], vals[1], math.radians(vals[2]) if len(vals) == 3 else 0.0)
 
 
 QUIT_WORDS = {"quit", "exit", "bye", "q", "goodbye", "stop chat"}  # end `chat`; never taken as an instruction

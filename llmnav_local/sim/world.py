@@ -23,6 +23,7 @@ from llmnav_local.robotics.scene import Scene
 from llmnav_local.robotics.state import DriveResult, Pose
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.sim.drives import make_drive
+from llmnav_local.sim.gui import Trail, decorate
 from llmnav_local.sim.husky import lumped_urdf
 from llmnav_local.sim.profile import PROFILE
 from llmnav_local.sim.reach import ReachMap, robot_radius
@@ -75,6 +76,10 @@ class World:
             pb.changeDynamics(self.robot, j, lateralFriction=1.0, physicsClientId=c)
         self.obstacles: dict[int, str] = {}
         self._build_scene()
+        self._trail = None
+        if gui:
+            decorate(c, scene)
+            self._trail = Trail(c)
         self.collisions = 0
         self._touching: set[int] = set()
         self.sim_time = 0.0
@@ -173,6 +178,8 @@ class World:
         if self.on_step is not None:
             self.on_step(self, new)
         if self.gui:
+            (x, y, _), _ = pb.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+            self._trail.add(x, y)
             time.sleep(n / PHYSICS_HZ)
 
     def clearance(self, limit: float = 0.3, bodies=None) -> float:

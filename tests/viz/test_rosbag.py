@@ -8,6 +8,7 @@ writes one, and `replay` reads it back to the same drive)."""
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -60,6 +61,7 @@ def test_the_schemas_are_the_ros2_definitions(msgtype):
     the same wire layout in Humble (Marker gained a constant only)."""
     assert schema_text(msgtype) == get_typestore(Stores.ROS2_JAZZY).generate_msgdef(msgtype, ros_version=2)[0]
     humble = get_typestore(Stores.ROS2_HUMBLE).generate_msgdef(msgtype, ros_version=2)[0]
+    humble = re.sub(r"^byte (\w+=)", r"uint8 \1", humble, flags=re.M)  # Log's constants: one byte either way
     assert schema_text(msgtype).replace("int32 ARROW_STRIP=12\n", "") == humble
 
 
@@ -84,8 +86,8 @@ def kitchen_run(tmp_path_factory):
 def test_topics_types_and_counts(kitchen_run):
     scene, grid, res, folder, msgs, types = kitchen_run
     n = len(res.drive.trajectory)  # the start, then one pose per control step and the brake
-    expected = {"/map": 1, "/scene": 1, "/plan": 1, "/plan_shortened": 1, "/goal_pose": 1, "/odom": n, "/tf": n,
-                "/cmd_vel": n - 1}
+    expected = {"/map": 1, "/costmap": 1, "/scene": 1, "/labels": 1, "/plan": 1, "/plan_shortened": 1,
+                "/goal_pose": 1, "/odom": n, "/goal_distance": n, "/tf": n, "/cmd_vel": n - 1}
     if res.drive.collisions:
         expected["/collisions"] = res.drive.collisions
     assert {t: len(m) for t, m in msgs.items()} == expected
