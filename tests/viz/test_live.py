@@ -256,3 +256,21 @@ def test_the_layout_is_written_and_shows_the_streamed_topics(tmp_path):
                                            if k.startswith("Plot") for p in v["paths"]}
     r = subprocess.run([*CLI, "live-layout", str(tmp_path / "l.json")], capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and len(errors_of(r)) == 1  # never overwritten
+
+
+@pytest.mark.slow
+def test_run_live_with_the_embedded_model_streams_its_transcript(tmp_path):
+    """The real SmolLM2-135M and the real simulator: what a viewer got is the run's transcript and bag."""
+    port = free_port()
+    p = start(["run", "go to the fridge", "--scene", "kitchen", "--max-steps", "8", "--temperature", "0",
+               "--threads", "1", "--out", str(tmp_path), "--live-wait"], port, tmp_path)
+    c = watch(port, ["/odom", "/plan", "/agent/steps"])
+    finish(p, timeout=600)
+    (transcript,) = tmp_path.glob("transcript_*.jsonl")
+    steps = [json.loads(ln) for ln in transcript.read_text().splitlines() if json.loads(ln)["type"] == "step"]
+    got = [json.loads(m.data) for _, m in c.messages("/agent/steps")]
+    assert [s["raw"] for s in got] == [s["raw"] for s in steps] and len(steps) >= 3
+    assert [s["observation"] for s in got] == [s["observation"] for s in steps]
+    recorded = read_bag(transcript.with_suffix(""))
+    assert [xy(m) for _, m in c.messages("/odom")] == [xy(m) for _, m in recorded["/odom"]]
+    assert len(c.messages("/plan")) == len(recorded["/plan"])
