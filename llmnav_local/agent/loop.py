@@ -74,6 +74,14 @@ class RunResult:
         return None
 
     @property
+    def offered(self) -> list[str] | None:
+        """The first decision's set, when it held several candidates (objects, then "none")."""
+        for d in self.decisions:
+            if d.get("offered"):
+                return list(d["offered"])
+        return None
+
+    @property
     def completed(self) -> bool:
         return self.stop == "completed"
 
@@ -91,7 +99,8 @@ Event = Callable[[str, object], None]  # ("text", str) ("call", dict) ("observat
 
 class Agent:
     def __init__(self, model, session: Session, config: AgentConfig | None = None,
-                 reg: Registry | None = None, ask: Callable[[str, list[str]], str | None] | None = None):
+                 reg: Registry | None = None, ask: Callable[[str, list[str]], str | None] | None = None,
+                 calibration=None):
         self.model = model
         self.session = session
         self.config = config or AgentConfig()
@@ -105,7 +114,7 @@ class Agent:
         self.reached: list[str] = []  # goals of the current instruction the robot arrived at
         self.offered: list[str] | None = None  # the tools this turn's grammar offers
         self.chooser = GoalChooser(model, session, self.config.guard, self.config.rank_goals,
-                                  prior=1.0 if self.config.calibrate_needs else 0.0)
+                                  calibration=calibration, prior=1.0 if self.config.calibrate_needs else 0.0)
         self.instruction = ""
         self.prime_info: dict | None = None
         self.decisions: list[dict] = []
@@ -114,6 +123,7 @@ class Agent:
         self.ask = ask
         self.refused: str | None = None  # the absent-object message of this instruction
         self.unsure_stop: list[str] | None = None  # stopped, unsure between these (nobody to ask)
+        self.asked_s = 0.0  # of this turn, the seconds spent waiting for a person's answer
         self.decision_costs: list[dict] = []
 
     def run(self, instruction: str, on_event: Event | None = None) -> RunResult:
@@ -144,8 +154,9 @@ class Agent:
                 stop = "context"
                 break
             t0 = time.perf_counter()
+            self.asked_s = 0.0
             out = self._generate(prompt, index, emit)
-            model_s = time.perf_counter() - t0
+            model_s = time.perf_counter() - t0 - self.asked_s  # a person's answer is not model time
             raw = out.text
             if self.refused is not None:  # nothing here is what the user named, or unsure: say so, drive nowhere
                 emit("observation", self.refused)
@@ -190,7 +201,7 @@ class Agent:
             if errors_in_a_row >= cfg.max_consecutive_errors:
                 stop = "errors"
                 break
-        if stop not in ("completed", "absent"):
+        if stop not in ("completed", "absent", "unsure"):
             session.result = f"Stopped ({stop.replace('_', ' ')}) before completing. {session.report()}"
         goals, drives = session.since_instruction()
         if primed is not None and steps:  # the warm-up is model time of the first turn
@@ -293,7 +304,9 @@ class Agent:
             from llmnav_local.agent.answers import read_answer
 
             question = self.chooser.lang.lead("ask", options=_or_list(decision.offered))
+            t0 = time.perf_counter()
             said = self.ask(question[:1].upper() + question[1:], list(decision.offered))
+            self.asked_s += time.perf_counter() - t0
             choice = read_answer(said, decision.offered, self.session.scene, self.chooser, prompt) if said else None
             if choice is not None and choice not in decision.offered and choice != "none":
                 # a new goal named in the answer: the person's word, no longer unsure

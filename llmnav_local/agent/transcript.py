@@ -32,6 +32,7 @@ def save_transcript(path: str | Path, result: RunResult, *, scene: str, model: s
         for st in result.steps:
             f.write(json.dumps({"type": "step", **asdict(st)}, ensure_ascii=False) + "\n")
         f.write(json.dumps({"type": "result", "stop": result.stop, "result": result.result,
+                            **({"offered": result.offered} if result.offered else {}),
                             "goals": result.goals, "drives": result.drives,
                             "decisions": result.decisions}) + "\n")
     return path

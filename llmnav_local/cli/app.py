@@ -13,6 +13,7 @@ import typer
 from llmnav_local.cli import bags
 from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
 from llmnav_local.cli.env import check_env
+from llmnav_local.cli.asking import EXIT_UNSURE, ask_person, report
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.lexicon import lexicon
 from llmnav_local.cli.live import (LiveHostOpt, LiveOpt, LivePortOpt, LiveWaitOpt, RealTimeOpt, check_live, live_layout,
@@ -227,19 +228,6 @@ def _printer():
     return on_event
 
 
-def _ask_which(question: str, options: tuple[str, str]) -> str | None:
-    """chat: two goals were close; the person says which ("2", "the armchair"); anything else keeps the first."""
-    typer.echo()
-    try:
-        answer = input(f"robot> {question} (1 = {options[0]}, 2 = {options[1]}) ").strip().lower()
-    except EOFError:
-        return None
-    if answer in ("1", "2"):
-        return options[int(answer) - 1]
-    said = [o for o in options if o.lower() in answer]
-    return said[0] if len(said) == 1 else None
-
-
 def _events(rec, agent, instruction: str, model_name: str):
     """The agent's events: printed, and (with a recorder) the session's maps, plans and step times
     recorded; streaming, the instruction's header goes out first."""
@@ -266,28 +254,6 @@ def _save_bag(rec, beside: Path) -> None:
         typer.secho(f"  ROS 2 bag: {bag}", dim=True)
 
 
-ASK_HINT = {"run": " (`chat` asks which one was meant)", "chat": " (`chat --ask` asks which one was meant)",
-            "asked": ""}
-
-
-def _report(res, asking: str = "run") -> None:
-    """The run's outcome. `asking`: what the unsure line may suggest, "run" (a one-shot run),
-    "chat" (a chat that does not ask, its input not a terminal) or "asked" (the person was asked)."""
-    ok = res.completed and res.arrived
-    colour = typer.colors.GREEN if ok else typer.colors.YELLOW
-    typer.secho(f"\n{res.stop}: {res.result or '(no result message)'}", fg=colour, bold=True)
-    if res.unsure and not res.absent:
-        first, second = res.unsure
-        typer.secho(f"  unsure: the {first} and the {second} were close; it went with the goal above"
-                    f"{ASK_HINT[asking]}", fg=typer.colors.YELLOW)
-    m = res.model_s
-    typer.secho(f"  {len(res.steps)} steps, {res.tokens} tokens evaluated, {m:.1f} s in the model", dim=True)
-    if res.drives:
-        d = res.drives[-1]
-        typer.secho(f"  robot at ({d['final_pose']['x']:.2f}, {d['final_pose']['y']:.2f}), "
-                    f"{d['distance_to_goal_m']:.2f} m from the goal, arrived: {d['arrived']}", dim=True)
-
-
 @app.command()
 @friendly
 def run(
@@ -312,8 +278,12 @@ def run(
     live_host: LiveHostOpt = None,
     real_time: RealTimeOpt = False,
     live_wait: LiveWaitOpt = False,
+    best_guess: Annotated[bool, typer.Option(
+        "--best-guess", help="When the calibrated set holds several goals, drive the likeliest and say it was "
+                             "unsure (default: drive nowhere, print what it was unsure between, exit 3).")] = False,
 ) -> None:
-    """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived."""
+    """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived (or nothing
+    here matches), 3 unsure between several goals (nothing driven; `chat` asks, --best-guess drives)."""
     from llmnav_local.agent.transcript import save_transcript
     from llmnav_local.cli.cache import print_profile, profile_dict
 
@@ -324,9 +294,11 @@ def run(
     with live_stream(live, live_host, live_port, real_time, live_wait) as stream:  # a taken port: before the model
         agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, max_steps, verbose,
                                           cache_dir, no_cache, threads)
+        if not best_guess:
+            agent.config.unsure = "stop"
         rec = bags.recorder(agent.session.scene, world, stream=stream)
         res, rates = _run_once(agent, world, rec, instruction, spec.name, out, profile)
-    _report(res)
+    report(res)
     if profile:
         print_profile(res, rates)
         prof = unique_path(out, f"profile_{agent.session.scene.name}", ".json")
@@ -343,6 +315,8 @@ def run(
     typer.secho(f"  transcript: {path}", dim=True)
     _add_agent_run(rec, res, agent, spec.name)
     _save_bag(rec, path)
+    if res.stop == "unsure":
+        raise typer.Exit(EXIT_UNSURE)
     if not res.arrived:  # every goal of the instruction reached, or exit 2
         raise typer.Exit(2)
 
@@ -380,7 +354,7 @@ def _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no
                                       cache_dir, no_cache, threads)
     sc = agent.session.scene
     if ask if ask is not None else sys.stdin.isatty():
-        agent.ask = _ask_which
+        agent.ask = ask_person
     rec = bags.recorder(sc, world, stream=stream)
     instructions = 0
     typer.secho(f"{spec.name} in the {sc.title.lower()}. Objects: {', '.join(o.name for o in sc.objects)}", bold=True)
@@ -409,7 +383,7 @@ def _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no
             except UserError as exc:  # e.g. a line too long for the context: say so, take the next one
                 typer.secho(f"error: {exc}", fg=typer.colors.RED, err=True)
                 continue
-            _report(res, "asked" if agent.ask is not None else "chat")
+            report(res, "asked" if agent.ask is not None else "chat")
             _add_agent_run(rec, res, agent, spec.name, t_start)
             instructions += 1
     finally:
@@ -500,7 +474,7 @@ def replay(
             t_start = rec.now() if rec is not None else 0.0
             agent = Agent(model, session, cfg)
             res = agent.run(h["instruction"], on_event=_events(rec, agent, h["instruction"], h.get("model", "?")))
-            _report(res)
+            report(res)
             _add_agent_run(rec, res, agent, h.get("model", "?"), t_start)
     _save_bag(rec, unique_path(out, f"replay_{sc.name}", ""))
 

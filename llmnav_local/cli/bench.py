@@ -248,6 +248,46 @@ def decide(
     typer.echo(text)
 
 
+@bench_app.command("calibrate")
+@friendly
+def calibrate(
+    rows: Annotated[Path, typer.Argument(help="decisions.jsonl of `bench decide --split calibration --all-terms`.")],
+    model: Annotated[str, typer.Option("--model", "-m", help="The model whose rows to fit (a models.toml name).")],
+    coverage: Annotated[float, typer.Option(help="The conformal coverage: the right goal is in the set at least "
+                                                 "this often on cases like the calibration ones.")] = 0.9,
+    terms: Annotated[Optional[str], typer.Option(help="Comma list of the meaning terms to weigh (default: every "
+                                                      "term the rows scored; the fit may still weigh one 0).")] = None,
+    write: Annotated[Optional[Path], typer.Option(help="Write the calibration here (default: "
+                                                       "~/.config/llmnav-local/calibration/MODEL.json).")] = None,
+    levels: Annotated[str, typer.Option(help="Coverage levels for the table (on the conformal half).")] = "0.8,0.85,0.9,0.95",
+) -> None:
+    """Fit a model's goal calibration (term weights, grounders' bonuses, none bias, temperature on one
+    half of the rows; the conformal threshold on the other) and print, per coverage level, what the
+    decisions on the held-out half would have been: help rate, success after one question, silent wrong."""
+    from llmnav_local.agent.goal.calibrate import USER_DIR, write_calibration
+    from llmnav_local.bench.calibrate import coverage_table, fit, read_rows
+    from llmnav_local.errors import UserError
+
+    if not rows.is_file():
+        raise UserError(f"no rows file {rows}")
+    got = read_rows(rows, model)
+    if not got:
+        raise UserError(f"{rows} holds no rows of model {model!r}")
+    chosen = tuple(t.strip() for t in terms.split(",") if t.strip()) if terms else None
+    try:
+        cal, info = fit(got, coverage, model, chosen)
+        lv = [float(v) for v in levels.split(",") if v.strip()]
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    typer.echo(f"fitted on {info['fit_n']} decisions (NLL {info['fit_nll']}), conformal on {info['conformal_n']}: "
+               f"weights {cal.weights}, bonuses {cal.evidence}, none bias {cal.none_bias}, "
+               f"temperature {cal.temperature}, q̂ {cal.qhat:.3f} at coverage {cal.coverage}")
+    typer.echo(coverage_table(got, cal, lv))
+    path = write or USER_DIR / f"{model}.json"
+    write_calibration(path, cal)
+    typer.secho(f"calibration: {path}", dim=True)
+
+
 @bench_app.command("compare")
 @friendly
 def compare(

@@ -72,8 +72,7 @@ class MeaningDecider:
         spent = Completion(text="", seconds=time.perf_counter() - t0)
         if chosen == [NONE]:
             return Decision(None, spent, self.lang.lead("meaning", instruction=echo(said)) + self.lang.lead("meaning_none"),
-                            absent=True, candidates=candidates, interpretation=terms.interpretation,
-                            offered=chosen, trace=trace)
+                            absent=True, candidates=candidates, interpretation=terms.interpretation, trace=trace)
         offered = _offered(chosen)
         stated = names[objects[best_obj]]
         lead = self.lang.lead("meaning", instruction=echo(said))
