@@ -173,7 +173,8 @@ class Decider:
             return self._run(agent, case, t0)
         d, spent = agent.decide_goal(case.text)
         seconds = spent.pop("seconds")
-        for key in ("interpretation", "use", "kind_of", "plan", "offered", "trace"):
+        spent["offered"] = d.offered
+        for key in ("interpretation", "use", "kind_of", "plan", "trace"):
             if getattr(d, key) is not None:
                 spent[key] = getattr(d, key)
         row = self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent)

@@ -155,6 +155,8 @@ def _check_target(where: str, case: Case, objects: frozenset[str]) -> None:
         if case.target != NONE:
             raise UserError(f"{where}: target: an absent case has target {NONE!r}, got {case.target!r}")
         return
+    if case.target == NONE:
+        raise UserError(f"{where}: target: {NONE!r} is only for the absent kinds ({', '.join(ABSENT_KINDS)})")
     names = target_objects(case.target)
     if case.target.startswith("seq:") and len(names) < 2 or case.target.startswith("between:") and len(names) != 2:
         raise UserError(f"{where}: target: {case.target!r} needs two objects (three at most in a sequence)")

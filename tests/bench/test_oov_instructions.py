@@ -1,10 +1,12 @@
-"""The out-of-vocabulary instruction sets (instructions/oov/, issue 21) keep their own rules.
+"""The goal-decision case sets (dev: instructions/oov/; calibration and the sealed test:
+instructions/decide/, rules in its KINDS.md) keep their own rules.
 
 Pure data checks, no model: a paraphrase or synonym shares no content word with its target's
 name, aliases or uses; a synonym or an absent object names no object of the scene; a typo is 1 or
-2 edits from a name or alias of its target; dev and test share no text; every (scene, kind) has
-enough cases. The words are compared lower-case, without punctuation, without stopwords and
-through `stem`, the same on both sides.
+2 edits from a name or alias of its target; no two splits share a text; every split covers its
+rooms and kinds. The words are compared lower-case, without punctuation, without stopwords and
+through `stem`, the same on both sides. A failure on the sealed test split names the case by its
+index, kind and room, never by its text (nobody tuning reads it).
 """
 from __future__ import annotations
 
@@ -14,15 +16,16 @@ from functools import lru_cache
 
 import pytest
 
-from llmnav_local.bench.oov import KINDS, NONE, Case, load_cases, parse_cases
+from llmnav_local.bench.oov import ABSENT_KINDS, DECIDE_KINDS, NONE, Case, load_cases, parse_cases, target_objects
 from llmnav_local.errors import UserError
 from llmnav_local.robotics.scene import Scene, load_scene
 
-SPLITS = ("dev", "test")
-SCENES = ("kitchen", "living_room", "bedroom", "bathroom")
-MIN_PER_KIND = {"paraphrase": 14, "synonym": 8, "absent": 6, "negation": 4, "typo": 4}  # per scene, dev + test
-MIN_TOTAL = 160
-DEV_SHARE = (0.40, 0.50)  # of each scene's cases
+SPLITS = ("dev", "calibration", "test")
+SCENES = ("kitchen", "living_room", "bedroom", "bathroom")  # the rooms of every split
+MIN_PER_KIND = {"paraphrase": 14, "synonym": 8, "absent": 6, "negation": 4, "typo": 4}  # per scene, in dev
+MIN_CASES = {"dev": 160, "calibration": 300, "test": 200}
+MIN_ROOMS = {"dev": 4, "calibration": 7, "test": 7}
+NEW_KINDS = ("absent_related", "two", "sequence", "between", "correction")  # in calibration and test
 
 # function words and verbs too general to carry the meaning of a need ("I want to go and put ...")
 STOPWORDS = frozenset("""
@@ -114,37 +117,43 @@ def _all(sets) -> list[tuple[str, int, Case]]:
     return [(split, k, c) for split in SPLITS for k, c in enumerate(sets[split])]
 
 
+def where(split: str, k: int, c: Case) -> str:
+    """A case as a failure names it: with its text, except in the sealed test split."""
+    return f"{split}[{k}] ({c.kind}, {c.scene})" + ("" if split == "test" else f" {c.text!r}")
+
+
 def test_every_case_is_well_formed(sets):
     for split, k, c in _all(sets):
-        where = f"{split}[{k}] {c.text!r}"
-        assert set(vars(c)) == {"scene", "kind", "text", "target"}, where
-        assert c.kind in KINDS, where
-        assert c.scene in SCENES, where
+        at = where(split, k, c)
+        assert c.kind in DECIDE_KINDS, at
         names = {o.name for o in scene(c.scene).objects}
-        if c.kind == "absent":
-            assert c.target == NONE, where
+        if c.kind in ABSENT_KINDS:
+            assert c.target == NONE, at
         else:
-            assert c.target in names, f"{where}: {c.target!r} is no object of {c.scene}"
-        assert c.text.strip() == c.text and c.text, where
+            assert set(target_objects(c.target)) <= names, f"{at}: {c.target!r} names no object of {c.scene}"
+        assert (c.kind == "two") == bool(c.also), at
+        assert c.text.strip() == c.text and c.text, at
 
 
 def test_paraphrases_and_synonyms_share_no_word_with_their_target(sets):
     bad = []
     for split, k, c in _all(sets):
-        if c.kind in ("paraphrase", "synonym"):
+        # KINDS.md: a synonym of the later sets only avoids every object's names and aliases
+        # ("the towel warmer" for the towel rail); the first set's synonyms avoided every word
+        if c.kind == "paraphrase" or (c.kind == "synonym" and split == "dev"):
             shared = content(c.text) & target_words(scene(c.scene), c.target)
             if shared:
-                bad.append(f"{split}[{k}] {c.text!r} -> {c.target}: shares {sorted(shared)}")
+                bad.append(f"{where(split, k, c)}: shares {'a word' if split == 'test' else sorted(shared)}")
     assert not bad, "\n".join(bad)
 
 
 def test_synonyms_and_absent_objects_name_no_object_of_the_scene(sets):
     bad = []
     for split, k, c in _all(sets):
-        if c.kind in ("synonym", "absent"):
+        if c.kind in ("synonym",) + ABSENT_KINDS:
             found = named_objects(scene(c.scene), c.text)
             if found:
-                bad.append(f"{split}[{k}] {c.text!r} ({c.scene}): names {', '.join(found)}")
+                bad.append(f"{where(split, k, c)}: names {'an object' if split == 'test' else ', '.join(found)}")
     assert not bad, "\n".join(bad)
 
 
@@ -155,7 +164,7 @@ def test_typos_misspell_a_name_of_their_target_by_one_or_two_edits(sets):
             sc = scene(c.scene)
             exact = [a for a in named_objects(sc, c.text) if a.endswith(f"({c.target})")]
             if not misspelt(sc, c) or exact:
-                bad.append(f"{split}[{k}] {c.text!r} -> {c.target}: misspells {misspelt(sc, c)}, spells {exact}")
+                bad.append(f"{where(split, k, c)}: misspells {len(misspelt(sc, c))} words, spells {len(exact)}")
     assert not bad, "\n".join(bad)
 
 
@@ -163,29 +172,34 @@ def test_no_text_twice(sets):
     def norm(t: str) -> str:
         return " ".join(tokens(t))
 
-    dev, test = ({norm(c.text) for c in sets[s]} for s in SPLITS)
-    assert not dev & test, f"in both dev and test: {sorted(dev & test)}"
+    texts = {s: {norm(c.text) for c in sets[s]} for s in SPLITS}
+    for i, a in enumerate(SPLITS):
+        for b in SPLITS[i + 1:]:
+            both = len(texts[a] & texts[b])
+            shown = "" if "test" in (a, b) else f": {sorted(texts[a] & texts[b])}"
+            assert both == 0, f"{both} texts in both {a} and {b}{shown}"
     for split in SPLITS:
         counts = Counter(norm(c.text) for c in sets[split])
         assert not [t for t, n in counts.items() if n > 1], f"{split}: a text twice"
 
 
-def test_enough_cases_per_scene_and_kind(sets):
-    every = [c for s in SPLITS for c in sets[s]]
-    assert len(every) >= MIN_TOTAL
-    counts = Counter((c.scene, c.kind) for c in every)
+def test_enough_cases_per_split_room_and_kind(sets):
+    for split in SPLITS:
+        cases = sets[split]
+        assert len(cases) >= MIN_CASES[split], split
+        rooms = {c.scene for c in cases}
+        assert len(rooms) >= MIN_ROOMS[split] and set(SCENES) <= rooms, split
+        if split != "dev":
+            assert len(rooms - set(SCENES)) >= 2, f"{split}: at least two rooms beyond the first four"
+            assert {c.kind for c in cases} >= set(NEW_KINDS) | {"object", "alias", "use"}, split
+    counts = Counter((c.scene, c.kind) for c in sets["dev"])
     short = [f"{sc} {kind}: {counts[sc, kind]} < {n}" for sc in SCENES for kind, n in MIN_PER_KIND.items()
              if counts[sc, kind] < n]
     assert not short, short
-    for sc in SCENES:
-        dev = sum(c.scene == sc for c in sets["dev"])
-        total = sum(c.scene == sc for c in every)
-        assert DEV_SHARE[0] <= dev / total <= DEV_SHARE[1], f"{sc}: {dev} of {total} in dev"
-    # every object that is a target somewhere belongs to one of the scenes, and each scene's
-    # non-absent cases reach most of its objects (not all on one)
-    for sc in SCENES:
-        targets = {c.target for c in every if c.scene == sc and c.kind != "absent"}
-        assert len(targets) >= 0.8 * len(scene(sc).objects), f"{sc}: only {sorted(targets)} are targets"
+    for split in SPLITS:  # each room's present cases reach most of its objects (not all on one)
+        for sc in {c.scene for c in sets[split]}:
+            targets = {t for c in sets[split] if c.scene == sc for t in target_objects(c.target)}
+            assert len(targets) >= 0.6 * len(scene(sc).objects), f"{split} {sc}: {len(targets)} targets"
 
 
 # --- the checks themselves can fail -----------------------------------------------------------
@@ -211,7 +225,10 @@ def test_the_word_rules_catch_a_leak():
     ({"cases": [{"scene": "kitchen", "kind": "guess", "text": "x", "target": "sink"}]}, "kind: must be one of"),
     ({"cases": [{"scene": "attic", "kind": "typo", "text": "x", "target": "sink"}]}, "unknown scene 'attic'"),
     ({"cases": [{"scene": "kitchen", "kind": "typo", "text": "x", "target": "sofa"}]}, "'sofa' is no object"),
-    ({"cases": [{"scene": "kitchen", "kind": "typo", "text": "x", "target": "none"}]}, "only for kind"),
+    ({"cases": [{"scene": "kitchen", "kind": "typo", "text": "x", "target": "none"}]}, "only for the absent kinds"),
+    ({"cases": [{"scene": "kitchen", "kind": "sequence", "text": "x", "target": "seq: sink"}]}, "needs two objects"),
+    ({"cases": [{"scene": "kitchen", "kind": "between", "text": "x", "target": "between: sink | sofa"}]},
+     "'sofa' is no object"),
     ({"cases": [{"scene": "kitchen", "kind": "absent", "text": "x", "target": "sink"}]}, "target 'none'"),
     ({"cases": [{"scene": "kitchen", "kind": "absent", "text": "x", "target": "none", "why": "y"}]},
      "why: unknown field"),
@@ -225,7 +242,7 @@ def test_bad_case_files_are_user_errors(data, message):
 
 
 def test_unknown_split_is_a_user_error():
-    with pytest.raises(UserError, match="available: dev, test"):
+    with pytest.raises(UserError, match="available: calibration, dev, test"):
         load_cases("train")
     with pytest.raises(UserError, match="must be a name"):
         load_cases("../scenes/kitchen")
