@@ -134,8 +134,10 @@ class Decider:
     `drive`, the whole run in the simulator from the scene's robot start (the real loop, the
     robust planner), so "right goal and arrived" and false successes are measured too."""
 
-    def __init__(self, model, config, drive: bool = False, all_terms: bool = False, calibration=None):
+    def __init__(self, model, config, drive: bool = False, all_terms: bool = False, calibration=None,
+                 user: str = "simulated"):
         self.model, self.config, self.drive, self.agents, self.navs = model, config, drive, {}, {}
+        self.user = user  # with `drive`: "simulated" answers the robot's question from the truth; "none": nobody
         self.all_terms, self.calibration = all_terms, calibration  # None: the model's own calibration
 
     def close(self) -> None:
@@ -198,21 +200,35 @@ class Decider:
 
         x, y, yaw_deg = agent.session.scene.robot_start
         agent.session.world.reset_pose(x, y, _math.radians(yaw_deg))
-        agent = Agent(self.model, Session(agent.session.scene, agent.session.world), self.config)  # as a bench trial
+        asked: list[list[str]] = []
+        truth = _truth_first(case.target)
+
+        def person(question: str, options: list[str]) -> str:
+            """A person who knows the case's truth: its name when offered, else "neither"."""
+            asked.append(list(options))
+            return truth if truth != "none" and truth in options else "neither"
+
+        scene = agent.session.scene
+        agent = Agent(self.model, Session(scene, agent.session.world), self.config,  # as a bench trial
+                      ask=person if self.user == "simulated" else None, calibration=self.calibration)
         res = agent.run(case.text)
         first = res.decisions[0] if res.decisions else None
         stated = res.goals[0]["label"] if res.goals else (first or {}).get("stated")
-        row = self._row(case, agent.session.scene, stated, res.absent, res.unsure,
-                        first["candidates"] if first else None, t0)
+        row = self._row(case, scene, stated, res.absent, res.unsure, first["candidates"] if first else None, t0)
+        plan = [g["label"] for g in res.goals[1:]]
+        row["right"] = judge(case, stated, res.absent, scene, plan)
         done = res.absent if case.target == "none" else (row["right"] and res.arrived)
         row.update(arrived=res.arrived, done=done, false_success=res.arrived and not row["right"],
-                   stop=res.stop, result=res.result, model_s=round(res.model_s, 3))
+                   stop=res.stop, result=res.result, model_s=round(res.model_s, 3), offered=asked[0] if asked else None,
+                   asked=bool(asked), success=done, silent_wrong=not asked and res.arrived and not row["right"],
+                   wrong_refusal=not asked and res.absent and case.target != "none",
+                   set_size=len(asked[0]) if asked else 1, covered=None)
         return row
 
 
 def run_decide(out: Path, model_name: str, cases: list[DecisionCase], progress: bool = True,
                model=None, config=None, drive: bool = False, all_terms: bool = False,
-               calibration=None) -> list[dict]:
+               calibration=None, user: str = "simulated") -> list[dict]:
     """Decide every case not yet in <out>/decisions.jsonl; returns all rows of these cases."""
     out.mkdir(parents=True, exist_ok=True)
     path = out / "decisions.jsonl"
@@ -234,7 +250,7 @@ def run_decide(out: Path, model_name: str, cases: list[DecisionCase], progress: 
 
             spec = resolve_model(model_name)
             model, config = load_model(spec), agent_config(spec)
-        decide = Decider(model, config, drive=drive, all_terms=all_terms, calibration=calibration)
+        decide = Decider(model, config, drive=drive, all_terms=all_terms, calibration=calibration, user=user)
         todo.sort(key=lambda c: c.scene)  # one scene's prompt at a time stays warm
         with path.open("a", encoding="utf-8") as f, _closing(decide):
             for n, case in enumerate(todo, 1):

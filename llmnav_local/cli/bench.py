@@ -242,8 +242,9 @@ def decide(
         base = [s for s in scenes if s in ("kitchen", "living_room", "bedroom")] if scene == "all" else scenes
         cases += in_vocab_cases(split, base, fams, trials_dir=out / "trials")
     cases += [c for c in oov_cases(split, scenes) if c.vocab in kinds]
-    rows = run_decide(out, model, cases, progress=progress, drive=drive, all_terms=all_terms, calibration=cal)
-    text = summary(rows) + ("\n\n" + asking_summary(rows) if user == "simulated" and not drive else "")
+    rows = run_decide(out, model, cases, progress=progress, drive=drive, all_terms=all_terms, calibration=cal,
+                      user=user)
+    text = summary(rows) + ("\n\n" + asking_summary(rows) if user == "simulated" else "")
     (out / "summary.md").write_text(text + "\n", encoding="utf-8")
     typer.echo(text)
 

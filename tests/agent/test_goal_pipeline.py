@@ -289,3 +289,39 @@ def test_an_answer_is_a_number_a_name_or_neither():
     assert read_answer("Neither of them.", ["sofa", "armchair"], scene, ch) == "none"
     assert read_answer("the couch", ["sofa", "armchair"], scene, ch) == "sofa"
     assert read_answer("", ["sofa", "armchair"], scene, ch) is None
+
+
+# --- the command line ---------------------------------------------------------------------------
+
+def test_run_exits_3_unsure_and_its_transcript_says_what_was_offered(tmp_path, monkeypatch):
+    """`run` on a fake scorer (the command's logic): a set of two drives nowhere, prints the
+    choices, exits 3, and the transcript's result line has stop "unsure" and what was offered;
+    --best-guess drives the likeliest."""
+    from typer.testing import CliRunner
+
+    import importlib
+
+    from llmnav_local.llm.config import ModelSpec
+
+    app_mod = importlib.import_module("llmnav_local.cli.app")
+
+    def setup(model, scene, *args, **kw):
+        m = Scorer(dict(CLOSE))
+        m.enqueue(GRID, plan("sofa"), DRIVE1, DONE)
+        a = agent(m, "living_room")
+        a.session.world.close = lambda: None
+        return a, ModelSpec(name="fake"), a.session.world
+
+    monkeypatch.setattr(app_mod, "_agent_setup", setup)
+    monkeypatch.setattr(app_mod.bags, "recorder", lambda *a, **k: None)
+    runner = CliRunner()
+    res = runner.invoke(app_mod.app, ["run", "Somewhere comfy to sit.", "--scene", "living_room",
+                                      "--out", str(tmp_path), "--transcript", str(tmp_path / "t.jsonl")])
+    assert res.exit_code == 3, res.output
+    assert "unsure: the sofa or the armchair" in res.output and "--best-guess" in res.output
+    last = json.loads((tmp_path / "t.jsonl").read_text().splitlines()[-1])
+    assert last["stop"] == "unsure" and last["offered"] == ["sofa", "armchair"] and last["drives"] == []
+    res = runner.invoke(app_mod.app, ["run", "Somewhere comfy to sit.", "--scene", "living_room", "--best-guess",
+                                      "--out", str(tmp_path), "--transcript", str(tmp_path / "t2.jsonl")])
+    assert res.exit_code == 0, res.output
+    assert "unsure: the sofa or the armchair; it went with the goal above" in res.output
