@@ -28,7 +28,7 @@ class AgentConfig:
     seed: int = 0
     rank_goals: bool = True  # "goal" mode: pick the stated goal by full-sequence likelihood
     # an instruction naming nothing of the room: rank its meaning among the objects by PMI against
-    # a content-free instruction, not by likelihood alone (agent/meaning_rule.py, MeaningRule; chosen on
+    # a content-free instruction, not by likelihood alone (agent/goal/terms.py; chosen on
     # the out-of-vocabulary dev set, docs/results.md, "Understanding what people say")
     calibrate_needs: bool = True
     max_consecutive_errors: int = 4

@@ -1,16 +1,19 @@
-"""Out-of-vocabulary instruction sets (issue 21): hand-written cases whose words are not the scenes'.
+"""The goal-decision case sets: hand-written instructions with their truth.
 
-A set is `instructions/oov/<split>.toml` (`dev`: tune on it; `test`: run once and report), a list
-of cases, each::
+Splits (`SPLIT_FILES`): `dev` (instructions/oov/: tune on it), `calibration` (instructions/decide/:
+fit the calibration on it) and `test` (instructions/decide/: sealed, run once). Each file is a
+list of cases::
 
     [[cases]]
     scene = "kitchen"                # a shipped scene's name
-    kind = "paraphrase"              # paraphrase | synonym | absent | negation | typo
+    kind = "paraphrase"              # DECIDE_KINDS; the rules: instructions/decide/KINDS.md
     text = "My fingers are covered in paint."
-    target = "sink"                  # an object `name` of that scene; "none" iff kind = "absent"
+    target = "sink"                  # an object name, "none" (absent kinds), "seq: A | B", "between: A | B"
+    also = "counter"                 # kind "two" only: the other object the words fit
 
 The files live in a subfolder, so `bench.instructions.load_families` (which reads
-`instructions/*.toml`) does not take them for families. `scripts/split_oov.py` writes them.
+`instructions/*.toml`) does not take them for families. The calibration and test splits are in
+`instructions/decide/`, with the rules of every kind in its KINDS.md.
 """
 from __future__ import annotations
 
