@@ -54,7 +54,10 @@ def nll(pairs: list[tuple[dict, str]], cal: Calibration) -> float:
 
 
 def half(key: str) -> int:
-    """0: the fitting half, 1: the conformal half (a stable hash of the case's key)."""
+    """0: the fitting half, 1: the conformal half (a stable hash of the case's key); rows given
+    for fitting only (dev) are always 0."""
+    if key.startswith("fit-only/"):
+        return 0
     return hashlib.sha256(key.encode("utf-8")).digest()[0] & 1
 
 
@@ -187,3 +190,32 @@ def coverage_table(rows: list[dict], cal: Calibration, levels, which: int | None
                          f"{sum(r['set_size'] for r in g) / n:.2f} | "
                          f"{(sum(cov) / len(cov)) if cov else float('nan'):.2f} ({len(cov)}) |")
     return "\n".join(lines)
+
+
+def term_seconds(rows: list[dict]) -> dict[str, float]:
+    """Per term, its median seconds over the rows' traces (what weighing it costs a decision)."""
+    per: dict[str, list[float]] = {}
+    for r in rows:
+        for tr, _ in samples(r):
+            for t, sec in (tr.get("term_s") or {}).items():
+                per.setdefault(t, []).append(sec)
+    return {t: sorted(v)[len(v) // 2] for t, v in per.items()}
+
+
+def search_terms(rows: list[dict], coverage: float, model: str, tolerance: float = 0.02) -> tuple[tuple, list[dict]]:
+    """Every non-empty subset of the scored terms, fitted: its NLL on the fitting half and its
+    cost. Chosen: the cheapest subset whose NLL is within `tolerance` (relative) of the best."""
+    from itertools import combinations
+
+    names = sorted({t for r in rows for tr, _ in samples(r) for t in tr["terms"]})
+    cost = term_seconds(rows)
+    table = []
+    for k in range(1, len(names) + 1):
+        for subset in combinations(names, k):
+            cal, info = fit(rows, coverage, model, subset)
+            table.append({"terms": subset, "nll": info["fit_nll"], "seconds": round(sum(cost.get(t, 0.0) for t in subset), 2),
+                          "weights": cal.weights})
+    best = min(r["nll"] for r in table)
+    ok = [r for r in table if r["nll"] <= best * (1 + tolerance)]
+    chosen = min(ok, key=lambda r: (r["seconds"], r["nll"]))
+    return chosen["terms"], sorted(table, key=lambda r: r["nll"])

@@ -261,6 +261,10 @@ def calibrate(
     write: Annotated[Optional[Path], typer.Option(help="Write the calibration here (default: "
                                                        "~/.config/llmnav-local/calibration/MODEL.json).")] = None,
     levels: Annotated[str, typer.Option(help="Coverage levels for the table (on the conformal half).")] = "0.8,0.85,0.9,0.95",
+    search: Annotated[bool, typer.Option("--search-terms", help="Fit every subset of the terms and keep the cheapest "
+                                                                "within 2 % of the best likelihood.")] = False,
+    extra: Annotated[Optional[list[Path]], typer.Option("--fit-also", help="More rows (dev) for the fitting half "
+                                                                          "only; never for the conformal threshold.")] = None,
 ) -> None:
     """Fit a model's goal calibration (term weights, grounders' bonuses, none bias, temperature on one
     half of the rows; the conformal threshold on the other) and print, per coverage level, what the
@@ -275,7 +279,19 @@ def calibrate(
     if not got:
         raise UserError(f"{rows} holds no rows of model {model!r}")
     chosen = tuple(t.strip() for t in terms.split(",") if t.strip()) if terms else None
+    for path in extra or []:
+        if not path.is_file():
+            raise UserError(f"no rows file {path}")
+        got += [dict(r, key="fit-only/" + r["key"]) for r in read_rows(path, model)]
     try:
+        if search:
+            from llmnav_local.bench.calibrate import search_terms
+
+            chosen, table = search_terms(got, coverage, model)
+            typer.echo("| terms | NLL (fitting half) | seconds (median, summed) | weights |\n|---|---|---|---|")
+            for r in table:
+                typer.echo(f"| {', '.join(r['terms'])} | {r['nll']} | {r['seconds']} | {r['weights']} |")
+            typer.echo(f"chosen: {', '.join(chosen)}")
         cal, info = fit(got, coverage, model, chosen)
         lv = [float(v) for v in levels.split(",") if v.strip()]
     except ValueError as exc:

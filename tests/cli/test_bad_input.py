@@ -78,7 +78,7 @@ def scene_toml(size=(6.0, 5.0), objects=1, start=(0.0, 0.0, 0.0)):
     (["run", ""], ["instruction is empty"]),
     (["run", "   "], ["instruction is empty"]),
     (["run", "hi", "--model", ""], ["--model is empty"]),
-    (["run", "hi", "--scene", "garage"], ["unknown scene 'garage'"]),
+    (["run", "hi", "--scene", "attic"], ["unknown scene 'attic'"]),
     (["run", "hi", "--scene", "x" * 5000], ["unknown scene"]),
     (["chat", "--reasoning", "maybe"], ["--reasoning"]),
     (["navigate", "--to", "bed", "--scene", "bedroom", "--start", "0,-1,nan"], ["--start", "finite"]),
@@ -229,7 +229,7 @@ STEP = {"type": "step", "raw": "<get_husky_position>\n</get_husky_position>"}
     ({"scene": "../../../../etc/passwd"}, ["'scene' must be a scene name", "not a path"]),
     ({"scene": "/etc/passwd"}, ["not a path"]),
     ({"scene": 7}, ["'scene' must be a non-empty string"]),
-    ({"scene": "garage"}, ["unknown scene 'garage'"]),
+    ({"scene": "attic"}, ["unknown scene 'attic'"]),
     ({"model": ["x"]}, ["'model' must be a string"]),
 ])
 def test_replay_checks_the_transcript_header(change, needles, tmp_path):

@@ -85,7 +85,8 @@ def test_scenes_command():
     r = cli("scenes")
     assert r.returncode == 0
     rows = {l.split()[0]: l for l in r.stdout.splitlines()[1:] if not l.startswith(" ")}
-    assert set(rows) == {"bathroom", "bedroom", "kitchen", "living_room"}
+    assert set(rows) == {"bathroom", "bedroom", "kitchen", "living_room", "office", "dining_room", "garage",
+                         "kids_room", "home_gym", "hallway"}
     assert "10 x 8" in rows["living_room"]
 
 

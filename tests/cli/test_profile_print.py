@@ -28,13 +28,14 @@ def test_the_profile_says_where_the_prefix_came_from_and_what_each_decision_cost
 
 
 def test_the_unsure_line_suggests_asking_only_where_nobody_was_asked(capsys):
-    from llmnav_local.cli.app import _report
+    from llmnav_local.cli.asking import report
 
-    close = [{"stated": "stove", "absent": False, "unsure": ["stove", "sink"], "candidates": [["stove", -1.0]]}]
+    close = [{"stated": "stove", "absent": False, "unsure": ["stove", "sink"], "offered": ["stove", "sink"],
+              "candidates": [["stove", 0.5]]}]
     for asking, hint in (("run", "(`chat` asks which one was meant)"), ("chat", "(`chat --ask` asks"), ("asked", None)):
-        _report(result(decisions=close, arrived=True), asking)
+        report(result(decisions=close, arrived=True), asking)
         out = capsys.readouterr().out
-        assert "unsure: the stove and the sink were close; it went with the goal above" in out
+        assert ("unsure: the stove or the sink; it went with the goal above" in out) == (hint is not None)
         assert (hint in out) if hint else "asks which one" not in out
-    _report(result(decisions=[dict(close[0], unsure=None)], arrived=True))
+    report(result(decisions=[dict(close[0], unsure=None, offered=None)], arrived=True))
     assert "unsure" not in capsys.readouterr().out

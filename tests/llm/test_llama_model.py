@@ -559,7 +559,9 @@ def test_forced_bytes_are_spelled_exactly_on_every_vocab(vocab, text):
 def test_the_interpretation_grammar_gives_a_few_lowercase_words_on_the_real_model(model):
     """The embedded model (the real thing): the meaning step's interpretation grammar holds it to
     a bounded run of lowercase words and a full stop, whatever the instruction."""
-    from llmnav_local.agent.goals import INTERPRET_GRAMMAR, INTERPRET_MAX_TOKENS
+    from llmnav_local.agent.goal.terms import INTERPRET_MAX_TOKENS, interpret_grammar
+
+    INTERPRET_GRAMMAR = interpret_grammar("a-z")
 
     for said in ("Where's the loo?", "I have ink all over my fingers.", "Take me to the swimming pool."):
         prompt = model.format_chat([{"role": "user", "content": said}]) + \

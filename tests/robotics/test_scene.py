@@ -18,7 +18,8 @@ import pytest
 from llmnav_local.errors import SceneError
 from llmnav_local.robotics.scene import Scene, SceneObject, load_scene, load_scene_file, scene_files
 
-SCENES = ("living_room", "kitchen", "bedroom", "bathroom")
+SCENES = ("living_room", "kitchen", "bedroom", "bathroom", "office", "dining_room", "garage", "kids_room",
+          "home_gym", "hallway")
 
 # Navigability model (mirrors the planner's assumptions, kept local on purpose).
 CELL = 0.05  # [m] grid resolution
@@ -26,7 +27,8 @@ INFLATE = 0.40  # [m] obstacle and wall inflation of the planner
 APPROACH = 1.0  # [m] a reachable free cell this close to a footprint edge "reaches" the object
 # Free floor after inflation / interior area. The 0.40 m wall band alone costs 27 % of a
 # 6 x 5 m bedroom and an inflated double bed another 17 %, so the bedroom gets a lower bar.
-MIN_FREE_RATIO = {"living_room": 0.55, "kitchen": 0.55, "bedroom": 0.40, "bathroom": 0.55}
+MIN_FREE_RATIO = {"living_room": 0.55, "kitchen": 0.55, "bedroom": 0.40, "bathroom": 0.55, "office": 0.55,
+                  "dining_room": 0.55, "garage": 0.45, "kids_room": 0.45, "home_gym": 0.45, "hallway": 0.45}
 CONTACT = 0.05  # [m] a gap this small counts as "standing against" (wall or other piece)
 CORRIDOR = 1.1  # [m] any other gap must be at least this wide
 START_CLEARANCE = 0.8  # [m] robot_start to any footprint or wall
