@@ -62,6 +62,9 @@ class GoalChooser:
         self.reading: Reading | None = None  # the instruction being decided, read once
         self.plan: list[str] | None = None  # the later goals an instruction's parts said, in order
 
+    def set_calibration(self, calibration: Calibration) -> None:
+        self.calibration = self.meaning.cal = calibration
+
     def read(self, instruction: str) -> Reading:
         if self.reading is None or self.reading.text != instruction:
             self.reading = read(instruction, self.session.scene, self.lang)

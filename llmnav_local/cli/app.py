@@ -18,7 +18,7 @@ from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
 from llmnav_local.cli.lexicon import lexicon
 from llmnav_local.cli.live import (LiveHostOpt, LiveOpt, LivePortOpt, LiveWaitOpt, RealTimeOpt, check_live, live_layout,
                                    live_stream)
-from llmnav_local.cli.options import SceneOpt
+from llmnav_local.cli.options import CoverageOpt, SceneOpt, apply_coverage
 from llmnav_local.cli.outputs import check_new_file, check_out_dir, unique_path
 from llmnav_local.errors import LlmnavError, UserError
 from llmnav_local.fileio import disk_error, write_atomic
@@ -281,6 +281,7 @@ def run(
     best_guess: Annotated[bool, typer.Option(
         "--best-guess", help="When the calibrated set holds several goals, drive the likeliest and say it was "
                              "unsure (default: drive nowhere, print what it was unsure between, exit 3).")] = False,
+    coverage: CoverageOpt = None,
 ) -> None:
     """Carry out one instruction with the LLM agent and exit: 0 arrived, 2 not arrived (or nothing
     here matches), 3 unsure between several goals (nothing driven; `chat` asks, --best-guess drives)."""
@@ -296,6 +297,7 @@ def run(
                                           cache_dir, no_cache, threads)
         if not best_guess:
             agent.config.unsure = "stop"
+        apply_coverage(agent, coverage)
         rec = bags.recorder(agent.session.scene, world, stream=stream)
         res, rates = _run_once(agent, world, rec, instruction, spec.name, out, profile)
     report(res)
@@ -335,23 +337,30 @@ def chat(
     no_cache: NoCacheOpt = False,
     threads: ThreadsOpt = None,
     ask: Annotated[Optional[bool], typer.Option(
-        "--ask/--no-ask", help="When the two likeliest goals are close, ask which one was meant "
-                               "(default: when the input is a terminal).")] = None,
+        "--ask/--no-ask", help="When the goal decision's calibrated set holds several goals (or \"not here\"), "
+                               "ask which one was meant (default: when the input is a terminal).")] = None,
+    coverage: CoverageOpt = None,
     live: LiveOpt = False,
     live_port: LivePortOpt = None,
     live_host: LiveHostOpt = None,
     real_time: RealTimeOpt = False,
     live_wait: LiveWaitOpt = False,
 ) -> None:
-    """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave."""
+    """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave.
+
+    When it is unsure it asks "The sofa or the armchair?": answer with a number, a name, other
+    words ("the comfy one"), "neither", or a new instruction."""
     check_live(live, live_host, live_port, real_time, live_wait)
     with live_stream(live, live_host, live_port, real_time, live_wait) as stream:  # one server for the session
-        _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no_cache, threads, ask, stream)
+        _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no_cache, threads, ask, stream,
+              coverage)
 
 
-def _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no_cache, threads, ask, stream) -> None:
+def _chat(model, scene, gui, out, reasoning, temperature, verbose, cache_dir, no_cache, threads, ask, stream,
+          coverage=None) -> None:
     agent, spec, world = _agent_setup(model, scene, gui, out, reasoning, temperature, None, verbose,
                                       cache_dir, no_cache, threads)
+    apply_coverage(agent, coverage)
     sc = agent.session.scene
     if ask if ask is not None else sys.stdin.isatty():
         agent.ask = ask_person

@@ -211,6 +211,7 @@ def decide(
                                             "calibration weighs 0 (for `bench calibrate`).")] = False,
     calibration: Annotated[Optional[Path], typer.Option(help="A calibration file (default: the model's own, "
                                                              "else calibration/default.json).")] = None,
+    coverage: Annotated[Optional[float], typer.Option(help="The conformal coverage (default: the calibration's).")] = None,
 ) -> None:
     """The agent's first goal decision alone, no driving: right goal, the calibrated set, what a
     simulated person's answer makes of it, refusals of absent objects, for in-vocabulary and
@@ -238,6 +239,12 @@ def decide(
         from llmnav_local.agent.goal.calibrate import read_calibration
 
         cal = read_calibration(calibration)
+    if coverage is not None:
+        from llmnav_local.agent.goal.calibrate import load_calibration
+
+        if not 0.0 < coverage < 1.0:
+            raise UserError(f"--coverage must be between 0 and 1, got {coverage}")
+        cal = (cal or load_calibration(_model_key(model))).with_coverage(coverage)
     if "in" in kinds and split == "dev":  # the calibration and test files hold in-vocabulary kinds of their own
         base = [s for s in scenes if s in ("kitchen", "living_room", "bedroom")] if scene == "all" else scenes
         cases += in_vocab_cases(split, base, fams, trials_dir=out / "trials")
@@ -300,9 +307,17 @@ def calibrate(
                f"weights {cal.weights}, bonuses {cal.evidence}, none bias {cal.none_bias}, "
                f"temperature {cal.temperature}, q̂ {cal.qhat:.3f} at coverage {cal.coverage}")
     typer.echo(coverage_table(got, cal, lv))
-    path = write or USER_DIR / f"{model}.json"
+    path = write or USER_DIR / f"{_model_key(model)}.json"
     write_calibration(path, cal)
     typer.secho(f"calibration: {path}", dim=True)
+
+
+def _model_key(model: str) -> str:
+    """What a model's calibration file is named by: its GGUF file's stem (as the loaded model names itself)."""
+    from llmnav_local.llm.config import resolve_model
+
+    path = resolve_model(model).path()
+    return path.stem if path is not None else model
 
 
 @bench_app.command("compare")

@@ -40,12 +40,22 @@ class Calibration:
     n: int = 0  # calibration cases q̂ came from (0: not fitted)
     model: str = "default"
     source: str = "built-in"  # the file it was read from
+    # the calibration cases' nonconformity scores, so another coverage needs no refit (--coverage)
+    scores: tuple = ()
 
-    def with_coverage(self, coverage: float, nonconformity: list[float]) -> Calibration:
-        return replace(self, qhat=conformal_qhat(nonconformity, coverage), coverage=coverage, n=len(nonconformity))
+    def with_coverage(self, coverage: float, nonconformity: list[float] | None = None) -> Calibration:
+        """The same calibration at another coverage: q̂ from `nonconformity` (default: its own scores)."""
+        scores = tuple(sorted(round(v, 5) for v in (self.scores if nonconformity is None else nonconformity)))
+        if not scores:
+            raise UserError(f"the calibration {self.source} keeps no calibration scores, so its coverage "
+                            f"cannot be changed; fit one with `llmnav-local bench calibrate`")
+        return replace(self, qhat=conformal_qhat(list(scores), coverage), coverage=coverage, n=len(scores),
+                       scores=scores)
 
     def as_dict(self) -> dict:
-        return {k: v for k, v in asdict(self).items() if k != "source"}
+        out = {k: v for k, v in asdict(self).items() if k != "source"}
+        out["scores"] = list(self.scores)
+        return out
 
 
 def log_shares(values: list[float]) -> list[float]:
@@ -113,12 +123,12 @@ def _shipped() -> Path | None:
         return None
 
 
-def load_calibration(model: str) -> Calibration:
-    """The model's calibration, else the default one (say so in the trace: `model` = "default")."""
+def load_calibration(model: str, coverage: float | None = None) -> Calibration:
+    """The model's calibration, else the default one (say so in the trace: `model` = "default");
+    with `coverage`, its threshold for that coverage."""
     path = calibration_file(model) or calibration_file("default")
-    if path is None:
-        return Calibration()
-    return read_calibration(path)
+    cal = Calibration() if path is None else read_calibration(path)
+    return cal if coverage is None else cal.with_coverage(coverage)
 
 
 def read_calibration(path: Path) -> Calibration:
@@ -131,7 +141,8 @@ def read_calibration(path: Path) -> Calibration:
                           evidence={str(k): float(v) for k, v in data["evidence"].items()},
                           temperature=float(data["temperature"]), none_bias=float(data["none_bias"]),
                           qhat=float(data["qhat"]), coverage=float(data["coverage"]), n=int(data.get("n", 0)),
-                          model=str(data.get("model", path.stem)), source=str(path))
+                          model=str(data.get("model", path.stem)), source=str(path),
+                          scores=tuple(float(v) for v in data.get("scores", ())))
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise UserError(f"calibration file {path}: bad or missing field ({exc})") from None
     if not (0.0 <= cal.qhat <= 1.0 and 0.0 < cal.coverage < 1.0 and cal.temperature > 0):
