@@ -84,7 +84,7 @@ class GoalChooser:
         t0 = time.perf_counter()
         if self.rank and self.guard and not reached:
             decided = self._by_parts(prompt, reading, t0) or self._by_pair(prompt, reading, t0)
-            if decided is None and self._names_nothing(instruction):
+            if decided is None and self._names_nothing(reading):
                 words = self._object_words(self._candidates(reached, instruction))
                 decided = self.meaning.decide(prompt, reading, words, t0)
             if decided is not None:
@@ -99,12 +99,12 @@ class GoalChooser:
             return Decision(stated, out)
         words = self._candidates(reached, instruction)
         self.considered.append(list(words))
-        copied = instruction_point(instruction) if self.guard else None
+        copied = reading.point if self.guard else None
         if copied is not None and POINT_WORD + copied in reached:
             copied = None
-        relations = cued_relations(instruction)
+        relations = list(reading.relations)
         point = copied is not None or bool(relations) or not self.guard
-        named = named_objects(instruction, self.session)
+        named = reading.named
         # the point without ranking it against the objects, where the instruction's structure says it:
         # a relation of two objects said in full with both named ("between the sink and the stove":
         # only which objects is ranked), or two numbers and no object named (the objects would be
@@ -266,13 +266,13 @@ class GoalChooser:
                 words = [w for w in words if find(w).name in named] or words
         return words
 
-    def _names_nothing(self, instruction: str) -> bool:
+    def _names_nothing(self, reading: Reading) -> bool:
         """No point (two numbers), no relation cue, and no object named, or only named in a
-        negation ("somewhere to sit that isn't the sofa"): what is meant is for the meaning step,
-        which reads the whole instruction."""
-        if instruction_point(instruction) is not None or cued_relations(instruction, self.lang):
+        negation ("somewhere to sit that isn't the sofa"): what is meant is for the meaning
+        decision, which reads the whole instruction."""
+        if reading.point is not None or reading.relations:
             return False
-        return not named_objects(instruction, self.session) or self.lang.has_negation(instruction)
+        return not reading.named or reading.negation
 
     def _says_several(self, instruction: str) -> bool:
         """Several goals, for the lead: a sequence word, or several objects named outside a
