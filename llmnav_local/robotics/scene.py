@@ -56,6 +56,9 @@ MAX_OBJECTS = 200
 MAX_WORDS = 32  # aliases or uses of one object
 MAX_TEXT_CHARS = 80  # a name, title, category, alias or use
 MAX_WALL_THICKNESS_M, MAX_HEIGHT_M = 2.0, 20.0
+# words the goal decision gives a meaning of its own: "none" is the candidate "nothing here matches",
+# "point" starts a point goal, "neither" answers a question; an object called so would be mistaken
+RESERVED_WORDS = frozenset({"none", "none of them", "nothing", "neither", "point", "all goals reached"})
 MAX_SCENE_BYTES = 5_000_000  # a scene at the object limit is about 30 kB
 
 
@@ -305,6 +308,9 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
                 raise o.fail(field_name, f"{word!r} is empty once '_' and '-' are read as spaces")
             if key in lookup:
                 raise o.fail(field_name, f"'{word}' already names '{lookup[key].name}'")
+            if key in RESERVED_WORDS:
+                raise o.fail(field_name, f"'{word}' is a reserved word of the goal decision "
+                                         f"({', '.join(sorted(RESERVED_WORDS))}); call the object otherwise")
             lookup[key] = obj
         objects.append(obj)
     return Scene(name=name, title=title, width=width, depth=depth, objects=tuple(objects),
