@@ -428,7 +428,7 @@ def test_an_object_named_like_a_reserved_word_is_refused(tmp_path):
     text = VALID.replace('name = "dining table"', 'name = "none of them"')
     expect_error(write(tmp_path, text), "objects[1] (none of them).name: 'none of them' is a reserved word")
     text = VALID.replace('aliases = ["table"]', 'aliases = ["table", "Point"]')
-    expect_error(write(tmp_path, text, "b.toml"), "objects[1] (dining table).aliases: 'Point' is a reserved word")
+    expect_error(write(tmp_path, text, "b.toml"), "objects[1] (dining table).aliases: 'point' is a reserved word")
 
 
 def test_invalid_toml(tmp_path):
