@@ -15,8 +15,8 @@ than the one object the person named.
 """
 from __future__ import annotations
 
-import math
 import time
+from dataclasses import replace
 
 from llmnav_local.agent.goal.calibrate import NONE, Calibration, load_calibration
 from llmnav_local.agent.goal.chooser import MeaningDecider
@@ -88,7 +88,10 @@ class GoalChooser:
                 words = self._object_words(self._candidates(reached, instruction))
                 decided = self.meaning.decide(prompt, reading, words, t0)
             if decided is not None:
-                emit(decided.prefix + (decided.stated + GOAL_SUFFIX if decided.stated else "</thinking>\n"))
+                if decided.offered and decided.stated:  # a person may be asked first: the loop says the goal once settled
+                    decided.completion = replace(decided.completion, text="")
+                else:
+                    emit(decided.prefix + (decided.stated + GOAL_SUFFIX if decided.stated else "</thinking>\n"))
                 return decided
         emit(prefix)
         head = prompt + prefix

@@ -14,7 +14,7 @@ import hashlib
 import math
 from dataclasses import replace
 
-from llmnav_local.agent.goal.calibrate import (NONE, Calibration, conformal_qhat, logits, prediction_set,
+from llmnav_local.agent.goal.calibrate import (NONE, Calibration, logits, prediction_set,
                                                probabilities)
 from llmnav_local.agent.goal.chooser import _offered
 from llmnav_local.bench.oov import target_objects

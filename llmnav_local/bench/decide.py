@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import sys
 import time
 from dataclasses import asdict, dataclass
@@ -20,7 +19,6 @@ from pathlib import Path
 
 from llmnav_local.bench.metrics import wilson_ci as wilson
 from llmnav_local.bench.oov import load_cases
-from llmnav_local.errors import UserError
 
 IN_VOCAB = ("object", "alias", "implicit", "spatial", "multi", "coordinates")
 STRUCTURAL = ("spatial", "multi", "coordinates")
