@@ -312,6 +312,38 @@ def calibrate(
     typer.secho(f"calibration: {path}", dim=True)
 
 
+@bench_app.command("rescore")
+@friendly
+def rescore_cmd(
+    rows: Annotated[Path, typer.Argument(help="decisions.jsonl of `bench decide` (rows keep their traces).")],
+    model: Annotated[str, typer.Option("--model", "-m", help="The model whose rows to read.")],
+    calibration: Annotated[Optional[Path], typer.Option(help="A calibration file (default: the model's own).")] = None,
+    coverage: Annotated[Optional[float], typer.Option(help="The conformal coverage (default: the calibration's).")] = None,
+) -> None:
+    """The decisions of recorded rows re-made under a calibration, from their traces alone (no
+    model): the asking table (success after one question, help rate, silent wrong, set size)."""
+    from llmnav_local.agent.goal.calibrate import load_calibration, read_calibration
+    from llmnav_local.bench.calibrate import read_rows, rescore
+    from llmnav_local.bench.decide import asking_summary
+    from llmnav_local.errors import UserError
+    from llmnav_local.robotics.scene import load_scene
+
+    if not rows.is_file():
+        raise UserError(f"no rows file {rows}")
+    cal = read_calibration(calibration) if calibration is not None else load_calibration(_model_key(model))
+    if coverage is not None:
+        if not 0.0 < coverage < 1.0:
+            raise UserError(f"--coverage must be between 0 and 1, got {coverage}")
+        cal = cal.with_coverage(coverage)
+    got = read_rows(rows, model)
+    if not got:
+        raise UserError(f"{rows} holds no rows of model {model!r}")
+    scenes: dict = {}
+    redone = [rescore(r, cal, scenes.setdefault(r["scene"], load_scene(r["scene"]))) for r in got]
+    typer.echo(f"calibration {cal.source} (coverage {cal.coverage}, q̂ {cal.qhat:.3f})")
+    typer.echo(asking_summary(redone))
+
+
 def _model_key(model: str) -> str:
     """What a model's calibration file is named by: its GGUF file's stem (as the loaded model names itself)."""
     from llmnav_local.llm.config import resolve_model
