@@ -143,9 +143,9 @@ class GoalChooser:
         named = objects_named_in(part, self.session.scene) - besides
         if len(named) == 1 and not self.lang.has_negation(part):
             return next(iter(named)), None
-        if named and not self.lang.has_negation(part):
-            return None
         words = {n: w for n, w in self._object_words(self._candidates([], "")).items() if n not in besides}
+        if named and not self.lang.has_negation(part):  # several named ("the bath stool"): which of them
+            words = {n: w for n, w in words.items() if n in named}
         d = self.meaning.decide(prompt, reading, words, t0, said=part)
         if d is None or d.stated is None:
             return None
@@ -160,8 +160,8 @@ class GoalChooser:
         if all(len(n) == 1 for n in named):
             return None  # every part names its object: grounding by name, as any instruction
         goals, traces, first = [], [], None
-        for part in reading.parts:
-            got = self._part_goal(prompt, reading, part, t0)
+        for part in reading.parts:  # a goal just planned is not the next one (nobody asks to stay)
+            got = self._part_goal(prompt, reading, part, t0, besides=set(goals[-1:]))
             if got is None:
                 return None
             goals.append(got[0])

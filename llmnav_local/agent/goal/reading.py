@@ -85,6 +85,7 @@ def _parts(said: str, lang: Language) -> tuple[str, ...]:
     pieces.append(said[start:])
     parts = tuple(p.strip(" ,;:-") for p in pieces)
     parts = tuple(re.sub(r"(?i)^(and|first|first of all|firstly)\s+", "", p) for p in parts)
+    parts = tuple(re.sub(r"(?i)[\s,]+(and|first)$", "", p).strip(" ,;:-") for p in parts)
     return tuple(p for p in parts if re.search(r"\w", p)) or (said,)
 
 
