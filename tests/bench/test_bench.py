@@ -390,7 +390,7 @@ def test_the_report_says_which_records_it_re_scored(conventional_run):
 # --- command ----------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("args, message", [
-    (["--scene", "garage"], "unknown scene garage; available: all, "),
+    (["--scene", "attic"], "unknown scene attic; available: all, "),
     (["--method", "teleport"], "unknown method teleport; available: conventional, agent"),
     (["--method", "agent", "--families", "poetry"], "unknown instruction family poetry; available: "),
     (["--method", "agent", "--model", "no-such-model"], "unknown model 'no-such-model'"),
