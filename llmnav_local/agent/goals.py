@@ -159,18 +159,20 @@ class GoalChooser:
         named = [objects_named_in(p, self.session.scene) for p in reading.parts]
         if all(len(n) == 1 for n in named):
             return None  # every part names its object: grounding by name, as any instruction
-        goals, traces, first = [], [], None
-        for part in reading.parts:  # a goal just planned is not the next one (nobody asks to stay)
+        goals, traces, first, unsure = [], [], None, None
+        for k, part in enumerate(reading.parts):  # a goal just planned is not the next one (nobody asks to stay)
             got = self._part_goal(prompt, reading, part, t0, besides=set(goals[-1:]))
             if got is None:
                 return None
             goals.append(got[0])
             traces.append(got[1].trace if got[1] is not None else {"said": part, "named": got[0]})
-            first = first or (got[1] if got[1] is not None and len(goals) == 1 else None)
+            first = first or (got[1] if got[1] is not None and k == 0 else None)
+            if unsure is None and got[1] is not None and got[1].offered:
+                unsure = (k, got[1].offered)  # the first part it is unsure of is the one asked about
         spent = Completion(text=goals[0], seconds=time.perf_counter() - t0)
         self.plan = list(goals[1:])
-        offered = first.offered if first is not None else None
-        return Decision(goals[0], spent, FIRST_GOAL, later=GOAL_PREFIX, plan=goals[1:], offered=offered,
+        return Decision(goals[0], spent, FIRST_GOAL, later=GOAL_PREFIX, plan=goals[1:],
+                        offered=unsure[1] if unsure else None, part=unsure[0] if unsure else 0,
                         candidates=first.candidates if first is not None else None,
                         trace={"parts": traces, "reading": reading.as_dict()})
 
@@ -244,6 +246,11 @@ class GoalChooser:
         find, option = self.session.scene.find, (lambda n: self.lang.lead("meaning_option", object=n))
         if decision.stated is None or find(choice) is None:
             return decision
+        if decision.part and decision.plan:  # the answer is about a later goal of the sequence
+            plan = list(decision.plan)
+            plan[decision.part - 1] = find(choice).name
+            self.plan = list(plan)
+            return replace(decision, plan=plan, offered=None, unsure=None)
         tail = option(find(decision.stated).name) + self.lang.lead("need_goal")
         lead = decision.prefix[: -len(tail)] if decision.prefix.endswith(tail) else decision.prefix
         return Decision(choice, decision.completion, lead + option(find(choice).name) + self.lang.lead("need_goal"),

@@ -23,6 +23,7 @@ class Decision:
     offered: list[str] | None = None
     trace: dict | None = None  # each grounder's proposals, each term's scores, probabilities, the set
     plan: list[str] | None = None  # the later goals, in order, when the instruction's parts said them
+    part: int = 0  # which goal `offered` is about: 0 the stated one, k the plan's k-th
 
     def __post_init__(self):
         if self.offered and self.unsure is None:

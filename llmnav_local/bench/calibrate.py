@@ -123,17 +123,19 @@ def rescore(row: dict, cal: Calibration, scene) -> dict:
         stated, absent, offered = decide_trace(trace, cal)
         new.update(stated=stated, absent=absent, offered=offered, plan=row.get("plan"))
     elif trace.get("parts") and all(t and ("terms" in t or "named" in t) for t in trace["parts"]):
-        goals, offered = [], None
+        goals, offered, part = [], None, 0
         for i, t in enumerate(trace["parts"]):
             if "terms" not in t:
                 goals.append(t["named"])
                 continue
             stated, absent, off = decide_trace(t, cal)
             goals.append(stated)
-            offered = off if i == 0 else offered
+            if offered is None and off:
+                offered, part = off, i
         parts = [dict(t, set=prediction_set(probs_of(t, cal), t["candidates"], cal.qhat)) if "terms" in t else t
                  for t in trace["parts"]]
-        new.update(stated=goals[0], absent=False, offered=offered, plan=goals[1:], trace=dict(trace, parts=parts))
+        new.update(stated=goals[0], object=goals[0], absent=False, offered=offered, part=part, plan=goals[1:],
+                   trace=dict(trace, parts=parts))
     elif trace.get("pair") and all(t and ("terms" in t or "named" in t) for t in trace["pair"]):
         sides = [t["named"] if "terms" not in t else decide_trace(t, cal)[0] for t in trace["pair"]]
         new.update(stated=f"point between the {sides[0]} and the {sides[1]}", absent=False, offered=None)

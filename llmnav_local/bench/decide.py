@@ -174,6 +174,7 @@ class Decider:
         d, spent = agent.decide_goal(case.text)
         seconds = spent.pop("seconds")
         spent["offered"] = d.offered
+        spent["part"] = d.part
         for key in ("interpretation", "use", "kind_of", "plan", "trace"):
             if getattr(d, key) is not None:
                 spent[key] = getattr(d, key)
@@ -321,19 +322,19 @@ def simulated_user(row: dict) -> dict:
     the truth's name when it is offered, "neither" when it is not (the robot then drives nowhere).
     Also: whether it drove to a wrong goal without asking (silent wrong), refused an object that
     is here without asking (wrong refusal), its set's size and whether the set held the truth."""
-    target, offered = row["target"], row.get("offered")
-    first = _truth_first(target)
+    target, offered, part = row["target"], row.get("offered"), row.get("part") or 0
+    first = _truth_first(target) if not part else _truth_of_part(target, part)
     trace = row.get("trace") or {}
     chosen = trace.get("set")
     if chosen is None and trace.get("parts"):
-        chosen = (trace["parts"][0] or {}).get("set")
+        chosen = (trace["parts"][part] or {}).get("set")
     covered = (first in chosen) if chosen is not None and not target.startswith("between:") else None
     asked = bool(offered)
     if asked:
         if target == "none":
             success = True  # "neither": nothing is driven to
         elif first in offered:
-            success = True if not target.startswith("seq:") else _rest_right(row)
+            success = True if not target.startswith("seq:") else _rest_right(row, part, first)
         else:
             success = False
         return {"asked": True, "success": success, "silent_wrong": False, "wrong_refusal": False,
@@ -344,10 +345,21 @@ def simulated_user(row: dict) -> dict:
             "set_size": len(chosen) if chosen else 1, "covered": covered}
 
 
-def _rest_right(row: dict) -> bool:
+def _truth_of_part(target: str, part: int) -> str:
     from llmnav_local.bench.oov import target_objects
 
-    return list(row.get("plan") or []) == target_objects(row["target"])[1:]
+    names = target_objects(target)
+    return names[part] if part < len(names) else "none"
+
+
+def _rest_right(row: dict, part: int = 0, answer: str | None = None) -> bool:
+    """After the person's answer about goal `part`, are all the goals the truth, in order?"""
+    from llmnav_local.bench.oov import target_objects
+
+    goals = [row.get("object") or row.get("stated")] + list(row.get("plan") or [])
+    if answer is not None and part < len(goals):
+        goals[part] = answer
+    return goals == target_objects(row["target"])
 
 
 def asking_summary(rows: list[dict]) -> str:

@@ -325,3 +325,16 @@ def test_run_exits_3_unsure_and_its_transcript_says_what_was_offered(tmp_path, m
                                       "--out", str(tmp_path), "--transcript", str(tmp_path / "t2.jsonl")])
     assert res.exit_code == 0, res.output
     assert "unsure: the sofa or the armchair; it went with the goal above" in res.output
+
+
+def test_a_sequence_asks_about_the_part_it_is_unsure_of_and_the_answer_sets_that_goal():
+    said = "somewhere comfy to sit."
+    model = Scorer({}, by_said={said: dict(CLOSE)})
+    model.enqueue(GRID, plan("tv stand"), DRIVE1, plan("armchair"),
+                  "<motion_control>\n<path_id>path2</path_id>\n</motion_control>", DONE)
+    a = agent(model, "living_room")
+    asked = []
+    a.ask = lambda question, options: asked.append(options) or "the armchair"
+    res = a.run(f"Go to the tv stand, then {said}")
+    assert asked == [["sofa", "armchair"]]
+    assert [d["goal"] for d in res.drives] == ["tv stand", "armchair"] and res.arrived
