@@ -29,6 +29,7 @@ DEFAULT_HOST, DEFAULT_PORT = "127.0.0.1", 8765
 INSTALL_HINT = "pip install 'llmnav-local[live]'"
 BACKLOG = 1 << 15  # messages buffered per viewer: a whole drive at 30 Hz, many times over
 SETTLE_S = 0.5  # after a viewer's first subscription, the time its other subscriptions take to arrive
+DRAIN_S = 0.5  # [s] for the send queue to empty before the server stops (close)
 
 
 def live_support() -> bool:
@@ -152,7 +153,11 @@ class LiveStream:
         return True
 
     def close(self) -> None:
-        """Stop the server (its viewers see the connection close)."""
+        """Stop the server (its viewers see the connection close). With a viewer subscribed, the
+        server's send queue is given DRAIN_S first: stopping drops what it has not sent yet, and a
+        loaded machine leaves the last messages there. Without one, closing costs nothing."""
+        if self.subscribed.is_set():
+            time.sleep(DRAIN_S)
         self.server.stop()
 
 

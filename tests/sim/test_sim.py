@@ -96,7 +96,7 @@ def test_cli_navigate_prints_metrics_and_png(tmp_path):
 @pytest.mark.parametrize("args,message", [
     (("--scene", "kitchen", "--to", "toaster"), "error: no object 'toaster' in scene 'kitchen'; objects: fridge"),
     (("--scene", "kitchen", "--to", "20,3"), "error: goal (20.0, 3.0) is off the map"),
-    (("--scene", "garage", "--to", "car"), "error: unknown scene 'garage'; available: bathroom, bedroom, kitchen, living_room"),
+    (("--scene", "attic", "--to", "car"), "error: unknown scene 'attic'; available: bathroom, bedroom, dining_room"),
 ])
 def test_cli_navigate_bad_goal_is_a_clear_error(args, message, tmp_path):
     r = cli("navigate", *args, "--out", str(tmp_path))
