@@ -140,9 +140,10 @@ class GoalChooser:
         on the part's words. None: it names several objects, a point or a relation."""
         if self.lang.cued_relations(part) or instruction_point(part) is not None:
             return None
-        named = objects_named_in(part, self.session.scene) - besides
-        if len(named) == 1 and not self.lang.has_negation(part):
+        named = objects_named_in(part, self.session.scene)
+        if len(named) == 1 and not self.lang.has_negation(part):  # a name decides, whatever came before
             return next(iter(named)), None
+        named = named - besides
         words = {n: w for n, w in self._object_words(self._candidates([], "")).items() if n not in besides}
         if named and not self.lang.has_negation(part):  # several named ("the bath stool"): which of them
             words = {n: w for n, w in words.items() if n in named}
@@ -160,8 +161,11 @@ class GoalChooser:
         if all(len(n) == 1 for n in named):
             return None  # every part names its object: grounding by name, as any instruction
         goals, traces, first, unsure = [], [], None, None
-        for k, part in enumerate(reading.parts):  # a goal just planned is not the next one (nobody asks to stay)
-            got = self._part_goal(prompt, reading, part, t0, besides=set(goals[-1:]))
+        for k, part in enumerate(reading.parts):
+            # a part said in other words is none of the objects the other parts name, nor the goal
+            # just planned (a person names each goal once, and does not ask to stay)
+            others = set().union(*(n for i, n in enumerate(named) if i != k))
+            got = self._part_goal(prompt, reading, part, t0, besides=set(goals[-1:]) | others)
             if got is None:
                 return None
             goals.append(got[0])

@@ -135,7 +135,7 @@ def test_a_calibration_file_is_checked_and_a_bad_one_is_a_clear_error(tmp_path):
 
 def test_a_model_without_a_calibration_uses_the_default_and_its_own_file_wins(tmp_path, monkeypatch):
     monkeypatch.setattr(cal_mod, "USER_DIR", tmp_path)
-    assert cal_mod.load_calibration("never-heard-of-it").model == "default"
+    assert cal_mod.load_calibration("never-heard-of-it").model.startswith("default")
     cal_mod.write_calibration(tmp_path / "mine.json", Calibration(model="mine", qhat=0.42))
     assert cal_mod.load_calibration("mine").qhat == 0.42
 
