@@ -74,3 +74,6 @@ def _where(exc: BaseException):
     from llmnav_local.cli.outputs import CHECKED
 
     return CHECKED[0] if CHECKED else None
+
+# a long command stopped by Ctrl-C or SIGTERM: what was kept and how to go on
+INTERRUPTED = "\ninterrupted; rerun the same command to resume (the records are kept in --out)"
