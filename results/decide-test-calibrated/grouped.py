@@ -1,6 +1,6 @@
-"""Grouped tables of the test split's rows (kinds only, never texts)."""
+"""Grouped tables of the test split's rows, kinds only, never texts: python results/decide-test-calibrated/grouped.py results/decide-test-calibrated/decisions.jsonl"""
 import json, sys
-sys.path.insert(0, "/work/main")
+
 from llmnav_local.bench.decide import simulated_user
 rows = [json.loads(l) for l in open(sys.argv[1])]
 GROUPS = [("in-vocabulary (object, alias, use)", lambda r: r["vocab"] == "in"),
