@@ -170,7 +170,7 @@ def escape_start(cells: np.ndarray, start, max_cells: int = 40) -> list[tuple[in
     """Shortest 4-connected route from an occupied start to the nearest free cell.
 
     A robot that brushed furniture stands inside the inflation; planning from there must still
-    work (the trap Nav2 issue #5685 describes). Returns [] if no free cell lies within `max_cells`.
+    work (a trap Nav2's bug tracker describes, navigation2#5685). Returns [] if no free cell lies within `max_cells`.
     """
     rows, cols = cells.shape
     start = (int(start[0]), int(start[1]))

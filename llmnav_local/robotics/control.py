@@ -33,7 +33,7 @@ HUSKY_TRACK_M = 0.5708  # wheel separation, from husky.urdf
 # Measured in PyBullet by `python -m llmnav_local.sim.kinematics` (husky.urdf of pybullet_data,
 # lateral friction 1.0, 60 N m per wheel) in the default `fast` simulator (sim.world.SimSettings:
 # 30 Hz physics, 50 solver iterations); tests/sim/test_kinematics.py re-measures. The `faithful`
-# simulator (240 Hz, the setting before issue #13) gave turn ratio 0.34 (0.84 rad/s), swing 1.09 m
+# simulator (240 Hz) gave turn ratio 0.34 (0.84 rad/s), swing 1.09 m
 # (quarter turn) and 1.29 m (half turn), centre drift 0.70 m; the straight line and footprint are the same.
 MEASURED = {
     # in-place turn at wheel speeds (-s, +s): achieved yaw rate / ideal 2 s / track
@@ -42,8 +42,8 @@ MEASURED = {
     # collision footprint (chassis box and wheels, robotics.footprint): farthest corner 0.58 m
     # from the base origin at rest; while it spins the turning centre drifts (0.53-0.74 m over a
     # full turn), so the footprint sweeps ~1.0 m (quarter turn) to ~1.1 m (half turn) from where
-    # the turn began. (Until issue #12's second round the chassis box was read 0.087 m too far
-    # forward: 0.657 m, 1.04 m and 1.19 m.)
+    # the turn began. (With the chassis box read 0.087 m too far forward, as a first reading
+    # of the URDF did, these were 0.657 m, 1.04 m and 1.19 m.)
     "footprint_radius_m": 0.584,
     "swing_quarter_turn_m": 0.96,
     "swing_half_turn_m": 1.08,

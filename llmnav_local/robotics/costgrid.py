@@ -52,7 +52,7 @@ class PlannerSettings:
     cost_penalty: float = 2.0  # Smac 2-D's cost_penalty
     shortcut_max_cost: int = 128  # a shortcut may not enter cells above this (or above the path's own worst)
     robust_lookahead: int = 10  # waypoints looked ahead when shortening
-    shortening: str = "any-angle"  # or "lookahead": the rule of the results of code b6b7696 (docs/results.md)
+    shortening: str = "any-angle"  # or "lookahead": the paper's 5-step look-ahead shortening (docs/results.md compares them)
 
     def __post_init__(self):
         if self.shortening not in ("any-angle", "lookahead"):

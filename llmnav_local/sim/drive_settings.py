@@ -49,8 +49,8 @@ class RobustSettings:
     careful_turns_per_drive: int = 6
     spin_stop_short_rad: float = 0.3  # [rad] an in-place turn stops this short of its angle (it coasts on)
     turn_check_s: float = 6.0  # [s] longest turn tried on the motion model ...
-    # ... and how long the follower's drive after a turn is tried on (0.5 s before commit
-    # 20427bc: contacts came seconds after a turn that had slid the base toward furniture)
+    # ... and how long the follower's drive after a turn is tried on (0.5 s was too short:
+    # contacts came seconds after a turn that had slid the base toward furniture)
     turn_check_after_s: float = 2.0  # [s]
     turn_safe_m: float = 0.03  # [m] a tried motion that keeps this clearance is safe to make
     # --- start escape: a start whose footprint is closer than escape_below_m to furniture ---

@@ -1,6 +1,6 @@
 """Which obstacles the robot could touch, or come within a distance of, from where its base is:
 a raster over the room, one bit per obstacle, so the per-step contact and clearance queries ask
-PyBullet only about obstacles that can answer (issue #23: the same answers, fewer calls).
+PyBullet only about obstacles that can answer (the same answers, fewer calls).
 
 Every collision shape of the robot lies within `robot_radius` (horizontally) of its base
 position: the farthest corner of its links' bounding boxes at rest (PyBullet's boxes include

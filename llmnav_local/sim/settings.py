@@ -17,9 +17,9 @@ CONTROL_HZ = 30  # controller rate [1/s]
 class SimSettings:
     """How the physics is stepped; one setting per process (`LLMNAV_SIM`, read at import).
 
-    * `faithful`: the simulator as it was through issue #12 (240 Hz, PyBullet's 50 solver
+    * `faithful`: the first simulator (240 Hz, PyBullet's 50 solver
       iterations, plane.urdf's 200 m x 200 m x 10 m ground box). Kept to check the fast setting.
-    * `fast` (default, issue #13): 30 Hz physics (one step per control tick), PyBullet's 50
+    * `fast` (default): 30 Hz physics (one step per control tick), PyBullet's 50
       solver iterations, the ground an infinite static plane with plane.urdf's friction. What
       each change gave (scripts/bench_sim.py, the same kitchen trials, CPU time in stepSimulation,
       ratios within one run on a shared 2-core machine): the plane ground 1.5x (its contacts
