@@ -25,7 +25,8 @@ def report(res, asking: str = "run") -> None:
     "chat" (a chat that does not ask, its input not a terminal) or "asked" (the person was asked)."""
     ok = res.completed and res.arrived
     colour = typer.colors.GREEN if ok else typer.colors.YELLOW
-    typer.secho(f"\n{res.stop}: {res.result or '(no result message)'}", fg=colour, bold=True)
+    said = res.result or "(no result message)"
+    typer.secho("\n" + (said if said.startswith(res.stop + ":") else f"{res.stop}: {said}"), fg=colour, bold=True)
     offered = res.offered
     if res.stop == "unsure":
         typer.secho("  nothing was driven: say which one (`chat` asks), or rerun with --best-guess",
