@@ -13,18 +13,19 @@ from llmnav_local.agent.goal_text import objects_named_in
 NEITHER = re.compile(r"^\s*(neither|none|nope|no|nothing|not here|none of (them|those|these)|neither of (them|those|these)"
                      r"|it'?s not here|it is not here|not there)\b", re.IGNORECASE)
 MAX_ANSWER_CHARS = 300
+STOP_WORDS = frozenset({"quit", "exit", "bye", "stop", "cancel", "never mind", "nevermind", "forget it"})
 
 
 def read_answer(said: str, offered: list[str], scene, chooser, prompt: str = "") -> str | None:
-    """The object meant (maybe one not offered, when the answer names it), "none", or None (no
-    answer that can be read: the question stands unanswered)."""
+    """The object meant (maybe one not offered, when the answer names it), "none" (neither, stop,
+    or an answer that leaves it as unsure as before: nothing is driven), or None (no answer)."""
     text = " ".join((said or "").split())[:MAX_ANSWER_CHARS]
     if not text:
         return None
     if text.rstrip(".!)").isdigit():
         i = int(text.rstrip(".!)"))
         return offered[i - 1] if 1 <= i <= len(offered) else None
-    if NEITHER.match(text):
+    if NEITHER.match(text) or text.lower().strip("/!. ") in STOP_WORDS:
         return "none"
     named = objects_named_in(text, scene)
     if len(named) == 1 and not chooser.lang.has_negation(text):
@@ -34,8 +35,6 @@ def read_answer(said: str, offered: list[str], scene, chooser, prompt: str = "")
         return None
     reading = read(text, scene, chooser.lang)
     d = chooser.meaning.decide(prompt or text, reading, {o: o for o in objs}, 0.0)
-    if d is None:
-        return None
-    if d.absent:
+    if d is None or d.absent or d.offered or not d.stated:  # still unsure: better not to drive
         return "none"
-    return scene.find(d.stated).name if d.stated else None
+    return scene.find(d.stated).name

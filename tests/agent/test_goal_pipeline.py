@@ -289,6 +289,9 @@ def test_an_answer_is_a_number_a_name_or_neither():
     assert read_answer("Neither of them.", ["sofa", "armchair"], scene, ch) == "none"
     assert read_answer("the couch", ["sofa", "armchair"], scene, ch) == "sofa"
     assert read_answer("", ["sofa", "armchair"], scene, ch) is None
+    assert read_answer("quit", ["sofa", "armchair"], scene, ch) == "none"  # stop: nothing is driven
+    # other words that leave it as unsure as before (a flat scorer): better not to drive
+    assert read_answer("hmm, whatever", ["sofa", "armchair"], scene, ch) == "none"
 
 
 # --- the command line ---------------------------------------------------------------------------
