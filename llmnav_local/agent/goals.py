@@ -21,7 +21,6 @@ from dataclasses import replace
 from llmnav_local.agent.goal.calibrate import NONE, Calibration, load_calibration
 from llmnav_local.agent.goal.chooser import MeaningDecider
 from llmnav_local.agent.goal.reading import Reading, read
-from llmnav_local.agent.goal.terms import Terms
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
                                         goal_grammar, goal_words, point_grammar)
 from llmnav_local.agent.goal_text import (_plain, cued_relations, instruction_point, involved_objects,
@@ -233,10 +232,6 @@ class GoalChooser:
         for w in words:
             names.setdefault(find(w).name, w)
         return names
-
-    def meaning_options(self, objects: list[str]) -> list[str]:
-        """The meaning step's options: one per object, then "none of them" (the language's leads)."""
-        return Terms(self.model, self.lang).options(objects)
 
     def answer(self, decision: Decision, choice: str | None) -> Decision:
         """The decision after a person's answer to "The A or the B?": `choice` is one of the

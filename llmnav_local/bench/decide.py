@@ -175,19 +175,20 @@ class Decider:
         seconds = spent.pop("seconds")
         spent["offered"] = d.offered
         spent["part"] = d.part
-        for key in ("interpretation", "use", "kind_of", "plan", "trace"):
+        for key in ("interpretation", "use", "kind_of", "trace"):
             if getattr(d, key) is not None:
                 spent[key] = getattr(d, key)
-        row = self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, **spent)
+        row = self._row(case, scene, d.stated, d.absent, d.unsure, d.candidates, t0, plan=d.plan, **spent)
         row["seconds"] = round(seconds, 3)
-        row["right"] = judge(case, d.stated, d.absent, scene, d.plan)
         return row | simulated_user(row)
 
-    def _row(self, case, scene, stated, absent, unsure, candidates, t0, **extra) -> dict:
+    def _row(self, case, scene, stated, absent, unsure, candidates, t0, plan=None, **extra) -> dict:
         obj = scene.find(stated) if stated else None
+        if plan is not None:
+            extra["plan"] = plan
         return {**asdict(case), "key": case.key, "stated": stated, "object": obj.name if obj else None,
                 "absent": absent, "unsure": list(unsure) if unsure else None,
-                "right": judge(case, stated, absent, scene),
+                "right": judge(case, stated, absent, scene, plan),
                 "candidates": [[c, v] for c, v in candidates] if candidates else None,
                 "seconds": round(time.perf_counter() - t0, 3), **extra}
 
@@ -213,9 +214,9 @@ class Decider:
         res = agent.run(case.text)
         first = res.decisions[0] if res.decisions else None
         stated = res.goals[0]["label"] if res.goals else (first or {}).get("stated")
-        row = self._row(case, scene, stated, res.absent, res.unsure, first["candidates"] if first else None, t0)
         plan = [g["label"] for g in res.goals[1:]]
-        row["right"] = judge(case, stated, res.absent, scene, plan)
+        row = self._row(case, scene, stated, res.absent, res.unsure, first["candidates"] if first else None, t0,
+                        plan=plan)
         done = res.absent if case.target == "none" else (row["right"] and res.arrived)
         row.update(arrived=res.arrived, done=done, false_success=res.arrived and not row["right"],
                    stop=res.stop, result=res.result, model_s=round(res.model_s, 3), offered=asked[0] if asked else None,

@@ -46,13 +46,12 @@ class MeaningDecider:
             raise ValueError("the calibration weighs no meaning term")
         if "aside" in asked and hasattr(self.model, "aside_soon"):
             self.model.aside_soon()  # its context loads while the terms before it are scored
-        terms = Terms(self.model, self.lang, self.prior)
+        terms = Terms(self.model, self.lang, self.prior, written=reading.text)
         find = self.scene.find
         scores, seconds = {}, {}
         for name in asked:
             t1 = time.perf_counter()
-            scores[name] = TERMS[name](terms, _Prompt(prompt, reading.text), said, objects,
-                                       lambda n: find(n).uses)
+            scores[name] = TERMS[name](terms, prompt, said, objects, lambda n: find(n).uses)
             seconds[name] = round(time.perf_counter() - t1, 3)
         k = len(objects)
         values = logits(self.cal, scores, evidence, k)
@@ -93,16 +92,6 @@ def _offered(chosen: list[str]) -> list[str]:
 
 def _why(proposals: dict, grounder: str, name: str) -> str | None:
     return proposals.get(grounder, {}).get(name)
-
-
-class _Prompt(str):
-    """The agent's prompt, knowing the instruction as written in it (for the content-free
-    counterfactual prompt when only a part of the instruction is decided)."""
-
-    def __new__(cls, prompt: str, instruction: str):
-        self = super().__new__(cls, prompt)
-        self.instruction = instruction
-        return self
 
 
 def _part(reading: Reading, said: str) -> Reading:

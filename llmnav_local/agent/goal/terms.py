@@ -26,10 +26,12 @@ def interpret_grammar(letters: str) -> str:
 
 class Terms:
     """The terms of one goal decision: the model, the room's language, the agent's prompt.
-    `prior`: the PMI weight (1: against the content-free instruction; 0: likelihood alone)."""
+    `prior`: the PMI weight (1: against the content-free instruction; 0: likelihood alone).
+    `written`: the instruction as the prompt holds it, when only a part of it is decided (the
+    content-free counterfactual replaces the whole instruction, not the part)."""
 
-    def __init__(self, model, lang, prior: float = 1.0):
-        self.model, self.lang, self.prior = model, lang, prior
+    def __init__(self, model, lang, prior: float = 1.0, written: str | None = None):
+        self.model, self.lang, self.prior, self.written = model, lang, prior, written
         self.interpretation: str | None = None
 
     def options(self, objects: list[str]) -> list[str]:
@@ -100,14 +102,14 @@ class Terms:
     def _pmi(self, prompt: str, lead: str, instruction: str, options: list[str]) -> list[float]:
         """The options after `lead`, minus prior * their score after the plain meaning lead with
         the content-free instruction (likelihood alone when the prompt has no clean counterfactual)."""
-        raw = self.model.score_options(str(prompt) + lead, options)
+        raw = self.model.score_options(prompt + lead, options)
         null = self._null_scores(prompt, instruction, options) if self.prior else None
         return [r - self.prior * n for r, n in zip(raw, null)] if null is not None else list(raw)
 
     def _null_scores(self, prompt: str, instruction: str, options: list[str]) -> list[float] | None:
         """The options after the meaning lead with the content-free instruction in the same place:
         what the model expects whatever was said. Cached: it depends on the scene and model only."""
-        null_prompt = null_prompt_of(prompt, getattr(prompt, "instruction", instruction), self.lang)
+        null_prompt = null_prompt_of(prompt, self.written or instruction, self.lang)
         if null_prompt is None:
             return None
         head = null_prompt + self.lang.lead("meaning", instruction=self.lang.lead("null_instruction"))
