@@ -15,7 +15,7 @@ that sense is a kind of within `KIND_DEPTH` steps (a fig tree, a tree, a woody p
 plant, a plant: 4). The nearest wins; a tie between objects is not decided here.
 
 It names no object, phrase or model: the scene's words, the language file's determiners and the
-lexicon's senses decide, and the depth was chosen on the dev set (results/lexicon-dev/)."""
+lexicon's senses decide, and the depth was chosen on the dev set (docs/results.md, "tried and dropped")."""
 from __future__ import annotations
 
 import re

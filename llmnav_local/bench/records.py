@@ -7,6 +7,7 @@ the records alone equals the one the run wrote (the tables and pictures depend o
 """
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import sys
@@ -18,6 +19,7 @@ from llmnav_local.errors import UserError
 from llmnav_local.fileio import disk_error, warn, write_atomic
 
 RECORDS_FILE = "records.jsonl"
+RECORDS_GZ = RECORDS_FILE + ".gz"  # a finished run, compressed to be kept (results/): read, never appended to
 MANIFEST_FILE = "bench.json"
 MANIFEST_FORMAT = 1
 RECORD_STR_KEYS = ("key", "scene", "method")  # with metrics.REQUIRED_KEYS, what every trial record holds
@@ -39,7 +41,7 @@ def read_some(path: Path, keys: set[str]) -> dict[str, dict]:
     sample trajectories, after a run that held its records slim); unreadable lines are skipped."""
     out: dict[str, dict] = {}
     try:
-        with path.open("rb") as f:
+        with (gzip.open if path.name.endswith(".gz") else open)(path, "rb") as f:
             for line in f:
                 try:
                     rec = json.loads(line)
@@ -60,8 +62,10 @@ def read_records(path: Path, repair: bool = True) -> dict[str, dict]:
         if not path.exists():
             return {}
         data = path.read_bytes()
-    except OSError as exc:  # a folder in its place, no permission
-        raise UserError(f"{path}: cannot read the records file ({exc.strerror or exc})") from None
+        if path.name.endswith(".gz"):
+            data, repair = gzip.decompress(data), False
+    except (OSError, EOFError) as exc:  # a folder in its place, no permission, a cut-off .gz
+        raise UserError(f"{path}: cannot read the records file ({getattr(exc, 'strerror', None) or exc})") from None
     out, good_end, pos = {}, 0, 0
     while pos < len(data):
         nl = data.find(b"\n", pos)
@@ -93,6 +97,12 @@ def read_records(path: Path, repair: bool = True) -> dict[str, dict]:
         except OSError as exc:
             raise disk_error(exc, path, kept="no record was changed") or exc
     return out
+
+
+def records_in(folder: Path) -> Path:
+    """The records file of a bench --out folder: `records.jsonl`, else a kept `records.jsonl.gz`."""
+    plain = folder / RECORDS_FILE
+    return plain if plain.exists() or not (folder / RECORDS_GZ).is_file() else folder / RECORDS_GZ
 
 
 def _record_problem(rec) -> str:

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from llmnav_local.fileio import write_atomic, writing
-from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records, read_some
+from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records, read_some, records_in
 from llmnav_local.bench.metrics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, false_success,
                                         record_success, summarize)
 from llmnav_local.errors import UserError
@@ -252,7 +252,7 @@ def records_path(source: str | Path) -> Path:
     """The records file of a bench --out folder (or the file itself); a UserError when there is none."""
     path = Path(source)
     if path.is_dir():
-        path = path / RECORDS_FILE
+        path = records_in(path)
     if not path.is_file():
         raise UserError(f"{path}: no records file (give the bench's --out folder or its {RECORDS_FILE})")
     return path

@@ -23,11 +23,8 @@ def cli(*args, cwd=ROOT, timeout=120):
 
 
 @pytest.mark.parametrize("expected,records", [
-    ("planner_tables_paper_robust.md", ["results/bench-conventional/paper/records.jsonl",
-                                        "results/bench-conventional/robust/records.jsonl"]),
-    ("planner_tables_format1.md", ["results/bench-conventional/format1/paper/records.jsonl",
-                                   "results/bench-conventional/format1/robust/records.jsonl"]),
-    ("planner_tables_seed1.md", ["results/dev-seeds/seed1-paper.jsonl.gz", "results/dev-seeds/seed1-robust-final.jsonl.gz"]),
+    ("planner_tables_paper_robust.md", ["results/bench-conventional/paper/records.jsonl.gz",
+                                        "results/bench-conventional/robust/records.jsonl.gz"]),
 ])
 def test_bench_compare_prints_the_planner_tables_byte_for_byte(expected, records):
     r = cli("bench", "compare", *records)
@@ -36,7 +33,7 @@ def test_bench_compare_prints_the_planner_tables_byte_for_byte(expected, records
 
 
 def test_bench_compare_of_one_file_has_no_paired_table():
-    r = cli("bench", "compare", "results/bench-conventional/robust/records.jsonl")
+    r = cli("bench", "compare", "results/bench-conventional/robust/records.jsonl.gz")
     assert r.returncode == 0
     lines = r.stdout.splitlines()
     assert len(lines) == 2 + 3 + 1 + 2 + 3 and "paired" not in r.stdout

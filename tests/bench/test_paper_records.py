@@ -1,6 +1,7 @@
-"""The paper's pipeline is unchanged: re-driving committed `--planner paper` records (trial format
-1, commit f67a264, results/bench-conventional/format1/paper/) from their start to their target ends where
-they ended, with as many collisions. The trial set changed since (format 2: starts where the
+"""The paper's pipeline is unchanged: re-driving `--planner paper` records (trial format 1: six
+kept in tests/data/bench/, one clean arrival and one drive that touched furniture per scene, out
+of the 1,800 of that run) from their start to their target ends where they ended, with as many
+collisions. The trial set changed since (format 2: starts where the
 robot can turn in place); the pipeline did not."""
 import json
 import math
@@ -12,17 +13,13 @@ from llmnav_local.robotics.goals import Target
 from llmnav_local.robotics.scene import load_scene
 from llmnav_local.sim.navigate import Navigator
 
-RECORDS = Path(__file__).resolve().parents[2] / "results" / "bench-conventional" / "format1" / "paper" / "records.jsonl"
+RECORDS = Path(__file__).resolve().parents[1] / "data" / "bench" / "paper_format1_sample.jsonl"
 
 
 def _picked():
-    recs = [json.loads(line) for line in RECORDS.read_text().splitlines() if line.strip()]
-    out = []
-    for scene in ("living_room", "kitchen", "bedroom"):
-        rs = [r for r in recs if r["scene"] == scene and r["kind"] == "coordinates"]
-        # one clean arrival and one drive that touched furniture, per scene
-        out.append(next(r for r in rs if r["success"] and r["collisions"] == 0))
-        out.append(next(r for r in rs if r["collisions"] > 0))
+    out = [json.loads(line) for line in RECORDS.read_text().splitlines() if line.strip()]
+    assert [(r["scene"], r["collisions"] > 0) for r in out] == [
+        (s, touched) for s in ("living_room", "kitchen", "bedroom") for touched in (False, True)]
     return out
 
 

@@ -20,16 +20,14 @@ STABLE = ("table1.csv", "table2.csv", "families.csv", "summary.md")
 
 
 def _folders() -> list[Path]:
-    """The folders under results/ that hold a records.jsonl (a bench --out folder)."""
-    return sorted(p.parent for p in RESULTS.rglob("records.jsonl"))
+    """The folders under results/ that hold a records file (a bench --out folder; kept gzipped or not)."""
+    return sorted({p.parent for pattern in ("records.jsonl", "records.jsonl.gz") for p in RESULTS.rglob(pattern)})
 
 
 def test_the_committed_results_folders_are_the_ones_the_docs_cite():
     names = [str(p.relative_to(RESULTS)) for p in _folders()]
-    assert names == ["bench-agent-v8/qwen", "bench-agent-v8/smollm2", "bench-conventional/format1/paper",
-                     "bench-conventional/format1/robust", "bench-conventional/paper", "bench-conventional/robust",
-                     "bench-conventional/robust-lookahead"]
-    assert (RESULTS / "archive" / "older-rounds.tar.gz").is_file()
+    assert names == ["bench-agent-v8/qwen", "bench-agent-v8/smollm2", "bench-conventional/paper",
+                     "bench-conventional/robust"]
 
 
 @pytest.mark.parametrize("folder", _folders(), ids=lambda p: str(p.relative_to(RESULTS)))
