@@ -1,6 +1,9 @@
 """The package's layers, enforced: import-linter's contracts in pyproject.toml, and the agent layer
 importing in a process where pybullet and llama_cpp cannot be imported."""
+import io
+import re
 import shutil
+import tokenize
 import subprocess
 import sys
 from pathlib import Path
@@ -165,14 +168,50 @@ def test_sim_has_no_function_level_import():
     assert function_level_imports(PACKAGE / "sim") == []
 
 
-def test_sim_modules_and_functions_are_small():
-    """No module over 400 lines and no function over 60 in sim/ (STYLE.md: one job a module)."""
+def oversized(root: Path, max_module: int = 400, max_function: int = 60) -> list[str]:
+    """Every module over `max_module` lines and every function over `max_function` under `root`."""
     too_long = []
-    for path in sorted((PACKAGE / "sim").rglob("*.py")):
+    for path in sorted(root.rglob("*.py")):
         text = path.read_text(encoding="utf-8")
-        if len(text.splitlines()) > 400:
-            too_long.append(f"{path.name}: {len(text.splitlines())} lines")
+        name = str(path.relative_to(root))
+        if len(text.splitlines()) > max_module:
+            too_long.append(f"{name}: {len(text.splitlines())} lines")
         for node in ast.walk(ast.parse(text)):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > 60:
-                too_long.append(f"{path.name}: {node.name} {node.end_lineno - node.lineno + 1} lines")
-    assert too_long == []
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.end_lineno - node.lineno + 1 > max_function:
+                too_long.append(f"{name}: {node.name} {node.end_lineno - node.lineno + 1} lines")
+    return too_long
+
+
+def test_modules_and_functions_are_small():
+    """No module over 400 lines and no function over 60 in the whole package (STYLE.md: one job a module)."""
+    assert oversized(PACKAGE) == []
+
+
+def test_the_size_rule_sees_a_long_function(tmp_path):
+    body = "".join(f"    x{i} = {i}\n" for i in range(60))
+    (tmp_path / "m.py").write_text(f"def f():\n{body}")
+    assert oversized(tmp_path) == ["m.py: f 61 lines"]
+
+
+HISTORY = re.compile(r"\b(?=[0-9a-f]*[0-9])(?=[0-9a-f]*[a-f])(?:[0-9a-f]{7,12}|[0-9a-f]{40})\b|\bissue ?#?\d+", re.I)
+
+
+def history_refs(root: Path) -> list[str]:
+    """Commit ids and issue numbers in the comments and docstrings under `root`: comments say why,
+    not when (a commit id mixes digits and letters; a colour like #9e9e9e is not in a comment)."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        spans = [tok.string for tok in tokenize.generate_tokens(io.StringIO(text).readline)
+                 if tok.type in (tokenize.COMMENT, tokenize.STRING)]
+        found += [f"{path.relative_to(root)}: {m.group(0)}" for s in spans for m in HISTORY.finditer(s)]
+    return found
+
+
+def test_no_comment_names_a_commit_or_an_issue():
+    assert history_refs(PACKAGE) == []
+
+
+def test_the_history_check_sees_a_commit_id(tmp_path):
+    (tmp_path / "m.py").write_text("x = 1  # as before commit 20427bc\ny = 'succeeded'  # see issue #36\n")
+    assert history_refs(tmp_path) == ["m.py: 20427bc", "m.py: issue #36"]

@@ -82,15 +82,8 @@ class GoalChooser:
             prefix = NEXT_GOAL if reached else FIRST_GOAL if self._says_several(instruction) else prefix
         t0 = time.perf_counter()
         if self.rank and self.guard and not reached:
-            decided = self._by_parts(prompt, reading, t0) or self._by_pair(prompt, reading, t0)
-            if decided is None and self._names_nothing(reading):
-                words = self._object_words(self._candidates(reached, instruction))
-                decided = self.meaning.decide(prompt, reading, words, t0)
+            decided = self._by_pipeline(prompt, reading, t0, emit)
             if decided is not None:
-                if decided.offered and decided.stated:  # a person may be asked first: the loop says the goal once settled
-                    decided.completion = replace(decided.completion, text="")
-                else:
-                    emit(decided.prefix + (decided.stated + GOAL_SUFFIX if decided.stated else "</thinking>\n"))
                 return decided
         emit(prefix)
         head = prompt + prefix
@@ -132,6 +125,22 @@ class GoalChooser:
         emit(stated + GOAL_SUFFIX)
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0 - extra.seconds).then(extra),
                         prefix)
+
+    def _by_pipeline(self, prompt: str, reading: Reading, t0: float, emit) -> Decision | None:
+        """A first goal by structure (a sequence part by part, the two sides of "between") or, when
+        the instruction names nothing of the room, by the calibrated meaning decision; None: the
+        turn's own ranking decides."""
+        decided = self._by_parts(prompt, reading, t0) or self._by_pair(prompt, reading, t0)
+        if decided is None and self._names_nothing(reading):
+            words = self._object_words(self._candidates([], reading.said))
+            decided = self.meaning.decide(prompt, reading, words, t0)
+        if decided is None:
+            return None
+        if decided.offered and decided.stated:  # a person may be asked first: the loop says the goal once settled
+            decided.completion = replace(decided.completion, text="")
+        else:
+            emit(decided.prefix + (decided.stated + GOAL_SUFFIX if decided.stated else "</thinking>\n"))
+        return decided
 
     def _part_goal(self, prompt: str, reading: Reading, part: str, t0: float, besides: set[str] = frozenset()):
         """One part of an instruction (a goal of a sequence, one side of "between"), grounded by the

@@ -130,16 +130,8 @@ class Agent:
         """Carry out one instruction. In a chat the world carries over from the previous ones; their
         turns stay in the model's context only with `keep_history`."""
         emit = on_event or (lambda kind, data: None)
-        cfg = self.config
-        session = self.session
-        session.begin_instruction()
-        if not cfg.keep_history and len(self.messages) > 1:
-            self.messages, self.state = self.messages[:1], TurnState()  # the system prompt's KV state is kept
-        self.state.new_goal()
-        self.goal, self.reached = None, []
-        self.decisions, self.refused, self.decision_costs, self.unsure_stop = [], None, [], None
-        self.instruction = instruction
-        self.messages.append({"role": "user", "content": instruction})
+        cfg, session = self.config, self.session
+        self._begin(instruction)
         steps: list[Step] = []
         errors_in_a_row = 0
         if self._prompt() is None:  # before any model work (llama.cpp aborts on a prompt beyond n_ctx)
@@ -157,40 +149,16 @@ class Agent:
             self.asked_s = 0.0
             out = self._generate(prompt, index, emit)
             model_s = time.perf_counter() - t0 - self.asked_s  # a person's answer is not model time
-            raw = out.text
             if self.refused is not None:  # nothing here is what the user named, or unsure: say so, drive nowhere
                 emit("observation", self.refused)
-                steps.append(Step(index, raw, None, self.refused, None, out.prompt_tokens, out.completion_tokens,
+                steps.append(Step(index, out.text, None, self.refused, None, out.prompt_tokens, out.completion_tokens,
                                   out.cached_tokens, model_s, 0.0, out.forced_tokens))
                 emit("step", steps[-1])
                 session.result, stop = self.refused, "unsure" if self.unsure_stop else "absent"
                 break
-            self.messages.append({"role": "assistant", "content": raw})
-            call, error, ended, t1 = None, None, False, time.perf_counter()
-            try:
-                parsed = parse_turn(raw, self.reg)
-                call = parsed.as_dict()
-                emit("call", call)
-                self.state.record(parsed.tool)
-                tool = self.reg[parsed.tool]
-                if self.offered is not None and parsed.tool not in self.offered:
-                    raise ToolError(f"{parsed.tool} cannot make progress now; possible: {', '.join(self.offered)}")
-                result = self.reg.call(session, parsed.tool, parsed.args)
-                ended = tool.ends_task
-                if tool.reaches_goal and result.get("arrived") and self.goal not in (None, FINISHED):
-                    self.reached.append(self._goal_name(self.goal))
-                    self.goal = None  # the next turn decides: another goal, or all goals reached
-                observation = f"Result of {parsed.tool}: " + _compact(tool.observed(result), cfg.observation_chars)
-            except CallError as exc:
-                error = str(exc)
-                observation = f"Error: {error}. Write one valid tool call."
-            except ToolError as exc:
-                self.state.failed[-1] = True
-                error = str(exc)
-                observation = f"Error from {call['tool']}: {error}. Fix the parameter and call again."
-            tool_s = time.perf_counter() - t1
-            emit("error" if error else "observation", observation)
-            steps.append(Step(index, raw, call, observation, error, out.prompt_tokens, out.completion_tokens,
+            self.messages.append({"role": "assistant", "content": out.text})
+            call, error, ended, observation, tool_s = self._act(out.text, emit)
+            steps.append(Step(index, out.text, call, observation, error, out.prompt_tokens, out.completion_tokens,
                               out.cached_tokens, model_s, tool_s, out.forced_tokens))
             emit("step", steps[-1])  # the whole step, for a live view (a bag takes them all at the end)
             errors_in_a_row = errors_in_a_row + 1 if error else 0
@@ -201,6 +169,50 @@ class Agent:
             if errors_in_a_row >= cfg.max_consecutive_errors:
                 stop = "errors"
                 break
+        return self._result(instruction, steps, stop, primed)
+
+    def _begin(self, instruction: str) -> None:
+        """A new instruction: the goal state cleared, the turns of earlier ones dropped unless kept."""
+        self.session.begin_instruction()
+        if not self.config.keep_history and len(self.messages) > 1:
+            self.messages, self.state = self.messages[:1], TurnState()  # the system prompt's KV state is kept
+        self.state.new_goal()
+        self.goal, self.reached = None, []
+        self.decisions, self.refused, self.decision_costs, self.unsure_stop = [], None, [], None
+        self.instruction = instruction
+        self.messages.append({"role": "user", "content": instruction})
+
+    def _act(self, raw: str, emit: Event) -> tuple[dict | None, str | None, bool, str, float]:
+        """The model's turn carried out: (call, error, ended the task, observation, tool seconds).
+        A malformed call or a tool's refusal becomes an observation the model reads."""
+        call, error, ended, t1 = None, None, False, time.perf_counter()
+        try:
+            parsed = parse_turn(raw, self.reg)
+            call = parsed.as_dict()
+            emit("call", call)
+            self.state.record(parsed.tool)
+            tool = self.reg[parsed.tool]
+            if self.offered is not None and parsed.tool not in self.offered:
+                raise ToolError(f"{parsed.tool} cannot make progress now; possible: {', '.join(self.offered)}")
+            result = self.reg.call(self.session, parsed.tool, parsed.args)
+            ended = tool.ends_task
+            if tool.reaches_goal and result.get("arrived") and self.goal not in (None, FINISHED):
+                self.reached.append(self._goal_name(self.goal))
+                self.goal = None  # the next turn decides: another goal, or all goals reached
+            observation = f"Result of {parsed.tool}: " + _compact(tool.observed(result), self.config.observation_chars)
+        except CallError as exc:
+            error = str(exc)
+            observation = f"Error: {error}. Write one valid tool call."
+        except ToolError as exc:
+            self.state.failed[-1] = True
+            error = str(exc)
+            observation = f"Error from {call['tool']}: {error}. Fix the parameter and call again."
+        tool_s = time.perf_counter() - t1
+        emit("error" if error else "observation", observation)
+        return call, error, ended, observation, tool_s
+
+    def _result(self, instruction: str, steps: list[Step], stop: str, primed: dict | None) -> RunResult:
+        session = self.session
         if stop not in ("completed", "absent", "unsure"):
             session.result = f"Stopped ({stop.replace('_', ' ')}) before completing. {session.report()}"
         goals, drives = session.since_instruction()
