@@ -15,6 +15,9 @@ SCENES = ("living_room", "kitchen", "bedroom")
 # the KV prompt cache of every model the tests load (and of the CLI subprocesses they start)
 # goes to a folder of this test session, not the user's ~/.cache
 os.environ["LLMNAV_LOCAL_KV_DIR"] = tempfile.mkdtemp(prefix="llmnav-kv-")
+# `run` and `chat` without --model take the best model present, the 1.5B where it is pulled: the
+# tests (and the CLI subprocesses they start) get the embedded one unless a test says otherwise
+os.environ["LLMNAV_MODEL"] = "smollm2-135m"
 
 
 class FakeWorld:

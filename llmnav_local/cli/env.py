@@ -89,6 +89,8 @@ SETTINGS = {
     "LLMNAV_LOCAL_KV_MAX_MB": _kv_max,
     "LLMNAV_MODELS": _file,
     "LLMNAV_MODEL_DIR": _folders,
+    # `run` and `chat` without --model; resolved where it is used, which names it on its first line
+    "LLMNAV_MODEL": lambda name: None,
     "LLMNAV_SCENES": _folders,
     "LLMNAV_FAMILIES": _folders,
     "LLMNAV_SIM": _sim,

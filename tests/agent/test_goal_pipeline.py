@@ -307,6 +307,7 @@ def test_run_exits_3_unsure_and_its_transcript_says_what_was_offered(tmp_path, m
     from llmnav_local.llm.config import ModelSpec
 
     app_mod = importlib.import_module("llmnav_local.cli.app")
+    run_mod = importlib.import_module("llmnav_local.cli.run")
 
     def setup(model, scene, *args, **kw):
         m = Scorer(dict(CLOSE))
@@ -315,8 +316,8 @@ def test_run_exits_3_unsure_and_its_transcript_says_what_was_offered(tmp_path, m
         a.session.world.close = lambda: None
         return a, ModelSpec(name="fake"), a.session.world
 
-    monkeypatch.setattr(app_mod, "_agent_setup", setup)
-    monkeypatch.setattr(app_mod.bags, "recorder", lambda *a, **k: None)
+    monkeypatch.setattr(run_mod, "agent_setup", setup)
+    monkeypatch.setattr(run_mod.bags, "recorder", lambda *a, **k: None)
     runner = CliRunner()
     res = runner.invoke(app_mod.app, ["run", "Somewhere comfy to sit.", "--scene", "living_room",
                                       "--out", str(tmp_path), "--transcript", str(tmp_path / "t.jsonl")])
