@@ -21,16 +21,15 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
 from llmnav_local.fileio import write_atomic, writing
-from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records, read_some
+from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_manifest, read_records
 from llmnav_local.bench.metrics import (BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SUCCESS_MARGIN_M, false_success,
                                         record_success, summarize)
+from llmnav_local.bench.report_plots import group_by as _groups, method_label, plot_rates, plot_trajectories
 from llmnav_local.errors import UserError
 
 # The paper's Tables 1 and 2 (Results), verbatim. TL, NE in m; SR in %; PL, SPL, SU ratios.
@@ -85,17 +84,6 @@ class Report:
 
 def load_records(path: str | Path) -> list[dict]:
     return [json.loads(line) for line in Path(path).read_text(encoding="utf-8").splitlines() if line.strip()]
-
-
-def method_label(rec: dict) -> str:
-    return rec["method"] if rec["method"] != "agent" else f"agent ({rec['model']})"
-
-
-def _groups(records, key) -> "OrderedDict[tuple, list[dict]]":
-    out: OrderedDict[tuple, list[dict]] = OrderedDict()
-    for r in records:
-        out.setdefault(key(r), []).append(r)
-    return out
 
 
 def _fmt(value, decimals: int) -> str:
@@ -215,28 +203,41 @@ def write_report(records: list[dict], out: str | Path, title: str = "llmnav-loca
               "written without them are measured by `llmnav-local bench decide`.", "", fam_md, "",
               CLUSTER_NOTE, ""]
     files.append(_write_csv(out / "families.csv", fam_csv))
-    if unreachable:
-        shares, over = {sc: 100.0 * v for sc, v in unreachable.items()}, "all generated point trials"
-    else:
-        shares, over = unreachable_shares(records), "the point trials run here"
-    if shares:
-        parts += ["## Unreachable targets", "",
-                  "Random point targets that are not a free point of the robot's configuration space "
-                  f"(inside or against furniture), as in the paper; share of {over}.", "",
-                  _markdown(["scene", "unreachable [%]", "paper [%]"],
-                            [[sc, f"{v:.1f}", _fmt(PAPER_UNREACHABLE.get(sc), 1)] for sc, v in shares.items()]), ""]
-    paper_head = ["scene", "method", "TL [m]", "NE [m]", "SR [%]", "PL", "SPL", "SU (ratio)"]
-    fmt_row = lambda row: [row[0], row[1]] + [str(v) if v is not None else "–" for v in row[2:]]  # noqa: E731
-    parts += ["## The paper's numbers (for comparison)", "",
-              "Table 1 of the paper (DeepSeek-v3 through its API):", "",
-              _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE1]), "",
-              "Table 2 of the paper:", "", _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE2]), ""]
-    pngs = [_plot_rates(records, out / "sr_spl.png")]
-    pngs += _plot_trajectories(records, out, records_path)
+    parts += _unreachable_section(records, unreachable)
+    parts += _paper_section()
+    pngs = [plot_rates(records, out / "sr_spl.png")]
+    pngs += plot_trajectories(records, out, records_path)
     parts += ["## Pictures", ""] + [f"![{p.stem}]({p.name})" for p in pngs] + [""]
     md = out / "summary.md"
     write_atomic(md, "\n".join(parts))
     return Report(md, files, pngs, t1_md)
+
+
+def _unreachable_section(records, unreachable: dict[str, float] | None) -> list[str]:
+    """The share of unreachable point targets per scene, beside the paper's."""
+    if unreachable:
+        shares, over = {sc: 100.0 * v for sc, v in unreachable.items()}, "all generated point trials"
+    else:
+        shares, over = unreachable_shares(records), "the point trials run here"
+    if not shares:
+        return []
+    return ["## Unreachable targets", "",
+            "Random point targets that are not a free point of the robot's configuration space "
+            f"(inside or against furniture), as in the paper; share of {over}.", "",
+            _markdown(["scene", "unreachable [%]", "paper [%]"],
+                      [[sc, f"{v:.1f}", _fmt(PAPER_UNREACHABLE.get(sc), 1)] for sc, v in shares.items()]), ""]
+
+
+def _paper_section() -> list[str]:
+    paper_head = ["scene", "method", "TL [m]", "NE [m]", "SR [%]", "PL", "SPL", "SU (ratio)"]
+
+    def fmt_row(row):
+        return [row[0], row[1]] + [str(v) if v is not None else "–" for v in row[2:]]
+
+    return ["## The paper's numbers (for comparison)", "",
+            "Table 1 of the paper (DeepSeek-v3 through its API):", "",
+            _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE1]), "",
+            "Table 2 of the paper:", "", _markdown(paper_head, [fmt_row(r) for r in PAPER_TABLE2]), ""]
 
 
 @dataclass
@@ -318,85 +319,3 @@ def rebuild_report(source: str | Path, out: str | Path | None = None) -> Rebuilt
         raise UserError(f"{path}: {why}; nothing to report")
     report = write_report(records, Path(out) if out is not None else path.parent / "report", unreachable=unreachable)
     return Rebuilt(report, path, records, manifest is not None, len(recs) - len(records))
-
-
-# --- pictures ---------------------------------------------------------------------------------
-
-def _plot_rates(records, path: Path) -> Path:
-    from llmnav_local.viz.plot import free_closed_figures, plt
-
-    groups = _groups(records, lambda r: (r["scene"], method_label(r)))
-    scenes = list(dict.fromkeys(k[0] for k in groups))
-    labels = list(dict.fromkeys(k[1] for k in groups))
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), dpi=110)
-    width = 0.8 / max(1, len(labels))
-    for ax, key, scale, name in ((axes[0], "SR", 1.0, "SR@0.5m [%]"), (axes[1], "SPL", 1.0, "SPL")):
-        for m, label in enumerate(labels):
-            xs, ys, err = [], [], [[], []]
-            for i, sc in enumerate(scenes):
-                recs = groups.get((sc, label))
-                if not recs:
-                    continue
-                s = summarize(recs, intervals="cluster")
-                v, (lo, hi) = s[key], s[f"{key}_ci"]
-                if not all(math.isfinite(u) for u in (lo, hi)):
-                    lo = hi = v
-                xs.append(i + (m - (len(labels) - 1) / 2) * width)
-                ys.append(v * scale)
-                err[0].append(max(0.0, v - lo) * scale)  # yerr must be >= 0
-                err[1].append(max(0.0, hi - v) * scale)
-            ax.bar(xs, ys, width, yerr=err, capsize=3, label=label)
-        ax.set_xticks(range(len(scenes)), scenes)
-        ax.set_ylabel(name)
-        ax.set_ylim(0, 100 if key == "SR" else 1)
-        ax.grid(axis="y", alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.suptitle("SR and SPL per scene and method (95 % cluster-bootstrap CI over distinct trials)", fontsize=10)
-    fig.tight_layout()
-    with writing(path):
-        fig.savefig(path)
-    plt.close(fig)
-    del fig, axes
-    free_closed_figures()
-    return path
-
-
-def _plot_trajectories(records, out: Path, records_path: Path | None = None, per_method: int = 8) -> list[Path]:
-    from llmnav_local.robotics.grid import build_occupancy
-    from llmnav_local.viz.plot import draw_scene, free_closed_figures, plt
-    from llmnav_local.robotics.scene import load_scene_name
-
-    paths = []
-    for sc_name, recs in _groups(records, lambda r: r["scene"]).items():
-        by_method = _groups(recs, method_label)
-        scene = load_scene_name(sc_name)  # a name from the records file, never a path
-        grid = build_occupancy(scene)
-        n = len(by_method)
-        fig, axes = plt.subplots(1, n, figsize=(7 * n, 6 * scene.depth / scene.width + 1), dpi=100, squeeze=False)
-        for ax, (label, mrecs) in zip(axes[0], by_method.items()):
-            draw_scene(ax, scene, grid, labels=True)
-            # a fixed random sample: spread over starts and targets, the same on every report
-            pick = sorted(np.random.default_rng(0).choice(len(mrecs), min(per_method, len(mrecs)), replace=False))
-            picked = [mrecs[i] for i in pick]
-            slim = {r["key"] for r in picked if "trajectory" not in r}
-            full = read_some(records_path, slim) if slim and records_path is not None else {}
-            for r in picked:
-                traj = full.get(r["key"], r).get("trajectory") or []
-                colour = "#2ca02c" if record_success(r) else "#d62728"
-                if len(traj) > 1:
-                    xs, ys = zip(*traj)
-                    ax.plot(xs, ys, "-", color=colour, lw=1.4, alpha=0.85)
-                ax.plot(*r["start"][:2], "o", ms=6, mfc="white", mec=colour)
-                ax.plot(*r["target"], "*", ms=11, mfc=colour, mec="k")
-            ok = sum(record_success(r) for r in mrecs)
-            ax.set_title(f"{scene.title}, {label}: sample trajectories (green success, red failure); "
-                         f"SR {100 * ok / len(mrecs):.0f}% of {len(mrecs)}", fontsize=8)
-        fig.tight_layout()
-        p = out / f"trajectories_{sc_name}.png"
-        with writing(p):
-            fig.savefig(p)
-        plt.close(fig)
-        del fig, axes
-        paths.append(p)
-    free_closed_figures()
-    return paths

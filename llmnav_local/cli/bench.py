@@ -20,6 +20,38 @@ QUICK_TRIALS = 12  # point trials per scene with --quick
 QUICK_AGENT_TRIALS = 2  # agent trials per scene per family with --quick
 MAX_CLUSTER_WORKERS = 4096  # --workers with --address: the cluster's CPUs are not this machine's
 
+BenchModelOpt = Annotated[str, typer.Option("--model", "-m", help="Comma list of models.toml names (or .gguf paths) for the agent.")]
+TrialsOpt = Annotated[int, typer.Option(help="Point-target trials per scene, round-robin over the 10 starts: the first N of the paper's 600, or more (the 600 first, then new targets from the same seed).")]
+WorkersOpt = Annotated[int, typer.Option(help="Workers: processes (they take the trials from one shared queue), "
+                                              "or Ray actors with --backend ray.")]
+BackendOpt = Annotated[str, typer.Option(help="processes: --workers processes on this machine; ray: --workers Ray "
+                                              "actors, on a local Ray started for this run or the cluster at "
+                                              "--address (needs pip install 'llmnav-local\\[ray]'). Same records, "
+                                              "same resume.")]
+AddressOpt = Annotated[Optional[str], typer.Option(help="With --backend ray: a running Ray cluster (auto, HOST:PORT, "
+                                                        "ray://HOST:PORT) instead of a local Ray.")]
+BenchOutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder; rerunning the same command there resumes.")]
+QuickOpt = Annotated[bool, typer.Option(help=f"A smoke look: {QUICK_TRIALS} point trials per scene, {QUICK_AGENT_TRIALS} per family for the agent.")]
+BenchPlannerOpt = Annotated[str, typer.Option(help="robust (default): cost-aware A*, progress checks, replanning, recoveries; "
+                                              "paper: the paper's pipeline unchanged, to reproduce its Table 1. Records say which ran.")]
+SetOpt = Annotated[Optional[list[str]], typer.Option("--set", metavar="NAME=VALUE", help="A setting of the drives "
+                                                      "or the planner, e.g. ROBUST.turn_clearance_m=0.3 or "
+                                                      "PLANNER.cost_penalty=1.5 (prefixes ROBUST, PAPER, PLANNER; "
+                                                      "the names: sim/drive_settings.py, robotics/costgrid.py). "
+                                                      "Repeatable; recorded in bench.json and in each record.")]
+TimeLimitOpt = Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")]
+RecordOpt = Annotated[bool, typer.Option("--record", help="Write a ROS 2 bag (MCAP, rosbag2 folder) of each trial run now "
+                                                          "into --out/bags/ (needs pip install 'llmnav-local\\[ros]').")]
+BenchProfileOpt = Annotated[bool, typer.Option("--profile", help="After the run, print where the workers' time went, "
+                                                            "section by section (physics, motion model, range scan, "
+                                                            "controller, checks, planning, the rest). Every run "
+                                                            "writes this profile into --out/bench.json and prints its "
+                                                            "yardstick: wall / physics floor, where the physics floor "
+                                                            "is the seconds all workers spent in the world's PyBullet "
+                                                            "stepSimulation divided by the number of workers "
+                                                            "(docs/results.md, Speed).")]
+NoLiveOpt = Annotated[bool, typer.Option("--live", hidden=True, help="Refused: a bench is many worlds at once.")]
+
 bench_app = typer.Typer(invoke_without_command=True, add_completion=False)
 
 
@@ -29,41 +61,23 @@ def bench(
     ctx: typer.Context,
     scene: Annotated[str, typer.Option("--scene", "-s", help="`all` or a comma list of scene names.")] = "all",
     method: Annotated[str, typer.Option(help="Comma list of methods: conventional, agent.")] = "conventional,agent",
-    model: Annotated[str, typer.Option("--model", "-m", help="Comma list of models.toml names (or .gguf paths) for the agent.")] = EMBEDDED_MODEL,
-    trials: Annotated[int, typer.Option(help="Point-target trials per scene, round-robin over the 10 starts: the first N of the paper's 600, or more (the 600 first, then new targets from the same seed).")] = 600,
+    model: BenchModelOpt = EMBEDDED_MODEL,
+    trials: TrialsOpt = 600,
     agent_trials: Annotated[int, typer.Option(help="Agent trials per scene per instruction family.")] = 60,
     families: Annotated[Optional[str], typer.Option(help="Comma list of instruction families for the agent (default: all).")] = None,
-    workers: Annotated[int, typer.Option(help="Workers: processes (they take the trials from one shared queue), "
-                                              "or Ray actors with --backend ray.")] = 1,
-    backend: Annotated[str, typer.Option(help="processes: --workers processes on this machine; ray: --workers Ray "
-                                              "actors, on a local Ray started for this run or the cluster at "
-                                              "--address (needs pip install 'llmnav-local\\[ray]'). Same records, "
-                                              "same resume.")] = "processes",
-    address: Annotated[Optional[str], typer.Option(help="With --backend ray: a running Ray cluster (auto, HOST:PORT, "
-                                                        "ray://HOST:PORT) instead of a local Ray.")] = None,
+    workers: WorkersOpt = 1,
+    backend: BackendOpt = "processes",
+    address: AddressOpt = None,
     seed: Annotated[int, typer.Option(help="Seed of the trials and instructions.")] = 0,
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output folder; rerunning the same command there resumes.")] = Path("runs/bench"),
-    quick: Annotated[bool, typer.Option(help=f"A smoke look: {QUICK_TRIALS} point trials per scene, {QUICK_AGENT_TRIALS} per family for the agent.")] = False,
+    out: BenchOutOpt = Path("runs/bench"),
+    quick: QuickOpt = False,
     progress: Annotated[bool, typer.Option(help="Show a progress line on stderr.")] = True,
-    planner: Annotated[str, typer.Option(help="robust (default): cost-aware A*, progress checks, replanning, recoveries; "
-                                              "paper: the paper's pipeline unchanged, to reproduce its Table 1. Records say which ran.")] = "robust",
-    set_: Annotated[Optional[list[str]], typer.Option("--set", metavar="NAME=VALUE", help="A setting of the drives "
-                                                      "or the planner, e.g. ROBUST.turn_clearance_m=0.3 or "
-                                                      "PLANNER.cost_penalty=1.5 (prefixes ROBUST, PAPER, PLANNER; "
-                                                      "the names: sim/drive_settings.py, robotics/costgrid.py). "
-                                                      "Repeatable; recorded in bench.json and in each record.")] = None,
-    time_limit: Annotated[Optional[float], typer.Option(help="Minutes: start no trial after this, report what is done; the same command resumes. Agent trials run in rounds of 10 per scene and family, so every cell is about equally far.")] = None,
-    record: Annotated[bool, typer.Option("--record", help="Write a ROS 2 bag (MCAP, rosbag2 folder) of each trial run now "
-                                                          "into --out/bags/ (needs pip install 'llmnav-local\\[ros]').")] = False,
-    profile: Annotated[bool, typer.Option("--profile", help="After the run, print where the workers' time went, "
-                                                            "section by section (physics, motion model, range scan, "
-                                                            "controller, checks, planning, the rest). Every run "
-                                                            "writes this profile into --out/bench.json and prints its "
-                                                            "yardstick: wall / physics floor, where the physics floor "
-                                                            "is the seconds all workers spent in the world's PyBullet "
-                                                            "stepSimulation divided by the number of workers "
-                                                            "(docs/results.md, Speed).")] = False,
-    live: Annotated[bool, typer.Option("--live", hidden=True, help="Refused: a bench is many worlds at once.")] = False,
+    planner: BenchPlannerOpt = "robust",
+    set_: SetOpt = None,
+    time_limit: TimeLimitOpt = None,
+    record: RecordOpt = False,
+    profile: BenchProfileOpt = False,
+    live: NoLiveOpt = False,
 ) -> None:
     """Benchmark the conventional method and the LLM agent on seeded trials (the paper's Tables 1 and 2).
 
@@ -78,11 +92,64 @@ def bench(
         raise UserError("bench has no --live: it runs many worlds at once (in several workers), and a live view "
                         "follows one run. Watch one trial with `navigate --live` or `run --live`, or record "
                         "them (--record) and play a bag back with `replay --live BAG`")
-    from llmnav_local.bench.report import write_report
-    from llmnav_local.bench.runner import BACKENDS, run_bench
+    from llmnav_local.bench.runner import run_bench
+    from llmnav_local.sim.drive_settings import parse_sets
 
     if quick:
         trials, agent_trials = min(trials, QUICK_TRIALS), min(agent_trials, QUICK_AGENT_TRIALS)
+    _check_run_options(time_limit, seed, backend, address, workers)
+    settings = parse_sets(set_)  # a bad NAME=VALUE fails now
+    check_out_dir(out)  # a file in the way fails now, not after the trials
+    with FolderLock(out, what="bench", advice="wait for it or choose another --out"):  # one writer per --out
+        check_out_dir(out / "report", "--out report folder")
+        _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
+        run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
+                        families=families, seed=seed, workers=workers, progress=progress,
+                        time_limit_s=None if time_limit is None else time_limit * 60, planner=planner,
+                        backend=backend, address=address, settings=settings, record=record)
+        rep = _write_report(run, out)
+    _print_run(run, planner, out, record)
+    _print_report(rep)
+    _print_profile(run.profile, profile)
+
+
+def _write_report(run, out: Path):
+    """The report of a run's records (none: why); a full disk keeps the records and says how to go on."""
+    from llmnav_local.bench.report import write_report
+
+    if not run.records:
+        if run.planned:
+            raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
+                              "give a longer --time-limit (the same command resumes)")
+        raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
+    try:
+        rep = write_report(run.records, out / "report", unreachable=run.unreachable_share,
+                           records_path=run.records_path)
+    except OSError as exc:
+        kept = (f"all {len(run.records)} trial records are complete in {run.records_path}; free some space, "
+                f"then `llmnav-local bench report --out {out}` writes the report")
+        raise disk_error(exc, kept=kept) or exc
+    return rep
+
+
+def _print_run(run, planner: str, out: Path, record: bool) -> None:
+    """What ran, what a time limit left, where the records are."""
+    typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s, "
+               f"planner {planner}")
+    if not run.complete:
+        typer.secho(f"time limit reached: {len(run.records)} of {run.planned} trials done; the report covers those. "
+                    "Rerun the same command to continue.", fg=typer.colors.YELLOW)
+    typer.echo("unreachable targets: " + ", ".join(f"{sc} {100 * v:.1f}%" for sc, v in run.unreachable_share.items()))
+    typer.echo(f"records   {run.records_path}")
+    if record:
+        typer.echo(f"bags      {out / 'bags'} ({run.new} trials run now)")
+
+
+def _check_run_options(time_limit: Optional[float], seed: int, backend: str, address: Optional[str],
+                       workers: int) -> None:
+    """The run's numbers and backend, before any work."""
+    from llmnav_local.bench.runner import BACKENDS
+
     if time_limit is not None and not (math.isfinite(time_limit) and time_limit > 0):
         raise LlmnavError(f"--time-limit must be a number of minutes > 0, got {time_limit:g}")
     if not 0 <= seed <= 2**32 - 1:
@@ -105,40 +172,6 @@ def bench(
 
         require_ray()  # not installed: how to install it, before any work
         check_address(address)
-    from llmnav_local.sim.drive_settings import parse_sets
-
-    settings = parse_sets(set_)  # a bad NAME=VALUE fails now
-    check_out_dir(out)  # a file in the way fails now, not after the trials
-    with FolderLock(out, what="bench", advice="wait for it or choose another --out"):  # one writer per --out
-        check_out_dir(out / "report", "--out report folder")
-        _interrupt_on_sigterm()  # `kill` of a background run stops its workers too, like Ctrl-C
-        run = run_bench(out, scenes=scene, methods=method, models=model, trials=trials, agent_trials=agent_trials,
-                        families=families, seed=seed, workers=workers, progress=progress,
-                        time_limit_s=None if time_limit is None else time_limit * 60, planner=planner,
-                        backend=backend, address=address, settings=settings, record=record)
-        if not run.records:
-            if run.planned:
-                raise LlmnavError(f"the time limit ended before the first of {run.planned} trials finished; "
-                                  "give a longer --time-limit (the same command resumes)")
-            raise LlmnavError("no trials to run (--trials and --agent-trials are 0?)")
-        try:
-            rep = write_report(run.records, out / "report", unreachable=run.unreachable_share,
-                               records_path=run.records_path)
-        except OSError as exc:
-            kept = (f"all {len(run.records)} trial records are complete in {run.records_path}; free some space, "
-                    f"then `llmnav-local bench report --out {out}` writes the report")
-            raise disk_error(exc, kept=kept) or exc
-    typer.echo(f"{len(run.records)} trials ({run.new} run now, {run.resumed} resumed) in {run.wall_s:.1f} s, "
-               f"planner {planner}")
-    if not run.complete:
-        typer.secho(f"time limit reached: {len(run.records)} of {run.planned} trials done; the report covers those. "
-                    "Rerun the same command to continue.", fg=typer.colors.YELLOW)
-    typer.echo("unreachable targets: " + ", ".join(f"{sc} {100 * v:.1f}%" for sc, v in run.unreachable_share.items()))
-    typer.echo(f"records   {run.records_path}")
-    if record:
-        typer.echo(f"bags      {out / 'bags'} ({run.new} trials run now)")
-    _print_report(rep)
-    _print_profile(run.profile, profile)
 
 
 def _print_profile(prof: dict | None, full: bool) -> None:

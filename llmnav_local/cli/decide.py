@@ -54,6 +54,22 @@ def decide(
     cases = []
     if user not in ("simulated", "none"):
         raise UserError(f"--user must be simulated or none, got {user!r}")
+    cal = _calibration(calibration, coverage, model)
+    if "in" in kinds and split == "dev":  # the calibration and test files hold in-vocabulary kinds of their own
+        base = [s for s in scenes if s in ("kitchen", "living_room", "bedroom")] if scene == "all" else scenes
+        cases += in_vocab_cases(split, base, fams, trials_dir=out / "trials")
+    cases += [c for c in oov_cases(split, scenes) if c.vocab in kinds]
+    rows = run_decide(out, model, cases, progress=progress, drive=drive, all_terms=all_terms, calibration=cal,
+                      user=user)
+    text = summary(rows) + ("\n\n" + asking_summary(rows) if user == "simulated" else "")
+    (out / "summary.md").write_text(text + "\n", encoding="utf-8")
+    typer.echo(text)
+
+
+def _calibration(calibration: Optional[Path], coverage: Optional[float], model: str):
+    """--calibration and --coverage as one calibration (None: the model's own, as the chooser loads it)."""
+    from llmnav_local.errors import UserError
+
     cal = None
     if calibration is not None:
         from llmnav_local.agent.goal.calibrate import read_calibration
@@ -65,15 +81,7 @@ def decide(
         if not 0.0 < coverage < 1.0:
             raise UserError(f"--coverage must be between 0 and 1, got {coverage}")
         cal = (cal or load_calibration(_model_key(model))).with_coverage(coverage)
-    if "in" in kinds and split == "dev":  # the calibration and test files hold in-vocabulary kinds of their own
-        base = [s for s in scenes if s in ("kitchen", "living_room", "bedroom")] if scene == "all" else scenes
-        cases += in_vocab_cases(split, base, fams, trials_dir=out / "trials")
-    cases += [c for c in oov_cases(split, scenes) if c.vocab in kinds]
-    rows = run_decide(out, model, cases, progress=progress, drive=drive, all_terms=all_terms, calibration=cal,
-                      user=user)
-    text = summary(rows) + ("\n\n" + asking_summary(rows) if user == "simulated" else "")
-    (out / "summary.md").write_text(text + "\n", encoding="utf-8")
-    typer.echo(text)
+    return cal
 
 
 def calibrate(
