@@ -168,6 +168,47 @@ def rescore_cmd(
     typer.echo(asking_summary(redone))
 
 
+def decide_summary(
+    rows: Annotated[Optional[Path], typer.Argument(help="decisions.jsonl of `bench decide` (not needed with "
+                                                        "--rules-precision).")] = None,
+    grouped: Annotated[bool, typer.Option("--grouped", help="The rows grouped by kind of instruction, one column "
+                                                            "per model, then each model's refusals, coverage and "
+                                                            "cost (as docs/results.md reports the test split).")] = False,
+    rules_precision: Annotated[bool, typer.Option("--rules-precision", help="No rows: every dev and calibration "
+                                                  "case through the real chooser with a model that answers "
+                                                  "nothing; the cases decided anyway and how many are right.")] = False,
+    model: Annotated[Optional[str], typer.Option("--model", "-m", help="Only this model's rows (default: "
+                                                 "every model in the file).")] = None,
+) -> None:
+    """Tables of recorded goal decisions, from the rows alone (no model): by default the decision
+    and asking tables `bench decide` printed; --grouped, --rules-precision as they say."""
+    import tempfile
+
+    from llmnav_local.bench import decide_summary as tables
+    from llmnav_local.bench.decide import asking_summary, summary
+    from llmnav_local.errors import UserError
+
+    if grouped and rules_precision:
+        raise UserError("--grouped and --rules-precision are two different tables: give one")
+    if rules_precision:
+        if rows is not None:
+            raise UserError("--rules-precision decides the split's own cases; it reads no ROWS file")
+        with tempfile.TemporaryDirectory(prefix="llmnav-rules-") as trials:  # the dev trials, drawn again
+            typer.echo(tables.rules_precision(Path(trials)))
+        return
+    if rows is None:
+        raise UserError("give the decisions.jsonl of `bench decide` (or --rules-precision, which needs none)")
+    got = tables.read_rows(rows)
+    if model is not None:
+        got = [r for r in got if r.get("model") == model]
+        if not got:
+            raise UserError(f"{rows} holds no rows of model {model!r}")
+    if grouped:
+        typer.echo(tables.grouped_summary(got))
+        return
+    typer.echo(summary(got) + "\n\n" + asking_summary(got))
+
+
 def _model_key(model: str) -> str:
     """What a model's calibration file is named by: its GGUF file's stem (as the loaded model names itself)."""
     from llmnav_local.llm.config import resolve_model
@@ -177,7 +218,8 @@ def _model_key(model: str) -> str:
 
 
 def register(group: typer.Typer) -> None:
-    """Add `decide`, `calibrate` and `rescore` to the `bench` group."""
+    """Add `decide`, `calibrate`, `rescore` and `decide-summary` to the `bench` group."""
     group.command("decide")(friendly(interrupted=INTERRUPTED)(decide))
     group.command("calibrate")(friendly(calibrate))
     group.command("rescore")(friendly(rescore_cmd))
+    group.command("decide-summary")(friendly(decide_summary))
