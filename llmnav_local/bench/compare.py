@@ -8,6 +8,13 @@ whose footprint overlaps furniture (trial format 1 drew such starts), SPL on rea
 (mean of S·ℓ/max(p, ℓ) over them), SR on all targets, TL, NE; then, for robust records, the share
 of trials in which each recovery or drive event ran; with two files, the paired SPL difference
 (second minus first, 95 % paired bootstrap, 2,000 resamples, seed 0).
+
+    clustered_tables(paper_records, robust_records) -> markdown text
+
+The planner claims on intervals clustered by start pose and by (start, target): trials that
+share a start pose (10 per scene) are not independent draws, so resampling whole clusters gives
+the honest interval. The paired SPL difference robust - paper per scene, then the robust
+planner's collisions per trial.
 """
 from __future__ import annotations
 
@@ -16,7 +23,7 @@ import json
 from collections import Counter
 from pathlib import Path
 
-from llmnav_local.bench.metrics import record_success, spl_term, wilson_ci
+from llmnav_local.bench.metrics import cluster_bootstrap_ci, record_success, spl_term, wilson_ci
 from llmnav_local.bench.trialset import START_MARGIN_M
 from llmnav_local.errors import UserError
 from llmnav_local.robotics import footprint
@@ -136,3 +143,34 @@ def paired_spl(first: list[dict], second: list[dict]) -> list[str]:
         lines.append(f"| {sc} | {len(ids)} | {ta.mean():.3f} | {tb.mean():.3f} | {d.mean():+.3f} "
                      f"({lo:+.3f} to {hi:+.3f}) |")
     return lines
+
+
+def clustered_tables(paper_path, robust_path) -> str:
+    """The SPL difference and the second file's collisions per trial, with 95 % intervals by
+    trial, by start pose and by (start, target)."""
+    a, b = ({r["id"]: r for r in load_records(p)} for p in (paper_path, robust_path))
+    lines = ["| scene | trials | clusters | robust - paper SPL | 95 % by trial | 95 % by start pose "
+             "| 95 % by (start, target) |", "|---|---|---|---|---|---|---|"]
+    for sc in SCENES:
+        ids = [i for i, r in a.items() if r["scene"] == sc and r["reachable"] and i in b]
+        if not ids:
+            continue
+        d = [spl_term(record_success(b[i]), b[i]["shortest_m"], b[i]["path_length_m"])
+             - spl_term(record_success(a[i]), a[i]["shortest_m"], a[i]["path_length_m"]) for i in ids]
+        by_trial = cluster_bootstrap_ci(d, ids)
+        by_start = cluster_bootstrap_ci(d, [tuple(a[i]["start"]) for i in ids])
+        by_pair = cluster_bootstrap_ci(d, [(tuple(a[i]["start"]), tuple(a[i]["target"])) for i in ids])
+        n_start = len({tuple(a[i]["start"]) for i in ids})
+        lines.append(f"| {sc} | {len(ids)} | {n_start} starts | {sum(d) / len(d):+.3f} "
+                     f"| {by_trial[0]:+.3f} to {by_trial[1]:+.3f} | {by_start[0]:+.3f} to {by_start[1]:+.3f} "
+                     f"| {by_pair[0]:+.3f} to {by_pair[1]:+.3f} |")
+    lines += ["", "| scene | robust collisions/trial | 95 % by trial | 95 % by start pose |", "|---|---|---|---|"]
+    for sc in SCENES:
+        rs = [r for r in b.values() if r["scene"] == sc]
+        if not rs:
+            continue
+        c = [r["collisions"] for r in rs]
+        t = cluster_bootstrap_ci(c, [r["id"] for r in rs], 0.0)
+        s = cluster_bootstrap_ci(c, [tuple(r["start"]) for r in rs], 0.0)
+        lines.append(f"| {sc} | {sum(c) / len(c):.3f} | {t[0]:.3f} to {t[1]:.3f} | {s[0]:.3f} to {s[1]:.3f} |")
+    return "\n".join(lines) + "\n"

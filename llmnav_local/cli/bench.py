@@ -227,14 +227,48 @@ def report(
 def compare(
     records: Annotated[list[Path], typer.Argument(help="One records.jsonl (or .jsonl.gz) per planner; with two, "
                                                        "the paired SPL difference too.")],
+    clustered: Annotated[bool, typer.Option("--clustered", help="Two files (paper, then robust): the SPL "
+                                            "difference and the robust collisions per trial with 95 % intervals "
+                                            "by trial, by start pose and by (start, target), resampling whole "
+                                            "clusters (trials sharing a start are not independent).")] = False,
 ) -> None:
     """Tables of the conventional bench per planner and scene, from records alone (no simulation).
 
     SR on reachable targets (Wilson 95 %), collisions per trial, trials touching, SPL, SR on all targets, TL, NE; for robust records the share of trials with each recovery; with two files the SPL difference on the same trials (95 % paired bootstrap).
     """
-    from llmnav_local.bench.compare import planner_tables
+    from llmnav_local.bench.compare import clustered_tables, planner_tables
 
+    if clustered:
+        if len(records) != 2:
+            raise UserError(f"--clustered compares two records files (paper, then robust), got {len(records)}")
+        typer.echo(clustered_tables(*records), nl=False)
+        return
     typer.echo(planner_tables(records), nl=False)
+
+
+@bench_app.command("diff")
+@friendly
+def diff(
+    new: Annotated[Path, typer.Argument(help="A records.jsonl, e.g. of a run just made.")],
+    reference: Annotated[Path, typer.Argument(help="The records.jsonl to hold it against; it may hold more trials.")],
+    tol: Annotated[float, typer.Option(help="Allowed difference of a float field (default 0: exact).")] = 0.0,
+    show: Annotated[int, typer.Option(help="Differences printed at most.")] = 20,
+) -> None:
+    """Are NEW's records the same as REFERENCE's, trial by trial, timings aside (wall_s, model_s, ...)?
+
+    Prints the first differences and a count; exits 1 when any record differs or is missing.
+    """
+    from llmnav_local.bench.diff import diff_records
+
+    if not (math.isfinite(tol) and tol >= 0):
+        raise UserError(f"--tol must be a number >= 0, got {tol:g}")
+    res = diff_records(new, reference, tol)
+    for line in res.lines[:max(0, show)]:
+        typer.echo(line)
+    typer.echo(f"{res.compared} records compared with {reference}: {res.compared - res.changed} identical, "
+               f"{res.changed} differ" + (" (timings aside)" if not res.changed else ""))
+    if res.lines:
+        raise typer.Exit(1)
 
 
 @bench_app.command("same-targets")
