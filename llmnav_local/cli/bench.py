@@ -354,9 +354,14 @@ def _interrupt_on_sigterm() -> None:
 
 
 def register(app: typer.Typer) -> None:
-    """Add the `bench` command group (run, `report`, `compare`, `same-targets`, `drive-both`, and the
-    goal decision's `decide`, `calibrate`, `rescore` from cli.decide) to the app."""
+    """Add the `bench` command group (run, `report`, `compare`, `diff`, `same-targets`, `drive-both`,
+    the goal decision's `decide`, `calibrate`, `rescore`, `decide-summary` from cli.decide, and the
+    `speed` and `soak` groups) to the app."""
     from llmnav_local.cli import decide
+    from llmnav_local.cli.soak import soak_app
+    from llmnav_local.cli.speed import speed_app
 
     decide.register(bench_app)
+    bench_app.add_typer(speed_app, name="speed")
+    bench_app.add_typer(soak_app, name="soak")
     app.add_typer(bench_app, name="bench")

@@ -4,7 +4,8 @@ A queued fake model (replay.QueuedModel) plays the model: these tests are about 
 about what a model would write, so every output is fixed and every prompt and grammar the loop
 hands over is recorded. Most tests use a fake world (fixed pose; a drive arrives at its goal);
 the replay test uses the real PyBullet World and a transcript recorded with the real SmolLM2-135M
-(tests/data/transcripts/kitchen_fridge.jsonl, made by record_kitchen_fridge.py next to it), so a
+(tests/data/transcripts/kitchen_fridge.jsonl, made by `llmnav-local run "go to the fridge" --scene kitchen
+--model smollm2-135m --max-steps 8 --temperature 0 --threads 1 --transcript PATH`), so a
 real run is re-executed offline and must reach the same final pose.
 """
 import json

@@ -1,6 +1,6 @@
 """A long bench holds its memory: PyBullet keeps every .bullet file the motion model restores from
 (sim.motion_model.RECYCLE_FILES), so the model's client is rebuilt now and then; the trials'
-records must not change for it. (The soak itself is scripts/bench_soak.py; tests never time.)"""
+records must not change for it. (The soak itself is `llmnav-local bench soak`; tests never time.)"""
 from llmnav_local.bench.records import TIMING_FIELDS
 from llmnav_local.bench.runner import run_bench
 from llmnav_local.sim import motion_model

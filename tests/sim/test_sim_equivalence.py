@@ -8,7 +8,7 @@ robot's start pose of each scene to its first four objects) recorded in the fait
 The fast simulator must reach the same outcome on every drive, with trajectories within
 TRAJ_TOL_M (symmetric Hausdorff distance) of the recorded ones and final positions within
 FINAL_TOL_M. The faithful simulator must still reproduce the recording (a subprocess, since the
-setting is per process). scripts/bench_sim.py measures the same on the benchmark's trials.
+setting is per process). `llmnav-local bench speed sim` measures the same on the benchmark's trials.
 """
 from __future__ import annotations
 

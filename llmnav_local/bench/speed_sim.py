@@ -1,8 +1,8 @@
 """Simulator speed and behaviour, faithful vs fast, measured in one run (numbers printed, not asserted).
 
-    .venv/bin/python scripts/bench_sim.py                                  # kitchen, 60 paper trials
-    .venv/bin/python scripts/bench_sim.py --scenes all --trials 60 --planners paper,robust --out runs/sim
-    .venv/bin/python scripts/bench_sim.py --modes "faithful;faithful,ground=plane;fast" --trials 20
+    llmnav-local bench speed sim                                  # kitchen, 60 paper trials
+    llmnav-local bench speed sim --scenes all --trials 60 --planners paper,robust --out runs/sim
+    llmnav-local bench speed sim --modes "faithful;faithful,ground=plane;fast" --trials 20
 
 Every mode (an `LLMNAV_SIM` value, see sim.settings.SimSettings) runs the same seeded conventional
 trials (the benchmark's first N per scene, `bench.runner.run_bench`, one worker) in its own
@@ -26,20 +26,20 @@ in the physics; fast 231 us, 144: 10.0x (trial wall 18.8x, planning caches inclu
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
+from llmnav_local.errors import LlmnavError
 from llmnav_local.robotics.polyline import hausdorff
 
-ROOT = Path(__file__).resolve().parents[1]
+Echo = Callable[[str], None]
 
 
 # --- child: run the trials under one LLMNAV_SIM, count the physics ---------------------------
@@ -73,7 +73,7 @@ def child(out: str, scenes: str, trials: int, planner: str) -> None:
     trial_wall = sum(r["wall_s"] for r in run.records)
     import hashlib
 
-    code = hashlib.sha256(b"".join(p.read_bytes() for p in sorted((ROOT / "llmnav_local").rglob("*.py")))).hexdigest()
+    code = hashlib.sha256(b"".join(p.read_bytes() for p in sorted(Path(__file__).resolve().parents[1].rglob("*.py")))).hexdigest()
     print(json.dumps({**counts, "sim": world.SIM.spec(), "hz": world.PHYSICS_HZ, "records": len(run.records),
                       "code_sha": code[:12],
                       "trial_wall_s": trial_wall, "process_cpu_s": time.process_time() - c0,
@@ -82,10 +82,10 @@ def child(out: str, scenes: str, trials: int, planner: str) -> None:
 
 def run_child(mode: str, out: Path, scenes: str, trials: int, planner: str) -> dict:
     env = dict(os.environ, LLMNAV_SIM=mode)
-    cmd = [sys.executable, __file__, "_child", str(out), scenes, str(trials), planner]
-    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env)
+    cmd = [sys.executable, "-m", "llmnav_local.bench.speed_sim", "_child", str(out), scenes, str(trials), planner]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode:
-        sys.exit(f"mode {mode!r} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+        raise LlmnavError(f"mode {mode!r} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     res["records_path"] = str(out / "records.jsonl")
     return res
@@ -128,48 +128,39 @@ def compare(base: dict, other: dict, label: str) -> dict:
     return out
 
 
-def print_compare(c: dict, base_label: str) -> None:
+def print_compare(c: dict, base_label: str, echo: Echo = print) -> None:
     b, o, n = c["base"], c["other"], c["n"]
 
     def f3(t):
         return f"{t[0]:.3f} [{t[1]:.3f}, {t[2]:.3f}]"
 
-    print(f"  {c['label']} vs {base_label}, {n} trials:")
-    print(f"    SR@0.5m    {b['sr']:.3f} [{b['sr_ci'][0]:.3f}, {b['sr_ci'][1]:.3f}]  ->  "
+    echo(f"  {c['label']} vs {base_label}, {n} trials:")
+    echo(f"    SR@0.5m    {b['sr']:.3f} [{b['sr_ci'][0]:.3f}, {b['sr_ci'][1]:.3f}]  ->  "
           f"{o['sr']:.3f} [{o['sr_ci'][0]:.3f}, {o['sr_ci'][1]:.3f}]   outcomes flipped: {c['flips']}")
-    print(f"    TL [m]     {f3(b['tl'])}  ->  {f3(o['tl'])}")
-    print(f"    collisions {f3(b['col'])}  ->  {f3(o['col'])}   trials with another count: {c['col_changed']}")
+    echo(f"    TL [m]     {f3(b['tl'])}  ->  {f3(o['tl'])}")
+    echo(f"    collisions {f3(b['col'])}  ->  {f3(o['col'])}   trials with another count: {c['col_changed']}")
     h, fd = c["hausdorff"], c["final_dist"]
     share = {t: sum(v <= t for v in h) / n for t in (0.05, 0.1, 0.25, 0.5)}
-    print(f"    trajectory Hausdorff [m]: median {statistics.median(h):.3f}, p90 {_pct(h, 0.9):.3f}, "
+    echo(f"    trajectory Hausdorff [m]: median {statistics.median(h):.3f}, p90 {_pct(h, 0.9):.3f}, "
           f"max {max(h):.3f}; share <= 0.05/0.1/0.25/0.5 m: "
           + "/".join(f"{share[t]:.2f}" for t in share))
-    print(f"    final position [m]:       median {statistics.median(fd):.3f}, p90 {_pct(fd, 0.9):.3f}, "
+    echo(f"    final position [m]:       median {statistics.median(fd):.3f}, p90 {_pct(fd, 0.9):.3f}, "
           f"max {max(fd):.3f}")
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--modes", default="faithful;fast",
-                    help="';'-separated LLMNAV_SIM values; the first is the baseline (default faithful;fast)")
-    ap.add_argument("--scenes", default="kitchen")
-    ap.add_argument("--trials", type=int, default=60, help="first N bench trials per scene")
-    ap.add_argument("--planners", default="paper")
-    ap.add_argument("--repeats", type=int, default=1, help="speed repeats (behaviour is compared on the first)")
-    ap.add_argument("--out", type=Path, default=None, help="keep the records here (default: a temp folder)")
-    a = ap.parse_args()
-    modes = [m.strip() for m in a.modes.split(";") if m.strip()]
-    out = a.out or Path(tempfile.mkdtemp(prefix="bench-sim-"))
-    print(f"scenes {a.scenes}, first {a.trials} trials each, planners {a.planners}, modes {modes}, "
-          f"{a.repeats} repeat(s); records under {out}")
-    for planner in a.planners.split(","):
+def sim_speed(modes: list[str], scenes: str, trials: int, planners: list[str], repeats: int, out: Path,
+              echo: Echo = print) -> None:
+    """Every mode on the same trials, interleaved `repeats` times: physics speed, then behaviour against the first."""
+    echo(f"scenes {scenes}, first {trials} trials each, planners {', '.join(planners)}, modes {modes}, "
+          f"{repeats} repeat(s); records under {out}")
+    for planner in planners:
         runs: dict[str, list[dict]] = {m: [] for m in modes}
-        for rep in range(a.repeats):
+        for rep in range(repeats):
             for i, m in enumerate(modes):
                 folder = out / planner / f"mode{i}_rep{rep}"
-                runs[m].append(run_child(m, folder, a.scenes, a.trials, planner))
-        print(f"\n== planner {planner}: physics speed (CPU time inside stepSimulation; median of {a.repeats}) ==")
-        print(f"  {'mode':52s} {'steps':>8s} {'sim s':>7s} {'us/step':>8s} {'sim-s/cpu-s':>11s} "
+                runs[m].append(run_child(m, folder, scenes, trials, planner))
+        echo(f"\n== planner {planner}: physics speed (CPU time inside stepSimulation; median of {repeats}) ==")
+        echo(f"  {'mode':52s} {'steps':>8s} {'sim s':>7s} {'us/step':>8s} {'sim-s/cpu-s':>11s} "
               f"{'x':>6s} {'trial wall s':>12s} {'x':>6s}")
         base = runs[modes[0]]
         for m in modes:
@@ -179,19 +170,16 @@ def main() -> None:
             ratio = statistics.median((r["sim_s"] / r["cpu_s"]) / (b["sim_s"] / b["cpu_s"]) for r, b in zip(rs, base))
             tw = statistics.median(r["trial_wall_s"] for r in rs)
             twr = statistics.median(b["trial_wall_s"] / r["trial_wall_s"] for r, b in zip(rs, base))
-            print(f"  {rs[0]['sim']:52s} {rs[0]['steps']:8d} {rs[0]['sim_s']:7.0f} {us:8.1f} {rate:11.0f} "
+            echo(f"  {rs[0]['sim']:52s} {rs[0]['steps']:8d} {rs[0]['sim_s']:7.0f} {us:8.1f} {rate:11.0f} "
                   f"{ratio:5.1f}x {tw:12.1f} {twr:5.1f}x")
         shas = {r["code_sha"] for rs in runs.values() for r in rs}
         if len(shas) > 1:
-            print(f"  WARNING: the package's code changed between the runs ({', '.join(sorted(shas))})")
-        print(f"\n== planner {planner}: behaviour against {modes[0]} ==")
+            echo(f"  WARNING: the package's code changed between the runs ({', '.join(sorted(shas))})")
+        echo(f"\n== planner {planner}: behaviour against {modes[0]} ==")
         ref = read(base[0]["records_path"])
         for m in modes[1:]:
-            print_compare(compare(ref, read(runs[m][0]["records_path"]), runs[m][0]["sim"]), base[0]["sim"])
+            print_compare(compare(ref, read(runs[m][0]["records_path"]), runs[m][0]["sim"]), base[0]["sim"], echo)
 
 
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "_child":
-        child(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
-    else:
-        main()
+if __name__ == "__main__":  # the child process of one mode (run_child)
+    child(sys.argv[2], sys.argv[3], int(sys.argv[4]), sys.argv[5])
