@@ -98,6 +98,7 @@ SETTINGS = {
     "LLMNAV_LANGUAGE": _language,
     "LLMNAV_LEXICON": _lexicon,
     "LLMNAV_WHEEL_CACHE": lambda name: None,  # scripts/setup.sh's, not the program's
+    "LLMNAV_SETUP_MODELS": lambda name: None,  # scripts/setup.sh's too
 }
 
 
