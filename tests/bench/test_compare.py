@@ -1,7 +1,9 @@
-"""The measurement scripts as `bench` subcommands (`compare`, `same-targets`, `drive-both`).
+"""The measurement scripts as `bench` subcommands (`compare`, `diff`, `same-targets`, `drive-both`).
 
 `bench compare` reproduces, byte for byte, what `scripts/planner_tables.py` printed for the
-committed records (its output saved in tests/data/bench/ before the script was removed);
+committed records (its output saved in tests/data/bench/ before the script was removed), and
+`bench compare --clustered` what `scripts/clustered_intervals.py` printed (saved the same way);
+`bench diff` says whether two records files hold the same trials, timings aside;
 `bench same-targets` reproduces the committed conventional records of the agent's targets.
 """
 import json
@@ -66,8 +68,69 @@ def test_bench_same_targets_reproduces_the_committed_conventional_records(tmp_pa
     assert "| qwen2.5-coder-1.5b | **all** | 3 | 100.0 % | 100.0 % | 0.0 |" in r.stdout.splitlines()
 
 
+PAPER = "results/bench-conventional/paper/records.jsonl"
+ROBUST = "results/bench-conventional/robust/records.jsonl"
+
+
+def test_bench_compare_clustered_prints_the_clustered_intervals_byte_for_byte():
+    r = cli("bench", "compare", "--clustered", PAPER, ROBUST)
+    assert r.returncode == 0 and not r.stderr, r.stderr
+    assert r.stdout.encode() == (DATA / "clustered_paper_robust.md").read_bytes()
+
+
+def test_bench_compare_clustered_needs_two_files():
+    r = cli("bench", "compare", "--clustered", ROBUST)
+    assert r.returncode == 1
+    assert "error: --clustered compares two records files (paper, then robust), got 1" in r.stderr
+
+
+def test_bench_diff_of_a_subset_of_the_same_run_is_identical(tmp_path):
+    five = tmp_path / "five.jsonl"
+    lines = (ROOT / ROBUST).read_text().splitlines(keepends=True)
+    rec = json.loads(lines[0])
+    rec["wall_s"] += 1.0  # a timing: never compared
+    five.write_text(json.dumps(rec) + "\n" + "".join(lines[1:5]))
+    r = cli("bench", "diff", five, ROBUST)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == f"5 records compared with {ROBUST}: 5 identical, 0 differ (timings aside)\n"
+
+
+def test_bench_diff_names_each_differing_field_and_exits_1(tmp_path):
+    two = tmp_path / "two.jsonl"
+    lines = (ROOT / ROBUST).read_text().splitlines(keepends=True)
+    first, second = json.loads(lines[0]), json.loads(lines[1])
+    first["collisions"] += 1
+    second["key"] = "conventional/-/nowhere-000"
+    two.write_text(json.dumps(first) + "\n" + json.dumps(second) + "\n")
+    r = cli("bench", "diff", two, ROBUST)
+    assert r.returncode == 1
+    want = json.loads(lines[0])
+    assert r.stdout.splitlines() == [
+        f"{want['key']}: collisions {want['collisions'] + 1} != {want['collisions']}",
+        "conventional/-/nowhere-000: not in the reference",
+        f"2 records compared with {ROBUST}: 0 identical, 2 differ"]
+    loose = cli("bench", "diff", two, ROBUST, "--tol", "5")
+    assert loose.returncode == 1 and "collisions" in loose.stdout  # --tol is for floats: counts stay exact
+
+
+def test_bench_diff_tol_allows_a_float_difference_within_it(tmp_path):
+    one = tmp_path / "one.jsonl"
+    rec = json.loads((ROOT / ROBUST).read_text().splitlines()[0])
+    rec["final_dist_m"] += 0.004
+    one.write_text(json.dumps(rec) + "\n")
+    exact = cli("bench", "diff", one, ROBUST)
+    assert exact.returncode == 1 and f"{rec['key']}: final_dist_m " in exact.stdout
+    assert cli("bench", "diff", one, ROBUST, "--tol", "0.005").returncode == 0
+
+
+def test_bench_diff_of_a_missing_file_is_one_error(tmp_path):
+    r = cli("bench", "diff", tmp_path / "none.jsonl", ROBUST)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert f"error: {tmp_path / 'none.jsonl'}: no records file there" in r.stderr
+
+
 @pytest.mark.parametrize("command,needle", [("compare", "paired"), ("same-targets", "same start"),
-                                            ("drive-both", "both planners")])
+                                            ("drive-both", "both planners"), ("diff", "timings aside")])
 def test_each_bench_subcommand_has_help(command, needle):
     r = cli("bench", command, "--help")
     assert r.returncode == 0 and needle in " ".join(r.stdout.split())
