@@ -104,6 +104,54 @@ def test_speed_room_times_a_room_the_cache_never_saw(monkeypatch, capsys):
     assert "empty cache 8.00 s, a new room 2.00 s, that room again 2.00 s; new room / empty cache 0.25x" in out
 
 
+class Again:
+    """The recorded kitchen run's outputs (tests/data/transcripts), from the top again when used up:
+    every agent run of `latency` and `decoder` makes the same seven calls, with no model."""
+
+    def __new__(cls):
+        from llmnav_local.agent.transcript import load_transcript
+        from llmnav_local.llm.fakes import QueuedModel
+
+        _, steps, _ = load_transcript(ROOT / "tests" / "data" / "transcripts" / "kitchen_fridge.jsonl")
+        raws = [s["raw"] for s in steps]
+
+        class Model(QueuedModel):
+            def complete(self, prompt, grammar=None, **kw):
+                if not self.outputs:
+                    self.enqueue(*raws)
+                return super().complete(prompt, grammar, **kw)
+
+        return Model(), len(raws)
+
+
+def test_speed_latency_prints_every_turn_of_both_runs_and_the_reuse(capsys):
+    from llmnav_local.bench.speed_agent import latency
+    from llmnav_local.llm.config import ModelSpec
+
+    model, n = Again()
+    latency(ModelSpec(name="again", reasoning="off", max_steps=n), model)
+    lines = capsys.readouterr().out.splitlines()
+    turns = [ln for ln in lines if ln.startswith("run ")]
+    assert len(turns) == 2 * n and turns[n].startswith("run 1 turn 0: ")
+    reused = [int(re.search(r"reused +(\d+)", ln).group(1)) for ln in turns]
+    assert reused[0] == 0 and reused[n] > 1000  # the second run finds the system prompt cached
+    assert re.match(rf"cold first turn [\d.]+ s; warm turns median [\d.]+ s \(n={2 * n - 1}\)", lines[2 * n])
+    assert lines[-1].startswith("system prompt + instruction (") and "re-used from the KV cache" in lines[-1]
+
+
+def test_speed_decoder_alternates_the_two_decoders_on_the_same_tasks(capsys):
+    from llmnav_local.bench.speed_agent import decoder
+    from llmnav_local.llm.config import ModelSpec
+
+    model, n = Again()
+    decoder(ModelSpec(name="again", reasoning="off", max_steps=n), model)
+    lines = capsys.readouterr().out.splitlines()
+    assert [ln.split('"')[0].split("'")[0].strip() for ln in lines[:6]] == ["llama.cpp", "skip forced"] * 3
+    assert all(f"{n} steps" in ln for ln in lines[:6])
+    assert lines[6].startswith("llama.cpp sampler ") and lines[6].endswith("x faster")
+    assert model.skip_forced is True  # left as the agent runs it
+
+
 def test_speed_warm_needs_two_runs():
     r = cli("bench", "speed", "warm", "--runs", 1)
     assert r.returncode == 1 and "error: --runs must be a whole number >= 2, got 1" in r.stderr
