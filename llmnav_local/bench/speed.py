@@ -26,7 +26,6 @@ import json
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Callable
@@ -42,13 +41,13 @@ from llmnav_local.robotics.scene import scene_files
 Echo = Callable[[str], None]
 
 
-def warm(model: str, runs: int, instruction: str, scene: str, max_steps: int | None = None,
+def warm(model: str, runs: int, instruction: str, scene: str, work: Path, max_steps: int | None = None,
          echo: Echo = print) -> None:
     """The same task in fresh processes over one new KV folder: the first is cold, the later load its state."""
-    kv = Path(tempfile.mkdtemp(prefix="llmnav-kv-bench-"))
+    kv = _folder(work / "kv")
     profiles = []
     for i in range(runs):
-        out = Path(tempfile.mkdtemp(prefix=f"llmnav-speed-{i}-"))
+        out = _folder(work / f"run{i}")
         cmd = _run_command(model, instruction, scene, out, kv, max_steps)
         t0 = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -81,8 +80,12 @@ def _run_command(model: str, instruction: str, scene: str, out: Path, kv: Path, 
             + (["--max-steps", str(max_steps)] if max_steps is not None else []))
 
 
-def _run_once(model: str, instruction: str, scene: str, kv: Path, label: str, echo: Echo) -> dict:
-    out = Path(tempfile.mkdtemp(prefix="llmnav-speed-"))
+def _folder(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def _run_once(model: str, instruction: str, scene: str, kv: Path, out: Path, label: str, echo: Echo) -> dict:
     cmd = _run_command(model, instruction, scene, out, kv, None)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
@@ -99,7 +102,7 @@ def _run_once(model: str, instruction: str, scene: str, kv: Path, label: str, ec
     return prof
 
 
-def new_room(model: str, instruction: str, echo: Echo = print) -> None:
+def new_room(model: str, instruction: str, work: Path, echo: Echo = print) -> None:
     """A scene file never seen (the bedroom renamed, one object renamed) against the shipped bedroom."""
     src = scene_files()["bedroom"].read_text(encoding="utf-8")
     data = tomllib.loads(src)
@@ -107,12 +110,13 @@ def new_room(model: str, instruction: str, echo: Echo = print) -> None:
     text = src.replace(f'name = "{data["name"]}"', 'name = "speed_test_room"', 1)
     text = text.replace(f'title = "{data["title"]}"', f'title = "Guest room {int(time.time())}"', 1)
     text = text.replace(f'name = "{first}"', f'name = "old {first}"', 1)
-    room = Path(tempfile.mkdtemp(prefix="llmnav-room-")) / "speed_test_room.toml"
+    room = _folder(work / "room") / "speed_test_room.toml"
     room.write_text(text, encoding="utf-8")
-    kv = Path(tempfile.mkdtemp(prefix="llmnav-kv-room-"))
-    cold = _run_once(model, instruction, "bedroom", kv, "1. the shipped bedroom, empty cache", echo)
-    new = _run_once(model, instruction, str(room), kv, f"2. a room never seen ({room.name})", echo)
-    again = _run_once(model, instruction, str(room), kv, "3. the same room again", echo)
+    kv = _folder(work / "kv")
+    runs = [("bedroom", "1. the shipped bedroom, empty cache"), (str(room), f"2. a room never seen ({room.name})"),
+            (str(room), "3. the same room again")]
+    cold, new, again = (_run_once(model, instruction, scene, kv, _folder(work / f"run{i}"), label, echo)
+                        for i, (scene, label) in enumerate(runs, 1))
     c, n, a = (p["steps"][0]["model_s"] for p in (cold, new, again))
     echo(f"\n{model}, '{instruction}': first turn in the model: empty cache {c:.2f} s, a new room {n:.2f} s, "
           f"that room again {a:.2f} s; new room / empty cache {n / c:.2f}x")

@@ -84,7 +84,8 @@ def bench(
     Without a subcommand: run (or resume) the trials into --out/records.jsonl and write the report into --out/report.
 
     `bench report --out DIR` rebuilds that report from the records alone (no simulation);
-    `bench compare`, `bench same-targets` and `bench drive-both` compare planners and methods.
+    `bench compare`, `bench diff`, `bench same-targets` and `bench drive-both` compare planners, methods
+    and runs; `bench speed ...` and `bench soak ...` measure speed and memory.
     """
     if ctx.invoked_subcommand is not None:
         return

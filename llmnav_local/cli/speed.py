@@ -39,7 +39,8 @@ def warm(
     from llmnav_local.bench.speed import warm as measure
 
     _at_least(runs, 2, "--runs")
-    measure(model, runs, instruction, scene, max_steps, echo=typer.echo)
+    with tempfile.TemporaryDirectory(prefix="llmnav-speed-") as work:  # the runs' KV cache, maps, pictures
+        measure(model, runs, instruction, scene, Path(work), max_steps, echo=typer.echo)
 
 
 @speed_app.command("room")
@@ -52,7 +53,8 @@ def room(
     (empty cache), in a new room (only its room section evaluated), in that room again."""
     from llmnav_local.bench.speed import new_room
 
-    new_room(model, instruction, echo=typer.echo)
+    with tempfile.TemporaryDirectory(prefix="llmnav-speed-") as work:  # the room file, the KV cache, the runs
+        new_room(model, instruction, Path(work), echo=typer.echo)
 
 
 @speed_app.command("grammar")

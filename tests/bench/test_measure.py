@@ -79,24 +79,24 @@ def fake_run(first_turn_s):
     return run
 
 
-def test_speed_warm_sets_the_cold_first_turn_against_the_warm_ones(monkeypatch, capsys):
+def test_speed_warm_sets_the_cold_first_turn_against_the_warm_ones(monkeypatch, capsys, tmp_path):
     from llmnav_local.bench import speed
 
     monkeypatch.setattr(speed.subprocess, "run", fake_run((6.0, 1.5)))
-    speed.warm("smollm2-135m", 3, "go to the fridge", "kitchen")
+    speed.warm("smollm2-135m", 3, "go to the fridge", "kitchen", tmp_path)
     out = capsys.readouterr().out
     assert "--- process 1 (cold: empty cache), exit 0" in out and "--- process 3 (warm), exit 0" in out
     assert "first turn in the model: cold 6.00 s; warm 1.50, 1.50 s; ratio cold/warm 4.0x" in out
     assert "whole task in the model: cold 6.50 s; warm 2.00, 2.00 s" in out
 
 
-def test_speed_room_times_a_room_the_cache_never_saw(monkeypatch, capsys):
+def test_speed_room_times_a_room_the_cache_never_saw(monkeypatch, capsys, tmp_path):
     from llmnav_local.bench import speed
 
     seen = []
     run = fake_run((8.0, 2.0))
     monkeypatch.setattr(speed.subprocess, "run", lambda cmd, **kw: seen.append(cmd) or run(cmd, **kw))
-    speed.new_room("smollm2-135m", "Take me to the desk")
+    speed.new_room("smollm2-135m", "Take me to the desk", tmp_path)
     out = capsys.readouterr().out
     scenes = [cmd[cmd.index("--scene") + 1] for cmd in seen]
     assert scenes[0] == "bedroom" and scenes[1] == scenes[2] and scenes[1].endswith("speed_test_room.toml")
