@@ -89,6 +89,8 @@ SETTINGS = {
     "LLMNAV_LOCAL_KV_MAX_MB": _kv_max,
     "LLMNAV_MODELS": _file,
     "LLMNAV_MODEL_DIR": _folders,
+    # `run` and `chat` without --model; resolved where it is used, which names it on its first line
+    "LLMNAV_MODEL": lambda name: None,
     "LLMNAV_SCENES": _folders,
     "LLMNAV_FAMILIES": _folders,
     "LLMNAV_SIM": _sim,
@@ -96,6 +98,7 @@ SETTINGS = {
     "LLMNAV_LANGUAGE": _language,
     "LLMNAV_LEXICON": _lexicon,
     "LLMNAV_WHEEL_CACHE": lambda name: None,  # scripts/setup.sh's, not the program's
+    "LLMNAV_SETUP_MODELS": lambda name: None,  # scripts/setup.sh's too
 }
 
 

@@ -1,20 +1,35 @@
 """Are two bench runs' records the same, trial by trial, timings aside?
 
-    python scripts/same_records.py NEW/records.jsonl results/bench-conventional/robust/records.jsonl
-
 Every key of the first file must be in the second, and each record must equal the other's in
-every field but the timings (bench.records.TIMING_FIELDS: wall_s, model_s), floats included,
-exactly (the records are rounded when written, so equal runs give equal text). The second file
-may hold more trials (the committed records hold all three scenes). Prints the first few
-differences; exits 1 when there is any.
+every field but the timings (`records.TIMING_FIELDS`), floats included, exactly by default (the
+records are rounded when written, so equal runs give equal text). The second file may hold more
+trials (the committed records hold all three scenes).
 """
 from __future__ import annotations
 
-import argparse
-import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 from llmnav_local.bench.records import TIMING_FIELDS, read_records
+from llmnav_local.errors import UserError
+
+
+@dataclass
+class RecordsDiff:
+    compared: int  # records of the first file
+    changed: int  # of them, those missing from the reference or different in a field
+    lines: list[str]  # one per missing key or differing field
+
+
+def diff_records(new: Path, reference: Path, tol: float = 0.0) -> RecordsDiff:
+    """The records of `new` against those of `reference` (files are read, never repaired)."""
+    recs = []
+    for path in (new, reference):
+        if not path.is_file():
+            raise UserError(f"{path}: no records file there")
+        recs.append(read_records(path, repair=False))
+    lines = differences(recs[0], recs[1], tol)
+    return RecordsDiff(len(recs[0]), len({line.split(":")[0] for line in lines}), lines)
 
 
 def differences(new: dict, ref: dict, tol: float = 0.0) -> list[str]:
@@ -45,23 +60,3 @@ def _equal(a, b, tol: float) -> bool:
 def _short(v) -> str:
     s = repr(v)
     return s if len(s) < 80 else s[:77] + "..."
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("new", type=Path)
-    ap.add_argument("reference", type=Path)
-    ap.add_argument("--tol", type=float, default=0.0, help="allowed float difference (default 0: exact)")
-    args = ap.parse_args(argv)
-    new, ref = read_records(args.new, repair=False), read_records(args.reference, repair=False)
-    diff = differences(new, ref, args.tol)
-    for line in diff[:20]:
-        print(line)
-    changed = len({line.split(":")[0] for line in diff})
-    print(f"{len(new)} records compared with {args.reference}: {len(new) - changed} identical, {changed} differ"
-          + (" (timings aside)" if not changed else ""))
-    return 1 if diff else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
