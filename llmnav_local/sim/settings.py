@@ -21,7 +21,7 @@ class SimSettings:
       iterations, plane.urdf's 200 m x 200 m x 10 m ground box). Kept to check the fast setting.
     * `fast` (default): 30 Hz physics (one step per control tick), PyBullet's 50
       solver iterations, the ground an infinite static plane with plane.urdf's friction. What
-      each change gave (scripts/bench_sim.py, the same kitchen trials, CPU time in stepSimulation,
+      each change gave (llmnav-local bench speed sim, the same kitchen trials, CPU time in stepSimulation,
       ratios within one run on a shared 2-core machine): the plane ground 1.5x (its contacts
       with the wheel hulls are cheaper than the box's polyhedral clipping; trajectories within
       0.014 m); 30 Hz about 8x fewer steps at a cost per step about as high (more contact work

@@ -6,6 +6,7 @@ committed records (its output saved in tests/data/bench/ before the script was r
 `bench diff` says whether two records files hold the same trials, timings aside;
 `bench same-targets` reproduces the committed conventional records of the agent's targets.
 """
+import gzip
 import json
 import os
 import subprocess
@@ -65,8 +66,8 @@ def test_bench_same_targets_reproduces_the_committed_conventional_records(tmp_pa
     assert "| qwen2.5-coder-1.5b | **all** | 3 | 100.0 % | 100.0 % | 0.0 |" in r.stdout.splitlines()
 
 
-PAPER = "results/bench-conventional/paper/records.jsonl"
-ROBUST = "results/bench-conventional/robust/records.jsonl"
+PAPER = "results/bench-conventional/paper/records.jsonl.gz"
+ROBUST = "results/bench-conventional/robust/records.jsonl.gz"
 
 
 def test_bench_compare_clustered_prints_the_clustered_intervals_byte_for_byte():
@@ -83,7 +84,7 @@ def test_bench_compare_clustered_needs_two_files():
 
 def test_bench_diff_of_a_subset_of_the_same_run_is_identical(tmp_path):
     five = tmp_path / "five.jsonl"
-    lines = (ROOT / ROBUST).read_text().splitlines(keepends=True)
+    lines = gzip.decompress((ROOT / ROBUST).read_bytes()).decode().splitlines(keepends=True)
     rec = json.loads(lines[0])
     rec["wall_s"] += 1.0  # a timing: never compared
     five.write_text(json.dumps(rec) + "\n" + "".join(lines[1:5]))
@@ -94,7 +95,7 @@ def test_bench_diff_of_a_subset_of_the_same_run_is_identical(tmp_path):
 
 def test_bench_diff_names_each_differing_field_and_exits_1(tmp_path):
     two = tmp_path / "two.jsonl"
-    lines = (ROOT / ROBUST).read_text().splitlines(keepends=True)
+    lines = gzip.decompress((ROOT / ROBUST).read_bytes()).decode().splitlines(keepends=True)
     first, second = json.loads(lines[0]), json.loads(lines[1])
     first["collisions"] += 1
     second["key"] = "conventional/-/nowhere-000"
@@ -112,7 +113,7 @@ def test_bench_diff_names_each_differing_field_and_exits_1(tmp_path):
 
 def test_bench_diff_tol_allows_a_float_difference_within_it(tmp_path):
     one = tmp_path / "one.jsonl"
-    rec = json.loads((ROOT / ROBUST).read_text().splitlines()[0])
+    rec = json.loads(gzip.decompress((ROOT / ROBUST).read_bytes()).decode().splitlines()[0])
     rec["final_dist_m"] += 0.004
     one.write_text(json.dumps(rec) + "\n")
     exact = cli("bench", "diff", one, ROBUST)
