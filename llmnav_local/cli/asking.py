@@ -29,8 +29,8 @@ def report(res, asking: str = "run") -> None:
     typer.secho("\n" + (said if said.startswith(res.stop + ":") else f"{res.stop}: {said}"), fg=colour, bold=True)
     offered = res.offered
     if res.stop == "unsure":
-        typer.secho("  nothing was driven: say which one (`chat` asks), or rerun with --best-guess",
-                    fg=typer.colors.YELLOW)
+        typer.secho("  nothing was driven: " + ("name the one you meant" if asking == "chat" else
+                    "say which one (`chat` asks), or rerun with --best-guess"), fg=typer.colors.YELLOW)
     elif offered and not res.absent and asking != "asked":
         said = " or ".join(f"the {o}" for o in offered if o != "none") + (" (or nothing here)" if "none" in offered else "")
         typer.secho(f"  unsure: {said}; it went with the goal above{ASK_HINT[asking]}", fg=typer.colors.YELLOW)

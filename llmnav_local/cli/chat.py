@@ -47,7 +47,8 @@ def chat(
     """Talk to the robot: type instructions, watch the reasoning and tool calls stream. /quit to leave.
 
     When it is unsure it asks "The sofa or the armchair?": answer with a number, a name, other
-    words ("the comfy one"), "neither", or a new instruction."""
+    words ("the comfy one"), "neither", or a new instruction. With --no-ask (or input that is not
+    a terminal) it drives nowhere and says what it was unsure between."""
     check_live(live, live_host, live_port, real_time, live_wait)
     model = choose_model(model, "chat")
     with live_stream(live, live_host, live_port, real_time, live_wait) as stream:  # one server for the session
@@ -56,6 +57,8 @@ def chat(
         apply_coverage(agent, coverage)
         if ask if ask is not None else sys.stdin.isatty():
             agent.ask = ask_person
+        else:  # nobody to ask this turn: drive nowhere and say which, as `run` does; the next line can name it
+            agent.config.unsure = "stop"
         rec = bags.recorder(agent.session.scene, world, stream=stream)
         try:
             instructions = _converse(agent, spec.name, world, rec)
