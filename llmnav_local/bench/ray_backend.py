@@ -1,9 +1,11 @@
 """`bench --backend ray`: the same trials as `--workers`, run by Ray actors.
 
 One actor per worker (`TrialActor`, one CPU each) holds a `TrialRunner`: a Navigator per scene and
-each model loaded once, as a worker process does. The driver hands the jobs out through Ray's
-`ActorPool` (the next job to the first actor that is free, job order) and writes every record that
+each model loaded once, as a worker process does. The driver hands the jobs out (`ray_pool.TrialPool`:
+the next job to the first actor that is free, job order) and writes every record that
 comes back itself, to the same resumable `records.jsonl`, so resume works as with `--workers`.
+A worker lost with its node (or its process) has its trial redone on another, and Ray restarts it
+where a CPU is free (`ray_pool.py`); a record is never lost nor written twice.
 
 * No `address`: this call starts a local Ray (`ray.init(address="local")`, `num_cpus=workers`, no
   dashboard, nothing but 127.0.0.1, usage stats off, the workers' output not forwarded) and shuts
@@ -20,13 +22,15 @@ import logging
 import os
 import signal
 import threading
-import time
 
+from llmnav_local.bench.ray_pool import Recovery, TrialPool
 from llmnav_local.bench.run_trial import DefaultModels, Job, TrialRunner
 from llmnav_local.errors import LlmnavError, UserError
+from llmnav_local.fileio import warn
 
 INSTALL_HINT = "pip install 'llmnav-local[ray]'"
 LOCAL_OBJECT_STORE_BYTES = 128 * 1024**2  # records are a few kB; Ray's default takes 30 % of the RAM
+MAX_RESTARTS = 4  # of each actor, by Ray, where it finds a CPU (after its node was lost, say)
 
 
 def require_ray():
@@ -83,6 +87,10 @@ class TrialActor:
         except LlmnavError as exc:  # bad input (a model that does not load, a context too small): its message
             return "user_error", str(exc)
 
+    def ready(self) -> bool:
+        """Answered once the actor runs (after a restart, too)."""
+        return True
+
     def close(self) -> None:
         self.runner.close()
 
@@ -111,46 +119,37 @@ def _start(ray, workers: int, address: str | None) -> bool:
 
 def run_ray(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
             planner: str = "robust", address: str | None = None, settings=None,
-            record_dir=None) -> None:
-    """Run `todo` on `workers` Ray actors; `write(record)` for each, in the order they finish."""
+            record_dir=None) -> Recovery:
+    """Run `todo` on `workers` Ray actors; `write(record)` for each, in the order they finish. A
+    worker lost with its node has its trial redone on another (ray_pool.TrialPool); what that cost
+    is returned, and said on stderr at the end. No worker left: ray_pool.WorkersLost."""
     ray = require_ray()
-    from ray.util import ActorPool
-
     n = min(workers, len(todo))
     if model_factory is None:  # local: each actor its share of this machine's cores; a cluster: the node's own default
         model_factory = DefaultModels(0 if address else max(1, (os.cpu_count() or 1) // n))
     started = _start(ray, workers, address)
     actors = []
     try:
-        cls = ray.remote(num_cpus=1, max_restarts=0)(TrialActor)
+        # SPREAD: one node lost takes as few workers as it can with it
+        cls = ray.remote(num_cpus=1, max_restarts=MAX_RESTARTS, max_task_retries=0,
+                         scheduling_strategy="SPREAD")(TrialActor)
         actors = [cls.remote(model_factory, configs, planner, settings, record_dir) for _ in range(n)]
-        pool = ActorPool(actors)
-        jobs = iter(todo)
-
-        def submit_next() -> None:
-            if deadline is not None and time.time() >= deadline:
-                return  # start no trial after the deadline; those under way finish
-            job = next(jobs, None)
-            if job is not None:
-                pool.submit(lambda actor, j: actor.run.remote(j), job)
-
-        for _ in range(n):
-            submit_next()
-        while pool.has_next():
-            try:
-                kind, payload = pool.get_next_unordered()
-            except ray.exceptions.RayTaskError as exc:  # a bug in a trial: its traceback, from the actor
-                raise RuntimeError(f"a bench actor failed:\n{exc}") from None
-            except ray.exceptions.RayActorError as exc:
-                raise RuntimeError(f"a bench actor died: {str(exc).splitlines()[0]}") from None
-            if kind == "user_error":
-                raise UserError(payload)
-            write(payload)
-            submit_next()
-        ray.get([a.close.remote() for a in actors], timeout=60)  # all done: close the simulators, the models
+        pool = TrialPool(ray, list(actors), todo, write, deadline)
+        recovery = pool.run()
+        if recovery.redone:
+            warn(recovery.summary())
+        _close(ray, [actors[i] for i in pool.live()])
+        return recovery
     finally:
-        if actors:  # interrupted or failed: a trial under way is not waited for
-            for a in actors:
-                ray.kill(a)
+        for a in actors:  # interrupted or failed: a trial under way is not waited for
+            ray.kill(a)
         if started:
             ray.shutdown()
+
+
+def _close(ray, actors: list) -> None:
+    """Close the simulators and models of the actors left (all done); one lost just now is let go."""
+    try:
+        ray.get([a.close.remote() for a in actors], timeout=60)
+    except (ray.exceptions.RayActorError, ray.exceptions.GetTimeoutError):
+        pass  # killed next in any case

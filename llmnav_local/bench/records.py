@@ -128,16 +128,19 @@ def _record_problem(rec) -> str:
 
 
 def write_manifest(out: Path, keys: list[str], unreachable: dict[str, float], planner: str,
-                   settings: dict | None = None, profile: dict | None = None) -> Path:
+                   settings: dict | None = None, profile: dict | None = None, recovery: dict | None = None) -> Path:
     """`out/bench.json`: the job order of this command, the unreachable shares (0..1) and the
     drives' and planner's settings (sim.drive_settings.DriveSettings.as_dict), atomically; after
-    the run, also its profile (sim.profile.bench_profile: wall, physics, the sections)."""
+    the run, also its profile (sim.profile.bench_profile: wall, physics, the sections) and, when
+    Ray workers were lost with their nodes, what that cost (ray_backend.Recovery.as_dict)."""
     path = Path(out) / MANIFEST_FILE
     data = {"format": MANIFEST_FORMAT, "planner": planner, "unreachable_share": unreachable, "keys": keys}
     if settings is not None:
         data["settings"] = settings
     if profile is not None:
         data["profile"] = profile
+    if recovery is not None:
+        data["recovery"] = recovery
     return write_atomic(path, json.dumps(data, indent=0) + "\n")
 
 
