@@ -39,11 +39,11 @@ from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
 from llmnav_local.bench.records import (RECORDS_FILE, Progress, read_manifest, read_records, slim_record,
                                         write_manifest)
-from llmnav_local.bench.run_trial import Job, ModelFactory, TrialRunner, record_key
+from llmnav_local.bench.run_trial import Job, ModelFactory, record_key
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trialset import MAX_POINT_TRIALS, N_TARGETS, load_or_generate, targets_for
-from llmnav_local.bench.workers import WorkerKilled, run_parallel
-from llmnav_local.sim.profile import PROFILE, bench_profile
+from llmnav_local.bench.workers import WorkerKilled, run_in_process, run_parallel
+from llmnav_local.sim.profile import bench_profile
 
 METHODS = ("conventional", "agent")
 BACKENDS = ("processes", "ray")
@@ -62,6 +62,8 @@ class BenchRun:
     # where the time went (sim.profile.bench_profile: wall, physics floor, sections); None with Ray
     # or when no trial ran now
     profile: dict | None = None
+    # what Ray workers lost with their nodes cost (ray_backend.Recovery.as_dict); None when none was
+    recovery: dict | None = None
 
     @property
     def complete(self) -> bool:
@@ -196,7 +198,8 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
     paper's pipeline, to reproduce its Table 1); every record says which ran, and one `out` holds
     one planner's records (a record without the field was written before planners existed: paper).
     `backend`: "processes" (default; `workers` spawned processes, or this one for 1) or "ray" (`workers`
-    Ray actors on a local Ray this call starts, or on the cluster at `address`, e.g. "auto").
+    Ray actors on a local Ray this call starts, or on the cluster at `address`, e.g. "auto"; a worker
+    lost with its node has its trial redone on another, `BenchRun.recovery` says what it cost).
     `settings`: the drives' and the planner's settings (sim.drive_settings; None: the defaults),
     all of them in bench.json, those not the defaults in every record; one `out` holds one
     setting's records.
@@ -205,6 +208,61 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
     """
     planner = check_planner(planner)
     settings = settings or DriveSettings()
+    _check_backend(backend, address)
+    t0 = time.perf_counter()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    record_dir = _record_dir(out) if record else None
+    _check_counts(workers, trials, agent_trials, time_limit_s)
+    deadline = None if time_limit_s is None else time.time() + time_limit_s
+    scene_names = resolve_scenes(scenes)
+    methods, models = _methods_and_models(methods, models)
+    fams = resolve_families(families)
+    configs = _agent_configs(methods, models, agent_config, model_factory)
+    jobs, shares = plan_jobs(out, scene_names, methods, models, trials, agent_trials, fams, seed)
+    path = out / RECORDS_FILE
+    done = _done_records(path, jobs, planner, settings)
+    todo = [j for j in jobs if j.key not in done]
+    keys = [j.key for j in jobs]
+    try:
+        # the profile of the last run that ran trials stays until this one has run some
+        write_manifest(out, keys, shares, planner, settings.as_dict(), _last_profile(out))
+        f = path.open("ab", buffering=0)
+    except OSError as exc:
+        raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
+    bar = Progress(len(jobs), len(jobs) - len(todo), progress)
+    profiles: list[dict] = []
+    with f:
+        def write(rec: dict) -> None:
+            try:
+                append_whole(f, (json.dumps(rec, ensure_ascii=False) + "\n").encode("utf-8"))
+            except OSError as exc:
+                raise disk_error(exc, path, kept=_kept(path, jobs, done)) or exc
+            done[rec["key"]] = slim_record(rec)
+            bar.step(rec)
+
+        try:
+            n_workers, recovery = _run_todo(todo, backend, workers, address, model_factory, configs, write,
+                                            deadline, planner, settings, record_dir, profiles,
+                                            kept=lambda: _kept(path, jobs, done, fix=""))
+        finally:
+            bar.close()
+    records = [done[j.key] for j in jobs if j.key in done]
+    new = len(records) - (len(jobs) - len(todo))
+    wall = time.perf_counter() - t0
+    prof = bench_profile(profiles, wall, n_workers, new) if profiles and new else None
+    lost = recovery.as_dict() if recovery is not None and recovery.redone else None
+    if prof is not None or lost is not None:
+        try:
+            write_manifest(out, keys, shares, planner, settings.as_dict(), prof or _last_profile(out), lost)
+        except OSError as exc:
+            raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
+    return BenchRun(out, path, records, new, len(jobs) - len(todo), wall, shares,
+                    planned=len(jobs), profile=prof, recovery=lost)
+
+
+def _check_backend(backend: str, address: str | None) -> None:
+    """A backend we have, an address only with Ray, and Ray installed and the address answering."""
     if backend not in BACKENDS:
         raise UserError(f"unknown backend {backend!r}; available: {', '.join(BACKENDS)}")
     if address is not None and backend != "ray":
@@ -214,20 +272,23 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
 
         require_ray()  # not installed: say how to install it, before any work
         check_address(address)
-    t0 = time.perf_counter()
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    record_dir = None
-    if record:
-        from llmnav_local.viz.bag import INSTALL_HINT, bag_support
 
-        if not bag_support():
-            raise UserError(f"--record writes ROS 2 bags, which needs {INSTALL_HINT}")
-        record_dir = out / "bags"
-        try:
-            record_dir.mkdir(exist_ok=True)
-        except OSError as exc:
-            raise disk_error(exc, record_dir) or exc
+
+def _record_dir(out: Path) -> Path:
+    """`out/bags/`, made now, for `--record`; without the `ros` extra a UserError before any work."""
+    from llmnav_local.viz.bag import INSTALL_HINT, bag_support
+
+    if not bag_support():
+        raise UserError(f"--record writes ROS 2 bags, which needs {INSTALL_HINT}")
+    record_dir = out / "bags"
+    try:
+        record_dir.mkdir(exist_ok=True)
+    except OSError as exc:
+        raise disk_error(exc, record_dir) or exc
+    return record_dir
+
+
+def _check_counts(workers: int, trials: int, agent_trials: int, time_limit_s: float | None) -> None:
     if workers < 1:
         raise UserError(f"--workers must be >= 1, got {workers}")
     if trials < 0 or agent_trials < 0:
@@ -236,25 +297,40 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
         raise UserError(f"--trials {trials}: at most {MAX_POINT_TRIALS:,} point trials a scene")
     if time_limit_s is not None and time_limit_s <= 0:
         raise UserError(f"--time-limit must be > 0 minutes, got {time_limit_s / 60:g}")
-    deadline = None if time_limit_s is None else time.time() + time_limit_s
-    scene_names = resolve_scenes(scenes)
-    methods = list(dict.fromkeys(m.strip() for m in (methods.split(",") if isinstance(methods, str) else methods) if m.strip()))
+
+
+def _names(spec) -> list[str]:
+    """A comma list or a list of names -> the names, stripped, each once, in order."""
+    items = spec.split(",") if isinstance(spec, str) else spec
+    return list(dict.fromkeys(m.strip() for m in items if m.strip()))
+
+
+def _methods_and_models(methods, models) -> tuple[list[str], list[str]]:
+    """The known methods asked for, and the models (none unless the agent method runs)."""
+    methods = _names(methods)
     bad = [m for m in methods if m not in METHODS]
     if bad or not methods:
         raise UserError(f"unknown method {', '.join(bad) or '(none)'}; available: {', '.join(METHODS)}")
-    models = list(dict.fromkeys(m.strip() for m in (models.split(",") if isinstance(models, str) else models) if m.strip()))
-    models = models if "agent" in methods else []
-    fams = resolve_families(families)
-    configs = {}
-    if "agent" in methods:
-        configs = agent_configs_for(models, agent_config)  # unknown model -> ModelError here
-        if model_factory is None:
-            from llmnav_local.llm.config import resolve_model
+    return methods, (_names(models) if "agent" in methods else [])
 
-            for name in models:
-                resolve_model(name).require_path()  # missing file: fail before any work
-    jobs, shares = plan_jobs(out, scene_names, methods, models, trials, agent_trials, fams, seed)
-    path = out / RECORDS_FILE
+
+def _agent_configs(methods: list[str], models: list[str], agent_config, model_factory) -> dict:
+    """Each model's AgentConfig; an unknown model, or (loading from models.toml) a missing model
+    file, fails here, before any work."""
+    if "agent" not in methods:
+        return {}
+    configs = agent_configs_for(models, agent_config)  # unknown model -> ModelError here
+    if model_factory is None:
+        from llmnav_local.llm.config import resolve_model
+
+        for name in models:
+            resolve_model(name).require_path()
+    return configs
+
+
+def _done_records(path: Path, jobs: list[Job], planner: str, settings: DriveSettings) -> dict[str, dict]:
+    """The records already in `path` (slim), checked to be this command's: the same trials, the
+    same planner, the same settings; else a UserError that asks for a new --out."""
     done = {k: slim_record(r) for k, r in read_records(path).items()}
     for job in jobs:
         rec = done.get(job.key)
@@ -269,64 +345,33 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
     if any(r.get("settings", {}) != over for r in done.values()):
         raise UserError(f"{path} holds records of other --set settings than {over or 'the defaults'}; "
                         "use a new --out folder")
-    todo = [j for j in jobs if j.key not in done]
+    return done
+
+
+def _run_todo(todo: list[Job], backend: str, workers: int, address: str | None, model_factory, configs: dict,
+              write, deadline: float | None, planner: str, settings: DriveSettings, record_dir: Path | None,
+              profiles: list, kept) -> tuple[int, object]:
+    """Run `todo` on the backend, `write(record)` each; (the workers that had a profile, what lost
+    Ray workers cost or None). A worker killed from outside, or every Ray worker gone, is a
+    UserError that ends with `kept()`: what the records file holds and how to resume."""
+    if backend == "ray" and todo:
+        from llmnav_local.bench.ray_backend import run_ray
+        from llmnav_local.bench.ray_pool import WorkersLost
+
+        try:
+            recovery = run_ray(todo, workers, model_factory, configs, write, deadline, planner, address, settings,
+                               record_dir)
+        except WorkersLost as exc:
+            raise UserError(f"{exc}; {kept()}") from None
+        return 1, recovery
+    if workers == 1 or len(todo) <= 1:
+        run_in_process(todo, model_factory, configs, write, deadline, planner, settings, record_dir, profiles)
+        return 1, None
     try:
-        # the profile of the last run that ran trials stays until this one has run some
-        write_manifest(out, [j.key for j in jobs], shares, planner, settings.as_dict(), _last_profile(out))
-        f = path.open("ab", buffering=0)
-    except OSError as exc:
-        raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
-    bar = Progress(len(jobs), len(jobs) - len(todo), progress)
-    profiles: list[dict] = []
-    n_workers = 1
-    with f:
-        def write(rec: dict) -> None:
-            try:
-                append_whole(f, (json.dumps(rec, ensure_ascii=False) + "\n").encode("utf-8"))
-            except OSError as exc:
-                raise disk_error(exc, path, kept=_kept(path, jobs, done)) or exc
-            done[rec["key"]] = slim_record(rec)
-            bar.step(rec)
-
-        try:
-            if backend == "ray" and todo:
-                from llmnav_local.bench.ray_backend import run_ray
-
-                run_ray(todo, workers, model_factory, configs, write, deadline, planner, address, settings,
-                        record_dir)
-            elif workers == 1 or len(todo) <= 1:
-                PROFILE.reset()  # this process is the one worker: its profile from here
-                runner = TrialRunner(model_factory, configs, planner, settings, record_dir)
-                try:
-                    for job in todo:
-                        if deadline is not None and time.time() >= deadline:
-                            break
-                        rec = runner.run(job)
-                        with PROFILE.section("queue"):
-                            write(rec)
-                finally:
-                    runner.close()
-                    profiles.append(PROFILE.snapshot())
-            else:
-                n_workers = min(workers, len(todo))
-                try:
-                    run_parallel(todo, workers, model_factory, configs, write, deadline, planner, settings,
-                                 record_dir, profiles)
-                except WorkerKilled as exc:
-                    raise UserError(f"{exc}; {_kept(path, jobs, done, fix='')}") from None
-        finally:
-            bar.close()
-    records = [done[j.key] for j in jobs if j.key in done]
-    new = len(records) - (len(jobs) - len(todo))
-    wall = time.perf_counter() - t0
-    prof = bench_profile(profiles, wall, n_workers, new) if profiles and new else None
-    if prof is not None:
-        try:
-            write_manifest(out, [j.key for j in jobs], shares, planner, settings.as_dict(), prof)
-        except OSError as exc:
-            raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
-    return BenchRun(out, path, records, new, len(jobs) - len(todo), wall, shares,
-                    planned=len(jobs), profile=prof)
+        run_parallel(todo, workers, model_factory, configs, write, deadline, planner, settings, record_dir, profiles)
+    except WorkerKilled as exc:
+        raise UserError(f"{exc}; {kept()}") from None
+    return min(workers, len(todo)), None
 
 
 def _last_profile(out: Path) -> dict | None:

@@ -1,5 +1,6 @@
 """`--workers N`: the worker processes of a bench run and the one job queue they share.
 
+`run_in_process` runs the trials in this process, one after another (`--workers 1`).
 `run_parallel` starts that many "spawn" processes (`worker_main`), each with its own
 `run_trial.TrialRunner` (a Navigator per scene, each model loaded once). They take the trials
 from one `JobQueue`: each start pose's trials are one worker's (`home_lists`, so its caches stay
@@ -105,6 +106,26 @@ def worker_main(jobs: JobQueue, w: int, results, model_factory, agent_configs, d
         results.put(("error", traceback.format_exc()))
     finally:
         runner.close()
+
+
+def run_in_process(todo: list[Job], model_factory, configs, write, deadline: float | None = None,
+                   planner: str = DEFAULT_PLANNER, settings: DriveSettings | None = None,
+                   record_dir: Path | None = None, profiles: list | None = None) -> None:
+    """Run `todo` here, the one worker: `write(record)` each; this process's profile (from now) is
+    appended to `profiles` when given, also when a trial fails."""
+    PROFILE.reset()
+    runner = TrialRunner(model_factory, configs, planner, settings, record_dir)
+    try:
+        for job in todo:
+            if deadline is not None and time.time() >= deadline:
+                break
+            rec = runner.run(job)
+            with PROFILE.section("queue"):
+                write(rec)
+    finally:
+        runner.close()
+        if profiles is not None:
+            profiles.append(PROFILE.snapshot())
 
 
 def run_parallel(todo: list[Job], workers: int, model_factory, configs, write, deadline: float | None = None,
