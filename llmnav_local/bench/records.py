@@ -13,10 +13,11 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Self
 
 from llmnav_local.bench.metrics import REQUIRED_KEYS
 from llmnav_local.errors import UserError
-from llmnav_local.fileio import disk_error, warn, write_atomic
+from llmnav_local.fileio import append_whole, disk_error, warn, write_atomic
 
 RECORDS_FILE = "records.jsonl"
 RECORDS_GZ = RECORDS_FILE + ".gz"  # a finished run, compressed to be kept (results/): read, never appended to
@@ -160,6 +161,51 @@ def read_manifest(folder: Path) -> dict | None:
         raise UserError(f"{path}: not a bench manifest of format {MANIFEST_FORMAT}; remove it to report the "
                         "records in file order")
     return data
+
+
+class RecordsFile:
+    """The records file of a run, open to append whole lines; `done` (key -> slim record) and the
+    progress bar follow each record written. A full or read-only disk is a DiskError that says
+    what the file holds (`kept`). `first()` runs before the file is opened (the manifest)."""
+
+    def __init__(self, path: Path, jobs: list, done: dict, progress: bool = True, first=None):
+        self.path, self.jobs, self.done = path, jobs, done
+        if first is not None:
+            self.on_disk(first)
+        self.f = self.on_disk(lambda: path.open("ab", buffering=0))
+        self.bar = Progress(len(jobs), sum(1 for j in jobs if j.key in done), progress)
+
+    def write(self, rec: dict) -> None:
+        try:
+            append_whole(self.f, (json.dumps(rec, ensure_ascii=False) + "\n").encode("utf-8"))
+        except OSError as exc:
+            raise disk_error(exc, self.path, kept=self.kept()) or exc
+        self.done[rec["key"]] = slim_record(rec)
+        self.bar.step(rec)
+
+    def on_disk(self, fn):
+        """`fn()`, an OSError of the disk's made a DiskError that says what the records file holds."""
+        try:
+            return fn()
+        except OSError as exc:
+            raise disk_error(exc, kept=self.kept()) or exc
+
+    def kept(self, fix: str = "free some space and ") -> str:
+        """What a stopped run leaves: how many whole records, and how to go on (`fix` first)."""
+        jobs, done = self.jobs, self.done
+        n = sum(1 for j in jobs if j.key in done)
+        if n == 0:
+            return f"no trial record was written to {self.path}; {fix}rerun the same command"
+        upto = all(j.key in done for j in jobs[:n])
+        what = f"records up to trial {n} of {len(jobs)}" if upto else f"records of {n} of {len(jobs)} trials"
+        return f"{what} are complete in {self.path}; {fix}rerun the same command to resume"
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.close()
+        self.f.close()
 
 
 class Progress:

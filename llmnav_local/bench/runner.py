@@ -24,20 +24,20 @@ so `report.rebuild_report` makes the same report from the records alone, without
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 from llmnav_local.errors import UserError
-from llmnav_local.fileio import FolderLock, append_whole, disk_error
+from llmnav_local.fileio import FolderLock, disk_error
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, build_occupancy
 from llmnav_local.robotics.planners import DEFAULT_PLANNER, check_planner
 from llmnav_local.robotics.scene import load_scene, scene_files
 from llmnav_local.sim.drive_settings import DriveSettings
 from llmnav_local.bench.instructions import Family, TaskBuilder, load_families
-from llmnav_local.bench.records import (RECORDS_FILE, Progress, read_manifest, read_records, slim_record,
+from llmnav_local.bench.records import (RECORDS_FILE, RecordsFile, read_manifest, read_records, slim_record,
                                         write_manifest)
 from llmnav_local.bench.run_trial import Job, ModelFactory, record_key
 from llmnav_local.bench.reference import ReferencePlanner
@@ -223,40 +223,20 @@ def _run_bench(out: str | Path, scenes="all", methods=("conventional",), models=
     path = out / RECORDS_FILE
     done = _done_records(path, jobs, planner, settings)
     todo = [j for j in jobs if j.key not in done]
-    keys = [j.key for j in jobs]
-    try:
-        # the profile of the last run that ran trials stays until this one has run some
-        write_manifest(out, keys, shares, planner, settings.as_dict(), _last_profile(out))
-        f = path.open("ab", buffering=0)
-    except OSError as exc:
-        raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
-    bar = Progress(len(jobs), len(jobs) - len(todo), progress)
+    manifest = partial(write_manifest, out, [j.key for j in jobs], shares, planner, settings.as_dict())
     profiles: list[dict] = []
-    with f:
-        def write(rec: dict) -> None:
-            try:
-                append_whole(f, (json.dumps(rec, ensure_ascii=False) + "\n").encode("utf-8"))
-            except OSError as exc:
-                raise disk_error(exc, path, kept=_kept(path, jobs, done)) or exc
-            done[rec["key"]] = slim_record(rec)
-            bar.step(rec)
-
-        try:
-            n_workers, recovery = _run_todo(todo, backend, workers, address, model_factory, configs, write,
-                                            deadline, planner, settings, record_dir, profiles,
-                                            kept=lambda: _kept(path, jobs, done, fix=""))
-        finally:
-            bar.close()
+    # the profile of the last run that ran trials stays in bench.json until this one has run some
+    with RecordsFile(path, jobs, done, progress, first=lambda: manifest(_last_profile(out))) as records_file:
+        n_workers, recovery = _run_todo(todo, backend, workers, address, model_factory, configs, records_file.write,
+                                        deadline, planner, settings, record_dir, profiles,
+                                        kept=lambda: records_file.kept(fix=""))
     records = [done[j.key] for j in jobs if j.key in done]
     new = len(records) - (len(jobs) - len(todo))
     wall = time.perf_counter() - t0
     prof = bench_profile(profiles, wall, n_workers, new) if profiles and new else None
     lost = recovery.as_dict() if recovery is not None and recovery.redone else None
     if prof is not None or lost is not None:
-        try:
-            write_manifest(out, keys, shares, planner, settings.as_dict(), prof or _last_profile(out), lost)
-        except OSError as exc:
-            raise disk_error(exc, kept=_kept(path, jobs, done)) or exc
+        records_file.on_disk(lambda: manifest(prof or _last_profile(out), lost))
     return BenchRun(out, path, records, new, len(jobs) - len(todo), wall, shares,
                     planned=len(jobs), profile=prof, recovery=lost)
 
@@ -380,13 +360,3 @@ def _last_profile(out: Path) -> dict | None:
         return (read_manifest(out) or {}).get("profile")
     except UserError:
         return None
-
-
-def _kept(path: Path, jobs: list[Job], done: dict, fix: str = "free some space and ") -> str:
-    """What a stopped run leaves: how many whole records, and how to go on (`fix` first)."""
-    n = sum(1 for j in jobs if j.key in done)
-    if n == 0:
-        return f"no trial record was written to {path}; {fix}rerun the same command"
-    upto = all(j.key in done for j in jobs[:n])
-    what = f"records up to trial {n} of {len(jobs)}" if upto else f"records of {n} of {len(jobs)} trials"
-    return f"{what} are complete in {path}; {fix}rerun the same command to resume"
