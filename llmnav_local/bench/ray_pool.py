@@ -99,9 +99,10 @@ class TrialPool:
         except exc.RayTaskError as e:  # a bug in a trial: its traceback, from the actor
             raise RuntimeError(f"a bench actor failed:\n{e}") from None
         except exc.RayActorError as e:
-            if e.actor_init_failed:  # not a lost node: the actor cannot start (a bug, a broken install)
+            if getattr(e, "actor_init_failed", False):  # not a lost node: the actor cannot start (a bug)
                 raise RuntimeError(f"a bench actor failed to start:\n{e}") from None
-            self._lost(i, job, t0, gone=isinstance(e, exc.ActorDiedError), preempted=e.preempted)
+            # `preempted`: a node drained before it went (a spot instance); not every Ray version says so
+            self._lost(i, job, t0, gone=isinstance(e, exc.ActorDiedError), preempted=getattr(e, "preempted", False))
             return
         except exc.ObjectLostError:  # the record was on a node that died before it came here
             self._lost(i, job, t0, gone=False, preempted=False)

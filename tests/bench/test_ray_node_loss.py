@@ -9,7 +9,6 @@ removal to land mid-run: a node lost after the last trial would test nothing.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -24,8 +23,8 @@ from llmnav_local.bench.records import MANIFEST_FILE, RECORDS_FILE, read_records
 from llmnav_local.bench.runner import run_bench
 
 CLI = [sys.executable, "-m", "llmnav_local.cli"]
-TRIALS = 80  # bedroom point trials; two workers take ~4 s for them
-REMOVE_AFTER = 8  # records in when the worker node is removed
+TRIALS = 60  # bedroom point trials (the tracker's case): two workers take 5-15 s for them on 2 busy cores
+REMOVE_AFTER = 17  # records in when the worker node is removed
 STORE_BYTES = 80 * 1024**2  # each node's object store: records are a few kB
 pytestmark = [needs_ray, pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="needs /proc")]
 
@@ -39,8 +38,8 @@ def one_process(tmp_path_factory):
 
 @pytest.fixture
 def cluster(monkeypatch):
-    """A head node and one worker node on this machine, both carrying this test's mark; `head_cpus`
-    and `worker_cpus` set by the test through `cluster.start`."""
+    """(start, mark): `start(head_cpus, worker_cpus)` makes a cluster of a head node and one worker
+    node on this machine and returns it and the worker node; every Ray process carries `mark`."""
     mark = uuid.uuid4().hex
     monkeypatch.setenv("LLMNAV_TEST_MARK", mark)
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
@@ -49,8 +48,8 @@ def cluster(monkeypatch):
     made = []
 
     def start(head_cpus: int, worker_cpus: int):
-        c = Cluster(initialize_head=True, head_node_args=dict(num_cpus=head_cpus, object_store_memory=STORE_BYTES,
-                                                              include_dashboard=False))
+        head = {"num_cpus": head_cpus, "object_store_memory": STORE_BYTES, "include_dashboard": False}
+        c = Cluster(initialize_head=True, head_node_args=head)
         made.append(c)
         worker = c.add_node(num_cpus=worker_cpus, object_store_memory=STORE_BYTES)
         c.wait_for_nodes()
@@ -120,7 +119,7 @@ def test_with_every_node_gone_the_run_stops_and_the_same_command_resumes(one_pro
     kept = read_records(records, repair=False)
     assert REMOVE_AFTER <= len(kept) == len(records.read_text().splitlines()) < len(one_process.records)
     c.add_node(num_cpus=2, object_store_memory=STORE_BYTES)  # a node is back: the same command goes on
-    again = subprocess.run(cmd, capture_output=True, text=True, cwd=out, timeout=180)
+    again = subprocess.run(cmd, capture_output=True, text=True, cwd=out, timeout=180, check=False)
     n = len(one_process.records)
     assert again.returncode == 0, again.stdout + again.stderr
     assert f"{n} trials ({n - len(kept)} run now, {len(kept)} resumed)" in again.stdout

@@ -115,8 +115,8 @@ def test_a_lost_trial_is_redone_on_the_live_worker_and_written_once(capsys):
                                                            ("t3", "a")]
     assert (recovery.redone, recovery.back) == (1, 0) and recovery.lost_s >= 0
     err = capsys.readouterr().err.splitlines()
-    assert err == ["warning: a Ray worker died (its node was lost, or its process killed); its trial "
-                   "conventional/-/t3 is redone on another worker"]
+    assert err == [("warning: a Ray worker died (its node was lost, or its process killed); its trial "
+                    "conventional/-/t3 is redone on another worker")]
 
 
 def test_a_restarted_worker_is_asked_and_takes_trials_again():
