@@ -4,6 +4,7 @@
 every rerun of that command) holds the command's job order (record keys), the share of unreachable
 point targets per scene over all generated trials, and the planner: with it, a report rebuilt from
 the records alone equals the one the run wrote (the tables and pictures depend on the order).
+After a Ray run that lost workers with their nodes, it also says what that cost (`recovery`).
 """
 from __future__ import annotations
 

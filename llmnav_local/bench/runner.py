@@ -17,7 +17,8 @@ With `workers > 1`, that many "spawn" processes take the trials from one shared 
 and a worker whose own are done takes the last of the longest list left, so no worker idles while
 a trial is left; each builds its own Navigator per scene and loads each model once, and sends records back to this
 process, which alone writes the file (in the order they finish). `backend="ray"` runs the same
-trials on Ray actors instead (`ray_backend.py`), one machine or a cluster; records come back the same way.
+trials on Ray actors instead (`ray_backend.py`), one machine or a cluster; records come back the same way,
+and a worker lost with its node has its trial redone on another (`ray_pool.py`).
 
 `bench.json` (`records.write_manifest`) holds the last command's job order and unreachable shares,
 so `report.rebuild_report` makes the same report from the records alone, without a simulator.
