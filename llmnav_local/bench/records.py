@@ -4,6 +4,7 @@
 every rerun of that command) holds the command's job order (record keys), the share of unreachable
 point targets per scene over all generated trials, and the planner: with it, a report rebuilt from
 the records alone equals the one the run wrote (the tables and pictures depend on the order).
+After a Ray run that lost workers with their nodes, it also says what that cost (`recovery`).
 """
 from __future__ import annotations
 
@@ -13,10 +14,11 @@ import math
 import sys
 import time
 from pathlib import Path
+from typing import Self
 
 from llmnav_local.bench.metrics import REQUIRED_KEYS
 from llmnav_local.errors import UserError
-from llmnav_local.fileio import disk_error, warn, write_atomic
+from llmnav_local.fileio import append_whole, disk_error, warn, write_atomic
 
 RECORDS_FILE = "records.jsonl"
 RECORDS_GZ = RECORDS_FILE + ".gz"  # a finished run, compressed to be kept (results/): read, never appended to
@@ -128,16 +130,19 @@ def _record_problem(rec) -> str:
 
 
 def write_manifest(out: Path, keys: list[str], unreachable: dict[str, float], planner: str,
-                   settings: dict | None = None, profile: dict | None = None) -> Path:
+                   settings: dict | None = None, profile: dict | None = None, recovery: dict | None = None) -> Path:
     """`out/bench.json`: the job order of this command, the unreachable shares (0..1) and the
     drives' and planner's settings (sim.drive_settings.DriveSettings.as_dict), atomically; after
-    the run, also its profile (sim.profile.bench_profile: wall, physics, the sections)."""
+    the run, also its profile (sim.profile.bench_profile: wall, physics, the sections) and, when
+    Ray workers were lost with their nodes, what that cost (ray_backend.Recovery.as_dict)."""
     path = Path(out) / MANIFEST_FILE
     data = {"format": MANIFEST_FORMAT, "planner": planner, "unreachable_share": unreachable, "keys": keys}
     if settings is not None:
         data["settings"] = settings
     if profile is not None:
         data["profile"] = profile
+    if recovery is not None:
+        data["recovery"] = recovery
     return write_atomic(path, json.dumps(data, indent=0) + "\n")
 
 
@@ -157,6 +162,51 @@ def read_manifest(folder: Path) -> dict | None:
         raise UserError(f"{path}: not a bench manifest of format {MANIFEST_FORMAT}; remove it to report the "
                         "records in file order")
     return data
+
+
+class RecordsFile:
+    """The records file of a run, open to append whole lines; `done` (key -> slim record) and the
+    progress bar follow each record written. A full or read-only disk is a DiskError that says
+    what the file holds (`kept`). `first()` runs before the file is opened (the manifest)."""
+
+    def __init__(self, path: Path, jobs: list, done: dict, progress: bool = True, first=None):
+        self.path, self.jobs, self.done = path, jobs, done
+        if first is not None:
+            self.on_disk(first)
+        self.f = self.on_disk(lambda: path.open("ab", buffering=0))
+        self.bar = Progress(len(jobs), sum(1 for j in jobs if j.key in done), progress)
+
+    def write(self, rec: dict) -> None:
+        try:
+            append_whole(self.f, (json.dumps(rec, ensure_ascii=False) + "\n").encode("utf-8"))
+        except OSError as exc:
+            raise disk_error(exc, self.path, kept=self.kept()) or exc
+        self.done[rec["key"]] = slim_record(rec)
+        self.bar.step(rec)
+
+    def on_disk(self, fn):
+        """`fn()`, an OSError of the disk's made a DiskError that says what the records file holds."""
+        try:
+            return fn()
+        except OSError as exc:
+            raise disk_error(exc, kept=self.kept()) or exc
+
+    def kept(self, fix: str = "free some space and ") -> str:
+        """What a stopped run leaves: how many whole records, and how to go on (`fix` first)."""
+        jobs, done = self.jobs, self.done
+        n = sum(1 for j in jobs if j.key in done)
+        if n == 0:
+            return f"no trial record was written to {self.path}; {fix}rerun the same command"
+        upto = all(j.key in done for j in jobs[:n])
+        what = f"records up to trial {n} of {len(jobs)}" if upto else f"records of {n} of {len(jobs)} trials"
+        return f"{what} are complete in {self.path}; {fix}rerun the same command to resume"
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.bar.close()
+        self.f.close()
 
 
 class Progress:
