@@ -17,10 +17,10 @@ from llmnav_local.llm.config import resolve_model
 pytestmark = pytest.mark.slow
 
 
-def chat(model: str, lines: list[str], tmp_path) -> subprocess.CompletedProcess:
+def chat(model: str, lines: list[str], tmp_path, *flags: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "llmnav_local.cli", "chat", "--model", model, "--scene", "kitchen",
-                           "--out", str(tmp_path)], input="\n".join(lines) + "\n", capture_output=True, text=True,
-                          timeout=900)
+                           "--out", str(tmp_path), *flags], input="\n".join(lines) + "\n", capture_output=True,
+                          text=True, timeout=900)
 
 
 def reports(stdout: str) -> list[str]:
@@ -50,5 +50,15 @@ QWEN = resolve_model("qwen2.5-coder-1.5b")
 @pytest.mark.skipif(QWEN.path() is None or not QWEN.path().exists(),
                     reason="the 1.5B model is not here: llmnav-local models pull qwen2.5-coder-1.5b")
 def test_chat_with_the_development_model(tmp_path):
-    out = chat("qwen2.5-coder-1.5b", ["Take me to the dining table, please.", "I'm thirsty.", "bye"], tmp_path)
-    check_two_instructions(out)
+    """An implicit need: the model may be sure (it drives to the fridge; the next line, "the
+    fridge", is then a third instruction) or ask (the next line answers it): either way the need's
+    own drive ends at the fridge, and "bye" ends the session."""
+    out = chat("qwen2.5-coder-1.5b", ["Take me to the dining table, please.", "I'm thirsty.", "the fridge", "bye"],
+               tmp_path, "--ask")
+    assert out.returncode == 0, out.stderr[-2000:]
+    done = reports(out.stdout)
+    asked = len(done) == 2
+    assert len(done) == (2 if asked else 3), out.stdout[-3000:]
+    second = out.stdout.split("you> ")[2]
+    assert second.index("<motion_control>") < second.index("<attempt_completion>")
+    assert done[1][0] == "completed" and done[1][1].startswith("Arrived at the fridge ("), done
