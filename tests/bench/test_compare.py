@@ -51,10 +51,10 @@ def test_bench_compare_of_a_missing_file_is_one_error(tmp_path):
 
 
 def test_bench_same_targets_reproduces_the_committed_conventional_records(tmp_path):
-    agent = ROOT / "results" / "bench-agent-v8" / "qwen" / "records.jsonl"
-    committed = ROOT / "results" / "bench-agent-v8" / "conventional_same_targets.jsonl"
+    agent = ROOT / "results" / "bench-agent" / "qwen" / "records.jsonl.gz"
+    committed = ROOT / "results" / "bench-agent" / "conventional_same_targets.jsonl"
     three = tmp_path / "agent.jsonl"
-    three.write_text("".join(agent.read_text().splitlines(keepends=True)[:3]))
+    three.write_text("".join(gzip.decompress(agent.read_bytes()).decode().splitlines(keepends=True)[:3]))
     out = tmp_path / "conv.jsonl"
     r = cli("bench", "same-targets", three, "--out", out, "--no-progress")
     assert r.returncode == 0, r.stderr

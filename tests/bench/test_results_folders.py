@@ -2,7 +2,7 @@
 report from the records alone, and the rebuilt report is the committed one.
 
 Each folder takes about 3-5 s on 2 cores (1,800 records at most, no simulation, no model). The
-small folder (SmolLM2, 54 agent records) is compared file by file, pictures included; the others
+SmolLM2 agent folder is compared file by file, pictures included; the others
 on their stable tables (table1.csv, families.csv, table2.csv where there is one, summary.md). The
 reports have no timing of the report itself: their s/trial columns are the records' own wall_s.
 """
@@ -26,7 +26,7 @@ def _folders() -> list[Path]:
 
 def test_the_committed_results_folders_are_the_ones_the_docs_cite():
     names = [str(p.relative_to(RESULTS)) for p in _folders()]
-    assert names == ["bench-agent-v8/qwen", "bench-agent-v8/smollm2", "bench-conventional/paper",
+    assert names == ["bench-agent/qwen", "bench-agent/smollm2", "bench-conventional/paper",
                      "bench-conventional/robust"]
 
 
