@@ -1,6 +1,7 @@
 """The system prompt: prompts/system.md with the tool section generated from the registry."""
 from __future__ import annotations
 
+import re
 from string import Template
 
 from llmnav_local.robotics.control import HUSKY_MAX_SPEED_MPS
@@ -61,5 +62,47 @@ def system_prompt(scene: Scene, reasoning: str = "off", reg: Registry | None = N
         scene_title=scene.title.lower(), tools=tool_section(reg), thinking_rule=THINKING_RULES[reasoning],
         resolution=DEFAULT_RESOLUTION_M, robot_id=ROBOT_ID, max_speed=HUSKY_MAX_SPEED_MPS,
         x_min=xmin, x_max=xmax, y_min=ymin, y_max=ymax,
-        objects="; ".join(o.name + (f" ({', '.join(o.uses[:3])})" if o.uses else "") for o in scene.objects),
+        objects=object_listing(scene),
     ).strip() + "\n"
+
+
+COMPACT_ABOVE = 12  # objects: a room up to this size keeps the listing its calibration was fitted on
+
+
+def object_listing(scene: Scene) -> str:
+    """The room's objects as the system prompt lists them. Up to COMPACT_ABOVE objects: each name
+    with up to three of its uses (the goal decision's calibration was fitted on this text). A larger
+    room: names only, numbered copies folded ("lamp x3" is lamp, lamp 2 and lamp 3), grouped by room
+    when objects say theirs, so the prompt grows by a few tokens a kind of object; the details are
+    get_scene_info's."""
+    if len(scene.objects) <= COMPACT_ABOVE:
+        return "; ".join(o.name + (f" ({', '.join(o.uses[:3])})" if o.uses else "") for o in scene.objects)
+    rooms: dict[str | None, list[str]] = {}
+    for o in scene.objects:
+        rooms.setdefault(getattr(o, "room", None), []).append(o.name)
+    parts = [(f"{room}: " if room else "") + ", ".join(fold_copies(names)) for room, names in rooms.items()]
+    folded = any(" x" in p for p in parts)
+    return ("; ".join(parts) + " (" + ('"lamp x3" means lamp, lamp 2 and lamp 3; ' if folded else "")
+            + "get_scene_info gives each object's details)")
+
+
+_COPY = re.compile(r"^(.*\S) (\d+)$")
+
+
+def fold_copies(names: list[str]) -> list[str]:
+    """Names in order, numbered copies 2.. of a name folded into it: ["lamp", "sofa", "lamp 2",
+    "lamp 3"] -> ["lamp x3", "sofa"]. Copies that are not exactly 2..n stay as they are."""
+    present = set(names)
+    copies: dict[str, list[int]] = {}
+    for name in names:
+        m = _COPY.match(name)
+        if m and m.group(1) in present:
+            copies.setdefault(m.group(1), []).append(int(m.group(2)))
+    folded = {base for base, nums in copies.items() if sorted(nums) == list(range(2, len(nums) + 2))}
+    out = []
+    for name in names:
+        m = _COPY.match(name)
+        if m and m.group(1) in folded:
+            continue
+        out.append(f"{name} x{len(copies[name]) + 1}" if name in folded else name)
+    return out

@@ -13,6 +13,7 @@ import time
 from llmnav_local.agent.goal.calibrate import NONE, MAX_OFFERED, Calibration, logits, prediction_set, probabilities
 from llmnav_local.agent.goal.grounders import Context, propose
 from llmnav_local.agent.goal.reading import Reading
+from llmnav_local.agent.goal.shortlist import shortlist
 from llmnav_local.agent.goal.terms import TERMS, Terms
 from llmnav_local.agent.goal_text import echo
 from llmnav_local.agent.grounding import Decision
@@ -38,8 +39,10 @@ class MeaningDecider:
             return None
         said = reading.said if said is None else said
         part = reading if said == reading.said else _part(reading, said)
-        objects = list(names)
         proposals = propose(part, self.ctx)
+        room = len(names)
+        objects, picked = shortlist(part, self.ctx, list(names), proposals)  # every object in a small room
+        names = {o: names[o] for o in objects}
         evidence = {g: {objects.index(o) for o in found if o in names} for g, found in proposals.items()}
         asked = [t for t in TERMS if self.all_terms or self.cal.weights.get(t, 0.0)]
         if not asked:
@@ -63,6 +66,7 @@ class MeaningDecider:
                  "terms": {t: [None if v is None else round(float(v), 4) for v in s] for t, s in scores.items()},
                  "term_s": seconds, "candidates": cands,
                  "probs": [round(p, 4) for p in probs], "set": chosen,
+                 **({"shortlist": {"of": room, "by": picked}} if picked else {}),
                  "calibration": {"model": self.cal.model, "coverage": self.cal.coverage, "qhat": round(self.cal.qhat, 4)}}
         if terms.interpretation is not None:
             trace["interpretation"] = terms.interpretation
