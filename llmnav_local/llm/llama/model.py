@@ -10,11 +10,7 @@ Traps in llama-cpp-python 0.3.36 guarded against here (the grammar traps: see `v
 """
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import json
 import os
-import threading
 import time
 from collections import OrderedDict
 from pathlib import Path
@@ -24,24 +20,22 @@ from llmnav_local.errors import ModelError
 from llmnav_local.llm.config import THREADS_ENV, threads_from_env  # noqa: F401 - THREADS_ENV: tests patch it here
 from llmnav_local.llm.base import Completion
 from llmnav_local.llm.gguf import check_gguf
+from llmnav_local.llm.llama.aside import ASIDE_CTX, AsideContext  # noqa: F401 - ASIDE_CTX: read here by tests
 from llmnav_local.llm.llama.chat import chat_template, named_chat_formatter, render_chat
+from llmnav_local.llm.llama.contexts import empty_context, parallel_context, side_llama
 from llmnav_local.llm.llama.decode import MIN_P, TOP_K, TOP_P, ForcedTextDecoder, TextStream  # llama.cpp's sampling defaults
-from llmnav_local.llm.llama.kvcache import PromptCache, empty_context, model_identity
-from llmnav_local.llm.llama.logs import (LOG_TAIL, Llama, LlamaGrammar, llama_cpp, llama_internals, log_errors,
-                                         need_llama_cpp,
-                                         set_verbose)
+from llmnav_local.llm.llama.kvcache import PromptCache
+from llmnav_local.llm.llama.logs import LOG_TAIL, Llama, LlamaGrammar, llama_cpp, log_errors, need_llama_cpp, set_verbose
+from llmnav_local.llm.memory import MemoryNotes
+from llmnav_local.llm.llama.prefix import PrefixCaching
 from llmnav_local.llm.llama.scoring import OptionScoring
 from llmnav_local.llm.llama.vocab import Vocab, check_grammar
 
 GRAMMAR_CACHE = 64  # compiled grammars kept per model
-SCORE_MEMO = 64  # calibration scores kept per model (score_options_cached)
-MIN_PRIME_TOKENS = 32  # shorter prefixes are not worth a cache file
-ASIDE_CTX = 1024  # the context of `aside()`: short prompts outside the agent's conversation
 PARALLEL_SEQUENCES = 64  # the context's sequences: the prompt + 63 options scored in one decode
-MIN_PARALLEL_CTX = 512  # below this, one sequence (scored one option at a time)
 
 
-class LlamaModel(OptionScoring):
+class LlamaModel(OptionScoring, PrefixCaching, AsideContext):
     """A GGUF model through llama-cpp-python: a `Model` that also scores options (`ScoringModel`)."""
 
     supports_scoring = True
@@ -66,6 +60,7 @@ class LlamaModel(OptionScoring):
         self.skip_forced = True
         self.decoder = ForcedTextDecoder(self.vocab, llama)
         self.prompt_cache: PromptCache | None = None  # set by `load(cache=...)`; None: prime() only evaluates
+        self.memory = MemoryNotes()  # the resident size after each step of loading (`load` replaces it)
         self._identity: dict | None = None
 
     @classmethod
@@ -90,6 +85,7 @@ class LlamaModel(OptionScoring):
             named_chat_formatter(chat_format)  # fail before loading anything
         threads = n_threads if n_threads else auto_threads()
         LOG_TAIL.clear()
+        memory = MemoryNotes()
         try:
             llama = Llama(
                 model_path=str(path),
@@ -100,67 +96,28 @@ class LlamaModel(OptionScoring):
                 seed=seed,
                 verbose=verbose,
             )
-            parallel = _parallel_context(llama, PARALLEL_SEQUENCES)
+            memory.note("weights and first context")
+            parallel = parallel_context(llama, PARALLEL_SEQUENCES)
+            memory.note("scoring context")
         except (ValueError, RuntimeError, OSError, AssertionError) as err:
             raise ModelError(f"cannot load model {path}: {err}{log_errors()}") from err
         model = cls(llama, path, chat_format=chat_format, seed=seed, verbose=verbose)
         model.parallel = parallel
         model.prompt_cache = cache
+        model.memory = memory
         return model
 
-    def aside(self) -> LlamaModel:
-        """A second context on the same weights (the GGUF mapped again: its pages are shared) for a
-        short prompt outside the agent's conversation, so that scoring it does not evict the
-        conversation's KV state. Loaded on first use, or by `aside_soon`'s thread (then this waits
-        for it); small (ASIDE_CTX), no disk cache."""
-        side = self.__dict__.get("_aside")
-        if side is None:
-            side = self._aside = self._pending_aside() or self._load_aside()
-        return side
-
-    def aside_soon(self) -> None:
-        """Start loading the aside context in a background thread (llama.cpp loads outside the GIL),
-        so that it is ready when the meaning step asks its question: about 2.5 s of the 1.5B model's
-        first meaning decision in a process overlap the model's own work before it. What is loaded
-        and computed is the same as on first use. A no-op once loaded or loading."""
-        if self.__dict__.get("_aside") is not None or self.__dict__.get("_aside_thread") is not None:
-            return
-        box: dict = {}
-
-        def load() -> None:
-            try:
-                box["side"] = self._load_aside()
-            except BaseException as exc:  # handed to aside(), which raises it where it is needed
-                box["error"] = exc
-
-        thread = threading.Thread(target=load, name="llmnav-aside-load", daemon=True)
-        self._aside_thread = (thread, box)
-        thread.start()
-
-    def _pending_aside(self) -> LlamaModel | None:
-        """The context `aside_soon` is loading, once loaded (its error raised here); None: none started."""
-        pending = self.__dict__.pop("_aside_thread", None)
-        if pending is None:
-            return None
-        thread, box = pending
-        thread.join()
-        if "error" in box:
-            raise box["error"]
-        return box["side"]
-
-    def _load_aside(self) -> LlamaModel:
-        params = self._llama.context_params
-        side = LlamaModel.load(self.path, n_ctx=ASIDE_CTX, n_threads=params.n_threads,
-                               chat_format=self.chat_format, seed=self.seed, verbose=self.verbose)
+    def _new_aside(self, n_ctx: int) -> LlamaModel:
+        """A model on a second context of these weights (see `AsideContext`)."""
+        llama = side_llama(self._llama, n_ctx, PARALLEL_SEQUENCES)
+        side = LlamaModel(llama, self.path, chat_format=self.chat_format, seed=self.seed, verbose=self.verbose)
+        side.parallel = int(llama.context_params.n_seq_max)
         side._cost = self.cost  # what it scores counts in this model's decision cost (--profile)
+        self.memory.note("aside context")
         return side
 
     def close(self) -> None:
-        side = self.__dict__.pop("_aside", None)
-        with contextlib.suppress(Exception):  # a load still running: wait for it, then free it too
-            side = side or self._pending_aside()
-        if side is not None:
-            side.close()
+        self.close_aside()
         self._llama.close()
 
     def format_chat(self, messages: list[dict], add_generation_prompt: bool = True) -> str:
@@ -193,127 +150,6 @@ class LlamaModel(OptionScoring):
                 return prefix
             return prefix - 1  # one token is replayed to refresh the logits
         return prefix
-
-    # -- the prefix every turn shares ----------------------------------------------------------
-
-    def prefix_tokens(self, messages: list[dict]) -> list[int]:
-        """The tokens every prompt that starts with `messages` (then a user turn) begins with,
-        whatever the template: the common token prefix of two such prompts, less one token
-        (the boundary token may merge with what follows)."""
-        a = self.tokenize_prompt(self.format_chat(messages + [{"role": "user", "content": "x"}]))
-        b = self.tokenize_prompt(self.format_chat(messages + [{"role": "user", "content": "Go on."}]))
-        return a[: max(0, Llama.longest_token_prefix(a, b) - 1)]
-
-    def shared_cut(self, messages: list[dict], tokens: Sequence[int], shared: str | None) -> int:
-        """How many of `tokens` (the prefix of `messages`) are the text `shared` that the system
-        message starts with: where the tokens of two prompts that differ right after `shared`
-        part from these, less one token (the boundary token may merge with what follows). 0 when
-        `shared` is empty or not where the system message starts."""
-        if not shared or not messages or not str(messages[0].get("content", "")).startswith(shared):
-            return 0
-        cut = len(tokens)
-        for tail in ("A", "Z"):
-            other = [dict(messages[0], content=shared + tail), {"role": "user", "content": "x"}]
-            cut = min(cut, Llama.longest_token_prefix(tokens, self.tokenize_prompt(self.format_chat(other))))
-        return max(0, cut - 1)
-
-    def prime(self, messages: list[dict], shared: str | None = None) -> dict:
-        """Make the KV cache hold the shared prefix of prompts starting with `messages`:
-        kept when it is already there, else loaded from the disk cache, else evaluated from
-        position 0 (and saved). Always the same state as a fresh context evaluating it, so a
-        warm start gives the same greedy output as a cold one.
-
-        `shared`: the text the system message starts with that other prompts share (the rules
-        and tools, before the room). It is a cache level of its own: a prompt whose whole prefix
-        is not cached evaluates only what follows the shared part when that part is in the
-        context or on disk. The shared part is always evaluated on its own (then the rest), so
-        the state does not depend on which level was found.
-        Returns {"tokens", "source": kept|disk|computed|short, "seconds", "saved", "shared_tokens",
-        "shared_source": kept|disk|computed|None, "evaluated": tokens evaluated here}."""
-        start = time.perf_counter()
-        tokens = self.prefix_tokens(messages)
-        info = {"tokens": len(tokens), "source": "short", "seconds": 0.0, "saved": False, "shared_tokens": 0,
-                "shared_source": None, "evaluated": 0}
-        if len(tokens) < MIN_PRIME_TOKENS or len(tokens) >= self.n_ctx:
-            return info
-        llama = self._llama
-        cut = self.shared_cut(messages, tokens, shared)
-        if cut < MIN_PRIME_TOKENS or cut >= len(tokens):
-            cut = 0
-        info["shared_tokens"] = cut
-        if self._holds(tokens):
-            info["source"] = "kept"
-        elif self._from_disk(tokens):
-            info["source"] = "disk"
-        else:
-            info["source"] = "computed"
-            if cut:
-                if self._holds(tokens[:cut]):
-                    _keep_first(llama, cut)
-                    info["shared_source"] = "kept"
-                elif self._from_disk(tokens[:cut]):
-                    info["shared_source"] = "disk"
-                else:
-                    empty_context(llama)
-                    llama.eval(tokens[:cut])
-                    info["evaluated"] += cut
-                    info["shared_source"] = "computed"
-                    self._save(tokens[:cut])
-            else:
-                empty_context(llama)
-            llama.eval(tokens[cut:])
-            info["evaluated"] += len(tokens) - cut
-            info["saved"] = self._save(tokens)
-        info["seconds"] = time.perf_counter() - start
-        return info
-
-    def score_options_cached(self, prompt: str, options: list[str]) -> list[float]:
-        """`score_options` of a prompt that depends on no instruction (the meaning step's
-        content-free calibration): kept in this process and, with a prompt cache, on disk under
-        the same key as a KV entry (model identity, context, tokens) plus the options, so a fresh
-        process does not score it again."""
-        key = (prompt, tuple(options))
-        memo = self.__dict__.setdefault("_score_memo", OrderedDict())
-        if key in memo:
-            memo.move_to_end(key)
-            return list(memo[key])
-        fields = self._cache_fields(self.tokenize_prompt(prompt))
-        if fields is not None:
-            fields = dict(fields, kind="scores",
-                          options_sha256=hashlib.sha256(json.dumps(options).encode()).hexdigest())
-        scores = self.prompt_cache.load_scores(fields, len(options)) if fields is not None else None
-        if scores is None:
-            scores = self.score_options(prompt, options)
-            if fields is not None:
-                self.prompt_cache.save_scores(fields, scores)
-        memo[key] = list(scores)
-        if len(memo) > SCORE_MEMO:
-            memo.popitem(last=False)
-        return list(scores)
-
-    def _holds(self, tokens: Sequence[int]) -> bool:
-        llama = self._llama
-        return llama.n_tokens >= len(tokens) and llama._input_ids[: len(tokens)].tolist() == list(tokens)
-
-    def _cache_fields(self, tokens: Sequence[int]) -> dict | None:
-        if self.prompt_cache is None:
-            return None
-        if self._identity is None:
-            self._identity = model_identity(self.path)
-        return self.prompt_cache.key_fields(self._identity, self._llama, tokens)
-
-    def _from_disk(self, tokens: Sequence[int]) -> bool:
-        """Load the saved state of `tokens` into the emptied context; False on a miss (the
-        context untouched when there is no entry at all, else empty)."""
-        fields = self._cache_fields(tokens)
-        if fields is None or not self.prompt_cache.has(fields):
-            return False
-        empty_context(self._llama)
-        return self.prompt_cache.load(self._llama, fields, tokens)
-
-    def _save(self, tokens: Sequence[int]) -> bool:
-        fields = self._cache_fields(tokens)
-        return fields is not None and self.prompt_cache.save(self._llama, fields, tokens) is not None
 
     # -- generation ---------------------------------------------------------------------------
 
@@ -404,31 +240,6 @@ class LlamaModel(OptionScoring):
         finally:
             generator.close()
         return n_out, "length"
-
-
-def _keep_first(llama, n: int) -> None:
-    """Keep the first `n` tokens of the context (every sequence's later cells dropped)."""
-    llama_cpp.llama_memory_seq_rm(llama._ctx.memory, -1, n, -1)
-    llama.n_tokens = n
-    llama._requires_eval = True
-
-
-def _parallel_context(llama, n_seq: int) -> int:
-    """Give `llama` a context of `n_seq` sequences over one unified KV cache (the same cells and
-    memory as one sequence; llama-cpp-python creates a one-sequence context for generation).
-    Sequences 1.. share the prompt's cells, so options are scored side by side. Returns n_seq."""
-    n_seq = max(1, min(n_seq, int(llama_cpp.llama_max_parallel_sequences())))
-    if n_seq == 1 or llama.n_ctx() < MIN_PARALLEL_CTX:  # llama.cpp asserts on tiny multi-sequence contexts
-        return 1
-    params = llama.context_params
-    params.n_seq_max = n_seq
-    params.kv_unified = True
-    ctx = llama_internals.LlamaContext(model=llama._model, params=params, verbose=llama.verbose)
-    old, llama._ctx = llama._ctx, llama._stack.enter_context(contextlib.closing(ctx))
-    old.close()
-    return n_seq
-
-
 
 
 def auto_threads() -> int:
