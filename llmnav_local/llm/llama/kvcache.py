@@ -16,16 +16,16 @@ Folder: `--cache-dir`, else $LLMNAV_LOCAL_KV_DIR, else ~/.cache/llmnav-local/kv.
 from __future__ import annotations
 
 import ctypes
-import errno
 import hashlib
 import json
 import os
 import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+from llmnav_local.llm.llama.contexts import empty_context  # noqa: F401 - also imported from here
+from llmnav_local.llm.llama.kvfiles import Entry, model_identity, on_read_only, raise_from_disk, sha256, unlink  # noqa: F401 - model_identity: imported from here
 from llmnav_local.llm.llama.logs import llama_cpp
 
 from llmnav_local.llm.config import KV_DIR_ENV as ENV_DIR, KV_MAX_ENV as ENV_MAX, DEFAULT_KV_MAX_BYTES as DEFAULT_MAX_BYTES
@@ -35,7 +35,6 @@ from llmnav_local.fileio import FileLock, fs_cause, pid_alive, warn, write_atomi
 LOCK_WAIT_S = 30.0  # a load waits this long for another process saving the same entry, then computes it
 FORMAT = 1  # of the .json side file
 SCORES_DIR = "scores"  # calibration scores (a few hundred bytes each), beside the entries
-_EDGE = 1024 * 1024  # bytes hashed at each end of the model file
 
 
 def default_dir() -> Path:
@@ -46,35 +45,6 @@ def default_max_bytes() -> int:
     """$LLMNAV_LOCAL_KV_MAX_MB in bytes (unset: 2048 MB); a value that is not a number >= 0 is a
     UserError (cli.env checks it before anything starts)."""
     return kv_max_bytes_from_env()
-
-
-def model_identity(path: Path) -> dict:
-    """Cheap but specific: a changed or replaced file gets another identity."""
-    real = Path(path).resolve()
-    st = real.stat()
-    edges = hashlib.sha256()
-    with open(real, "rb") as fh:
-        edges.update(fh.read(_EDGE))
-        if st.st_size > 2 * _EDGE:
-            fh.seek(-_EDGE, os.SEEK_END)
-            edges.update(fh.read(_EDGE))
-    return {"model": str(real), "size": st.st_size, "mtime_ns": st.st_mtime_ns, "edges": edges.hexdigest()[:32]}
-
-
-@dataclass
-class Entry:
-    key: str
-    meta: dict
-    bytes: int
-    last_used: float
-
-    @property
-    def model(self) -> str:
-        return Path(self.meta.get("identity", {}).get("model", "?")).name
-
-    @property
-    def n_tokens(self) -> int:
-        return int(self.meta.get("n_tokens", 0))
 
 
 class PromptCache:
@@ -98,7 +68,7 @@ class PromptCache:
         except OSError as exc:
             return self._disable(fs_cause(exc, self.dir) or f"{self.dir}: {exc.strerror or exc}")
         if not os.access(self.dir, os.W_OK | os.X_OK):
-            self._read_only(f"{self.dir} is on a read-only file system" if _on_read_only(self.dir)
+            self._read_only(f"{self.dir} is on a read-only file system" if on_read_only(self.dir)
                             else f"no permission to write in {self.dir}")
 
     def _disable(self, why: str) -> None:
@@ -213,7 +183,7 @@ class PromptCache:
             return f"state file missing: {exc}"
         if size != meta.get("bytes"):
             return f"state file has {size} bytes, {meta.get('bytes')} were written"
-        if _sha256(kv) != meta.get("sha256"):
+        if sha256(kv) != meta.get("sha256"):
             return "state file checksum differs"
         return None
 
@@ -254,8 +224,8 @@ class PromptCache:
                 arr = (llama_cpp.llama_token * len(tokens))(*tokens)
                 try:
                     if not llama_cpp.llama_state_save_file(llama._ctx.ctx, str(tmp).encode(), arr, len(tokens)):
-                        _raise_from_disk(tmp)
-                    meta = dict(fields, bytes=tmp.stat().st_size, sha256=_sha256(tmp), created=time.time())
+                        raise_from_disk(tmp)
+                    meta = dict(fields, bytes=tmp.stat().st_size, sha256=sha256(tmp), created=time.time())
                     side.unlink(missing_ok=True)  # no side file: a reader sees no entry, never a stale pair
                     os.replace(tmp, kv)
                     write_atomic(side, json.dumps(meta, indent=1))
@@ -263,7 +233,7 @@ class PromptCache:
                     self._drop(key)  # under the lock: nothing half-made is left
                     raise
         except OSError as exc:
-            _unlink(tmp)
+            unlink(tmp)
             if self.dir.exists() and not self.dir.is_dir():  # replaced by a file while in use
                 self._disable(f"{self.dir} is a file, not a folder")
             else:
@@ -357,7 +327,7 @@ class PromptCache:
             self._drop(entry.key)
         scores = self.dir / SCORES_DIR
         for f in scores.glob("*.json") if scores.is_dir() else []:
-            _unlink(f)
+            unlink(f)
         for stray in [*self.dir.glob("*.tmp*"), *self.dir.glob("*.lock")] if self.dir.is_dir() else []:
             stray.unlink(missing_ok=True)
         return len(entries)
@@ -367,49 +337,10 @@ class PromptCache:
         for stray in self.dir.glob("*.tmp*"):
             pid = stray.suffix[len(".tmp"):]
             if pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
-                _unlink(stray)
+                unlink(stray)
 
     def _drop(self, key: str) -> None:
         for path in self._paths(key):
-            _unlink(path)
+            unlink(path)
 
 
-def _unlink(path: Path) -> None:
-    """Remove a file if it is there; a folder that is gone or became a file is no error here."""
-    try:
-        path.unlink(missing_ok=True)
-    except OSError:
-        pass
-
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def _on_read_only(path: Path) -> bool:
-    try:
-        return bool(os.statvfs(path).f_flag & os.ST_RDONLY)
-    except OSError:
-        return False
-
-
-def _raise_from_disk(path: Path) -> None:
-    """llama_state_save_file says only "failed": ask the file system why (a full disk, mostly)."""
-    try:
-        st = os.statvfs(path.parent)
-        full = st.f_bavail * st.f_frsize < 1 << 20
-    except OSError:
-        full = False
-    if full:
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
-    raise OSError(errno.EIO, "llama_state_save_file failed", str(path))
-
-
-def empty_context(llama) -> None:
-    llama._ctx.kv_cache_clear()
-    llama.n_tokens = 0
-    llama._requires_eval = True
