@@ -82,6 +82,21 @@ def print_profile(res, rates: dict | None) -> None:
         typer.echo(f"  raw rates in this process: prompt {rates['prompt_tok_s']:.0f} tok/s, generation "
                    f"{rates['gen_tok_s']:.1f} tok/s (threads {rates['n_threads']}, batch threads "
                    f"{rates['n_threads_batch']})")
+    if rates and rates.get("memory"):
+        _print_memory(rates["memory"])
+
+
+def _print_memory(notes: list[dict]) -> None:
+    """The resident size (RSS) after each step of loading the model and now, with the peak."""
+    from llmnav_local.llm.memory import rss_mb
+
+    now = dict(rss_mb(), step="after the run")
+    typer.echo(f"  memory (MB): {'step':<28} {'RSS':>8} {'added':>8} {'peak':>8}")
+    last = None
+    for n in [*notes, now]:
+        added = "" if last is None or n["rss_mb"] is None else f"{n['rss_mb'] - last:+.0f}"
+        typer.echo(f"               {n['step']:<28} {n['rss_mb'] or 0:>8.0f} {added:>8} {n['peak_mb'] or 0:>8.0f}")
+        last = n["rss_mb"]
 
 
 def profile_dict(res, rates: dict | None) -> dict:

@@ -200,7 +200,8 @@ class LlamaModel(OptionScoring, PrefixCaching, AsideContext):
 
     def measure_rates(self, n_prompt: int = 256, n_gen: int = 32) -> dict:
         """The raw speed of this model in this process: prompt evaluation in batches and
-        generation one token at a time (tokens/s). Empties the context."""
+        generation one token at a time (tokens/s), and where the memory went (the resident size
+        after each loading step, and now, with the peak). Empties the context."""
         llama = self._llama
         text = "The robot drives from one end of the room to the other and back, past the walls and the door. "
         tokens = self.vocab.tokenize(text * (1 + n_prompt // 8))[:n_prompt]
@@ -214,7 +215,8 @@ class LlamaModel(OptionScoring, PrefixCaching, AsideContext):
         gen_s = time.perf_counter() - t0
         empty_context(llama)
         return {"prompt_tok_s": len(tokens) / prompt_s, "gen_tok_s": min(n_gen, len(tokens)) / gen_s,
-                "n_threads": llama.context_params.n_threads, "n_threads_batch": llama.context_params.n_threads_batch}
+                "n_threads": llama.context_params.n_threads, "n_threads_batch": llama.context_params.n_threads_batch,
+                "memory": self.memory.notes}  # the live list: steps after this one (an aside context) join it
 
     def _sample(self, tokens: list[int], grammar: LlamaGrammar | None, max_tokens: int, temperature: float,
                 stream: TextStream) -> tuple[int, str]:
