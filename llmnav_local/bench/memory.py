@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
+from llmnav_local.llm.memory import rss_mb
 
 # a chat's mix: named goals, other words, something the room does not have
 SESSION = (
@@ -15,22 +15,6 @@ SESSION = (
     "Take me to the bookshelf.", "Somewhere to put down my cup.", "Go to the piano.", "I want some fresh greenery.",
     "Take me to the armchair.", "Go to the floor lamp.",
 )
-
-
-def status_kb(field: str, path: str = "/proc/self/status") -> int | None:
-    """A field of /proc/self/status in kB (VmRSS: resident now; VmHWM: the peak), None off Linux."""
-    try:
-        for line in Path(path).read_text().splitlines():
-            if line.startswith(field + ":"):
-                return int(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
-def rss_mb() -> dict:
-    rss, hwm = status_kb("VmRSS"), status_kb("VmHWM")
-    return {"rss_mb": round(rss / 1024, 1) if rss else None, "peak_mb": round(hwm / 1024, 1) if hwm else None}
 
 
 def session_memory(model, config, scene_name: str, n: int, drive: bool = True, progress: bool = True) -> list[dict]:
@@ -77,3 +61,14 @@ def growth(samples: list[dict]) -> float | None:
     tenth = max(1, len(got) // 10)
     first, last = sum(got[:tenth]) / tenth, sum(got[-tenth:]) / tenth
     return round(last / first - 1, 4)
+
+
+def summary(model_name: str, file_mb: float, loaded: dict, samples: list[dict]) -> dict:
+    """The session's numbers: the model file, RSS after loading, after the first and the last
+    instruction, the peak, the growth from the first tenth to the last, and the target (file + 1.5 GB)."""
+    last = samples[-1]
+    return {"model": model_name, "file_mb": round(file_mb, 1), "loaded_rss_mb": loaded["rss_mb"],
+            "first_rss_mb": samples[1]["rss_mb"] if len(samples) > 1 else None, "last_rss_mb": last["rss_mb"],
+            "peak_mb": last["peak_mb"], "growth": growth(samples), "instructions": len(samples) - 1,
+            "target_mb": round(file_mb + 1536, 1),
+            "within_target": bool(last["peak_mb"] and last["peak_mb"] <= file_mb + 1536)}

@@ -218,8 +218,11 @@ def _model_key(model: str) -> str:
 
 
 def register(group: typer.Typer) -> None:
-    """Add `decide`, `calibrate`, `rescore` and `decide-summary` to the `bench` group."""
+    """Add `decide`, `calibrate`, `rescore`, `decide-summary`, `scaling` and `memory` to the `bench` group."""
     group.command("decide")(friendly(interrupted=INTERRUPTED)(decide))
     group.command("calibrate")(friendly(calibrate))
     group.command("rescore")(friendly(rescore_cmd))
     group.command("decide-summary")(friendly(decide_summary))
+    from llmnav_local.cli import scaling  # the decision's cost against the room's size, a session's memory
+
+    scaling.register(group)

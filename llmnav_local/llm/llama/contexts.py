@@ -11,7 +11,6 @@ second context on the first one's `llama_model` shares them.
 from __future__ import annotations
 
 import contextlib
-import copy
 import ctypes
 
 import numpy as np
@@ -56,7 +55,10 @@ def side_llama(llama, n_ctx: int, n_seq: int):
     same threads and batch size; what it evaluates leaves `llama`'s KV state alone. The same
     numbers as a `Llama` loaded from the same file with these settings. Closing it frees only its
     own context and batch; close it before `llama`."""
-    side = copy.copy(llama)  # the weights, vocabulary, tokenizer and metadata are shared
+    # the weights, vocabulary, tokenizer and metadata shared; not copy.copy: Llama's __setstate__
+    # loads the model again from its file (a second copy of the weights)
+    side = object.__new__(type(llama))
+    side.__dict__.update(llama.__dict__)
     side._stack = contextlib.ExitStack()
     params = llama_cpp.llama_context_params()
     ctypes.pointer(params)[0] = llama.context_params  # a copy: the first context's own is not changed
