@@ -19,7 +19,9 @@ INSTRUCTIONS = (
     ("other_words", "I want to put my feet up somewhere soft and read."),
     ("nothing", "Take me to the spaceship."),
 )
-WARM_UP = "Take me somewhere to rest."  # decided once in the smallest room first: loads the aside context
+# decided first in a shipped room that is not measured: the aside context made, the part of the
+# system prompt every room shares cached, and no room measured has anything cached of its own
+WARM_UP = ("kitchen", "Take me somewhere to rest.")
 
 
 def decide_rows(model, config, counts: list[int], instructions=INSTRUCTIONS, progress: bool = True) -> list[dict]:
@@ -29,8 +31,10 @@ def decide_rows(model, config, counts: list[int], instructions=INSTRUCTIONS, pro
     from llmnav_local.agent.session import Session
 
     rows = []
-    warm = Agent(model, Session(many_objects(min(counts)), None), config)
-    warm.decide_goal(WARM_UP)
+    from llmnav_local.robotics.scene import load_scene
+
+    warm = Agent(model, Session(load_scene(WARM_UP[0]), None), config)
+    warm.decide_goal(WARM_UP[1])
     for n in counts:
         scene = many_objects(n)
         agent = Agent(model, Session(scene, None), config)
@@ -49,6 +53,10 @@ def decide_rows(model, config, counts: list[int], instructions=INSTRUCTIONS, pro
                 print(f"[{n} objects] {kind}: {text!r} -> {'(none)' if d.absent else d.stated}"
                       f" {row['tokens']} tokens, {row['seconds']:.2f} s (prime {row['prime_s']:.2f} s)",
                       file=sys.stderr, flush=True)
+    primes = {}
+    for r in rows:  # the room's first decision warmed its prompt up: any instruction's first turn pays that
+        primes.setdefault(r["objects"], r["prime_s"])
+        r["first_turn_s"] = round(primes[r["objects"]] + r["seconds"], 3)
     base = {r["kind"]: r for r in rows if r["objects"] == min(counts)}
     for r in rows:
         b = base[r["kind"]]
@@ -59,13 +67,14 @@ def decide_rows(model, config, counts: list[int], instructions=INSTRUCTIONS, pro
 
 def table(rows: list[dict], model_name: str) -> str:
     """A markdown table: per room size and kind, tokens, seconds and their ratio to the smallest room."""
-    lines = [f"model {model_name}; ratios against the smallest room of this run",
+    lines = [f"model {model_name}; × = ratio to the smallest room of this run; first turn = the room's "
+             "prompt warm-up (its own part: the shared part is cached) + this decision",
              "", "| objects | kind | system prompt tokens | candidates scored | tokens | × | seconds | × | first turn s |",
              "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r['objects']} | {r['kind']} | {r['system_tokens']} | {r['candidates'] or '-'} | {r['tokens']} "
                      f"| {r['tokens_ratio']} | {r['seconds']:.2f} | {r['seconds_ratio']} "
-                     f"| {r['seconds'] + r['prime_s']:.2f} |")
+                     f"| {r['first_turn_s']:.2f} |")
     return "\n".join(lines)
 
 

@@ -13,18 +13,19 @@ from llmnav_local.cli.outputs import check_out_dir
 from llmnav_local.llm.config import EMBEDDED_MODEL
 
 ModelOpt = Annotated[str, typer.Option("--model", "-m", help="A models.toml name or a .gguf path.")]
-CacheOpt = Annotated[bool, typer.Option("--cache/--no-cache", help="Use the KV prompt cache on disk (default: "
-                                        "off, so every room's prompt is evaluated here and runs compare).")]
+CacheOpt = Annotated[bool, typer.Option("--cache/--no-cache", help="Keep prefix states in a fresh temporary KV "
+                                        "cache, as a warm install does: the part of the system prompt every room "
+                                        "shares is evaluated once, each room's own part in its first turn.")]
 
 
-def _load(model: str, cache: bool):
+def _load(model: str, cache: bool, cache_dir: str | None = None):
     from llmnav_local.agent.config import agent_config
     from llmnav_local.llm.config import resolve_model
     from llmnav_local.llm.load import load_model
     from llmnav_local.llm.memory import rss_mb
 
     spec = resolve_model(model)
-    loaded = load_model(spec, cache=cache)
+    loaded = load_model(spec, cache=cache, cache_dir=cache_dir)
     return spec, loaded, agent_config(spec), rss_mb()
 
 
@@ -32,7 +33,7 @@ def scaling(
     model: ModelOpt = EMBEDDED_MODEL,
     objects: Annotated[str, typer.Option(help="Comma list of room sizes (objects), smallest first.")] = "10,30,60,120,250",
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder for scaling_<model>.jsonl, .md and .png.")] = Path("runs/scaling"),
-    cache: CacheOpt = False,
+    cache: CacheOpt = True,
 ) -> None:
     """The first goal decision of three instructions (one naming an object, one in other words, one
     naming nothing of the room) in synthetic rooms of more and more objects (copies of the shipped
@@ -47,11 +48,14 @@ def scaling(
     if not counts or min(counts) < 1 or max(counts) > 1000:
         raise UserError(f"--objects must be a comma list of numbers in [1, 1000], got {objects!r}")
     check_out_dir(out, "--out")
-    spec, loaded, config, _ = _load(model, cache)
-    try:
-        rows = decide_rows(loaded, config, counts)
-    finally:
-        loaded.close()
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="llmnav-scaling-kv-") as kv:  # every run starts from the same state
+        spec, loaded, config, _ = _load(model, cache, kv)
+        try:
+            rows = decide_rows(loaded, config, counts)
+        finally:
+            loaded.close()
     png = write(rows, out, spec.name)
     typer.echo(table(rows, spec.name))
     typer.echo(f"plot: {png}")
