@@ -222,8 +222,9 @@ def test_calibration_scores_are_kept_on_disk_for_the_next_process(tmp_path):
     fresh = load(tmp_path)  # a new process: read from the disk, nothing scored
     try:
         assert fresh.score_options_cached(head, options) == scores and fresh.cost.calls == 0
-        fresh.score_options_cached(head, options[:2])
-        assert fresh.cost.calls == 1  # other options: another key, scored
+        assert fresh.score_options_cached(head, options[:2]) == scores[:2] and fresh.cost.calls == 0  # each kept
+        got = fresh.score_options_cached(head, [options[0], " lamp."])  # another shortlist: only the new one scored
+        assert got[0] == scores[0] and fresh.cost.calls == 1 and fresh.cost.options == 1
         files[0].write_text('{"scores": [1, 2')  # damaged: scored again, not an error
         other = load(tmp_path)
         try:

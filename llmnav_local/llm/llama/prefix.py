@@ -97,7 +97,9 @@ class PrefixCaching:
         """`score_options` of a prompt that depends on no instruction (the meaning step's
         content-free calibration): kept in this process and, with a prompt cache, on disk under
         the same key as a KV entry (model identity, context, tokens) plus the options, so a fresh
-        process does not score it again."""
+        process does not score it again. In this process each option's score is also kept on its
+        own, so another set of options after the same prompt (another shortlist of a large room)
+        scores only the options not seen yet."""
         key = (prompt, tuple(options))
         memo = self.__dict__.setdefault("_score_memo", OrderedDict())
         if key in memo:
@@ -109,13 +111,33 @@ class PrefixCaching:
                           options_sha256=hashlib.sha256(json.dumps(options).encode()).hexdigest())
         scores = self.prompt_cache.load_scores(fields, len(options)) if fields is not None else None
         if scores is None:
-            scores = self.score_options(prompt, options)
+            scores = self._scores_of_unseen(prompt, options)
             if fields is not None:
                 self.prompt_cache.save_scores(fields, scores)
         memo[key] = list(scores)
+        self._option_memo(prompt).update(zip(options, scores))
         if len(memo) > SCORE_MEMO:
             memo.popitem(last=False)
         return list(scores)
+
+    def _option_memo(self, prompt: str) -> dict:
+        """option -> score after `prompt`, for the SCORE_MEMO prompts used last."""
+        per = self.__dict__.setdefault("_option_scores", OrderedDict())
+        per.setdefault(prompt, {})
+        per.move_to_end(prompt)
+        if len(per) > SCORE_MEMO:
+            per.popitem(last=False)
+        return per[prompt]
+
+    def _scores_of_unseen(self, prompt: str, options: list[str]) -> list[float]:
+        """The options' scores, scoring (together, as one call) only those not kept yet."""
+        known = self._option_memo(prompt)
+        unseen = list(dict.fromkeys(o for o in options if o not in known))
+        if len(unseen) == len(options):  # nothing kept: exactly the call made without a memo
+            return list(self.score_options(prompt, options))
+        if unseen:
+            known.update(zip(unseen, self.score_options(prompt, unseen)))
+        return [known[o] for o in options]
 
     def _holds(self, tokens: Sequence[int]) -> bool:
         llama = self._llama
