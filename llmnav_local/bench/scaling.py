@@ -85,15 +85,17 @@ def plot(rows: list[dict], path: Path, model_name: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_t, ax_s) = plt.subplots(1, 2, figsize=(10, 4))
+    fig, (ax_t, ax_s, ax_f) = plt.subplots(1, 3, figsize=(14, 4))
     for kind in dict.fromkeys(r["kind"] for r in rows):
         mine = [r for r in rows if r["kind"] == kind]
         xs = [r["objects"] for r in mine]
         ax_t.plot(xs, [r["tokens"] for r in mine], marker="o", label=kind)
         ax_s.plot(xs, [r["seconds"] for r in mine], marker="o", label=kind)
+        ax_f.plot(xs, [r["first_turn_s"] for r in mine], marker="o", label=kind)
     ax_t.set(xlabel="objects in the room", ylabel="tokens evaluated by the decision", title="tokens")
     ax_s.set(xlabel="objects in the room", ylabel="seconds (warm model)", title="seconds")
-    for ax in (ax_t, ax_s):
+    ax_f.set(xlabel="objects in the room", ylabel="seconds", title="first turn: room prompt warm-up + decision")
+    for ax in (ax_t, ax_s, ax_f):
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle(f"goal decision cost against room size: {model_name}")

@@ -2,7 +2,7 @@
 which objects are scored, not about a model), and the compact listing of a large room."""
 import pytest
 from conftest import fake_session
-from test_goal_pipeline import NONE, ONE_TERM, Scorer, agent, meaning
+from test_goal_pipeline import NONE, Scorer, agent, meaning
 
 from llmnav_local.agent.goal.grounders import Context, propose
 from llmnav_local.agent.goal.reading import read

@@ -8,7 +8,11 @@ guards against in its docstring:
 - `vocab`: `Vocab`, `GrammarCursor`, `check_grammar`, `grammar_allows` (vocab-only GGUFs work);
 - `chat`: chat templates; `decode`: greedy decoding that skips forced text;
 - `scoring`: option log-likelihoods; `model`: `LlamaModel`, loading and generation;
-- `kvcache`: `PromptCache`, the system prompt's KV state on disk (llama.cpp's state files).
+- `contexts`: the scoring context and a second context on the same weights; `aside`: that
+  second context for short prompts beside the conversation;
+- `prefix`: the shared prompt prefix kept, loaded or evaluated, and content-free scores kept;
+- `kvcache`: `PromptCache`, the system prompt's KV state on disk (llama.cpp's state files);
+  `kvfiles`: its files (the model's identity, entries, file-system helpers).
 """
 from llmnav_local.llm.llama.model import LlamaModel
 from llmnav_local.llm.llama.vocab import GrammarCursor, Vocab, check_grammar, grammar_allows
