@@ -60,6 +60,7 @@ def side_llama(llama, n_ctx: int, n_seq: int):
     side = object.__new__(type(llama))
     side.__dict__.update(llama.__dict__)
     side._stack = contextlib.ExitStack()
+    side._weights_of = llama  # the first Llama frees the weights: it must outlive this one
     params = llama_cpp.llama_context_params()
     ctypes.pointer(params)[0] = llama.context_params  # a copy: the first context's own is not changed
     params.n_ctx = n_ctx
