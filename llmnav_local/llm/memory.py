@@ -38,7 +38,7 @@ class MemoryNotes:
         """Each step with its reading and what it added to the one before (MB)."""
         out, last = [], None
         for n in self.notes:
-            added = None if last is None or n["rss_mb"] is None or last is None else round(n["rss_mb"] - last, 1)
+            added = None if last is None or n["rss_mb"] is None else round(n["rss_mb"] - last, 1)
             out.append(dict(n, added_mb=added))
             last = n["rss_mb"]
         return out

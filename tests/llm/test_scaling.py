@@ -67,3 +67,16 @@ def test_the_aside_context_shares_the_models_weights(embedded):
     assert side._llama._model is model._llama._model  # one llama_model: the weights are not loaded twice
     assert side._llama._ctx is not model._llama._ctx and side.n_ctx == ASIDE_CTX
     assert side.parallel == model.parallel
+
+
+def test_the_resident_size_is_read_from_proc_status(tmp_path):
+    from llmnav_local.llm import memory
+
+    status = tmp_path / "status"
+    status.write_text("Name:\tpython\nVmHWM:\t  204800 kB\nVmRSS:\t  102400 kB\n")
+    assert memory.status_kb("VmRSS", status) == 102400 and memory.status_kb("VmHWM", status) == 204800
+    assert memory.status_kb("VmSwap", status) is None and memory.status_kb("VmRSS", tmp_path / "none") is None
+    notes = memory.MemoryNotes()
+    notes.notes = [{"rss_mb": 100.0, "peak_mb": 100.0, "step": "before loading"},
+                   {"rss_mb": 350.5, "peak_mb": 400.0, "step": "weights and first context"}]
+    assert [n["added_mb"] for n in notes.table()] == [None, 250.5]
