@@ -80,8 +80,9 @@ def object_listing(scene: Scene) -> str:
     rooms: dict[str | None, list[str]] = {}
     for o in scene.objects:
         rooms.setdefault(getattr(o, "room", None), []).append(o.name)
-    parts = [(f"{room}: " if room else "") + ", ".join(fold_copies(names)) for room, names in rooms.items()]
-    folded = any(" x" in p for p in parts)
+    listed = {room: fold_copies(names) for room, names in rooms.items()}
+    parts = [(f"{room}: " if room else "") + ", ".join(names) for room, names in listed.items()]
+    folded = any(len(listed[room]) < len(names) for room, names in rooms.items())
     return ("; ".join(parts) + " (" + ('"lamp x3" means lamp, lamp 2 and lamp 3; ' if folded else "")
             + "get_scene_info gives each object's details)")
 
