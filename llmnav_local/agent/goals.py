@@ -19,6 +19,7 @@ import time
 from dataclasses import replace
 
 from llmnav_local.agent.goal.calibrate import NONE, Calibration, load_calibration
+from llmnav_local.agent.goal.by_room import room_decision
 from llmnav_local.agent.goal.chooser import MeaningDecider
 from llmnav_local.agent.goal.reading import Reading, read
 from llmnav_local.agent.grammar import (FINISHED, GOAL_PREFIX, GOAL_SUFFIX, POINT_WORD, finish_grammar,
@@ -130,7 +131,8 @@ class GoalChooser:
         """A first goal by structure (a sequence part by part, the two sides of "between") or, when
         the instruction names nothing of the room, by the calibrated meaning decision; None: the
         turn's own ranking decides."""
-        decided = self._by_parts(prompt, reading, t0) or self._by_pair(prompt, reading, t0)
+        decided = (room_decision(self.session, self.lang, reading, t0) or self._by_parts(prompt, reading, t0)
+                   or self._by_pair(prompt, reading, t0))
         if decided is None and self._names_nothing(reading):
             words = self._object_words(self._candidates([], reading.said))
             decided = self.meaning.decide(prompt, reading, words, t0)

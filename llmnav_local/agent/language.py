@@ -54,6 +54,9 @@ class Language:
     # cues that the person changes their mind ("no wait", "I meant"): what follows the last one is
     # what they want (agent.goal.reading); none: the whole instruction is read
     correction: tuple[str, ...] = ()
+    # cues that a thing is meant in the robot's own room ("the lamp here"): a home's shared name
+    # then means that room's (agent.rooms); none: a shared name is always asked about
+    here: tuple[str, ...] = ()
 
     def _pattern(self, phrases) -> re.Pattern | None:
         if not phrases:
@@ -150,7 +153,8 @@ def parse_language(data: dict, source: str = "<language>") -> Language:
     return Language(name, _phrases(source, cues, "sequence"), _phrases(source, cues, "negation"), relations,
                     {k: leads[k] for k in LEAD_KEYS + OPTIONAL_LEAD_KEYS if k in leads}, letters, _phrases(source, cues, "in_order"),
                     _phrases(source, cues, "turned_order"), _aside_examples(source, data.get("aside_examples", [])),
-                    _phrases(source, cues, "determiners"), _phrases(source, cues, "correction"))
+                    _phrases(source, cues, "determiners"), _phrases(source, cues, "correction"),
+                    _phrases(source, cues, "here"))
 
 
 def _aside_examples(source: str, value) -> tuple:

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
+from llmnav_local.agent.rooms import agent_view
 from llmnav_local.errors import ToolError
 from llmnav_local.robotics.astar import Plan
 from llmnav_local.robotics.control import ControllerParams
@@ -51,6 +52,11 @@ class Session:
     instruction_mark: tuple[int, int] = (0, 0)  # len(goals), len(drives) when the instruction began
     params: ControllerParams = field(default_factory=ControllerParams)
     on_drive: Callable[["Session", PathRecord, Any], None] | None = None  # e.g. write a PNG
+    home: Scene | None = None  # the scene as loaded; `scene` is what the agent reads (agent.rooms.agent_view)
+
+    def __post_init__(self):
+        if self.home is None:
+            self.home, self.scene = self.scene, agent_view(self.scene)
 
     def resolve_object(self, word: str) -> SceneObject:
         obj = self.scene.find(word)

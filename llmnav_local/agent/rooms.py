@@ -1,0 +1,111 @@
+"""A home's rooms in what a person says: "go to the kitchen", "the lamp in the bedroom", "the
+bedroom lamp", "the lamp here", and "the lamp" when two rooms have one.
+
+The agent sees a home through `agent_view`: every object under a name that means it alone (the
+scene's `label`: "bedroom lamp" where the living room has a lamp too, "fridge" where it is the
+only one) and with words that name it alone ("lamp in the bedroom"). So the goal decision, the
+grammar and the tools keep their one rule, one word for one object. The words a person uses that
+several objects share ("the lamp") are read here, against the home itself:
+- said with a room ("in the bedroom", "bedroom lamp"): the view's own words name that one;
+- said with a here cue of the language file ("the lamp here"): the one in the robot's room;
+- said alone: every object it may mean is offered, nearest first (the calibrated decision's
+  set, so `chat` asks and `run` says it is unsure; a best guess takes the nearest).
+A room said with no object ("go to the kitchen") is a point goal: the room's free point.
+Single rooms are not touched: `agent_view` of a scene without rooms is the scene.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import replace
+
+from llmnav_local.robotics.scene import normalize_word
+
+
+def agent_view(scene):
+    """The scene as the agent reads it: in a home, each object named by its label, with every word
+    room-qualified where another object shares it. A scene without rooms is returned as is."""
+    if not getattr(scene, "rooms", ()):
+        return scene
+    renamed = []
+    for obj in scene.objects:
+        label = scene.label(obj)
+        words = []
+        for w in obj.words:
+            own = len(scene.matches(w)) == 1
+            words += [w] if own else []
+            words += [f"{obj.room} {w}", f"{w} in the {obj.room}", f"{w} in {obj.room}"]
+        aliases = tuple(dict.fromkeys(normalize_word(w) for w in words if normalize_word(w) != label))
+        renamed.append(replace(obj, name=label, aliases=aliases))
+    by_id = {id(o): r for o, r in zip(scene.objects, renamed)}
+    lookup = {}
+    for r in renamed:
+        for w in r.words:
+            lookup.setdefault(normalize_word(w), (r,))
+    view = replace(scene, objects=tuple(renamed), _lookup=lookup)
+    object.__setattr__(view, "_home_ids", by_id)
+    return view
+
+
+def _plain(text: str) -> str:
+    return " " + normalize_word(re.sub(r"[^\w\s-]", " ", text)) + " "
+
+
+def room_said(text: str, home) -> str | None:
+    """The room a text names as whole words where no object word says it ("kitchen island" names
+    the island, not the kitchen); the longest name when several."""
+    plain = _plain(text)
+    words = {normalize_word(w) for o in home.objects for w in o.words}
+    for name in sorted((r.name for r in home.rooms), key=len, reverse=True):
+        for start in _starts(plain, name):
+            end = start + len(name)
+            if not any(w != name and name in w and any(s <= start and end <= s + len(w) for s in _starts(plain, w))
+                       for w in words):
+                return name
+    return None
+
+
+def _starts(plain: str, phrase: str) -> list[int]:
+    """Where `plain` (spaced, as `_plain` makes it) says `phrase` as whole words."""
+    out, at = [], plain.find(f" {phrase} ")
+    while at >= 0:
+        out.append(at + 1)
+        at = plain.find(f" {phrase} ", at + 1)
+    return out
+
+
+def shared_words_said(text: str, home) -> list[str]:
+    """The words of the home's objects that the text says as whole words and that several
+    objects share ("lamp" with a lamp in two rooms), longest first, none inside a longer one said."""
+    plain = _plain(text)
+    said = sorted({normalize_word(w) for o in home.objects for w in o.words
+                   if len(home.matches(w)) > 1 and f" {normalize_word(w)} " in plain}, key=len, reverse=True)
+    return [w for k, w in enumerate(said) if not any(f" {w} " in f" {longer} " for longer in said[:k])]
+
+
+def same_named(text: str, home, view, here_room: str | None, says_here: bool) -> list[str] | None:
+    """The view's names of the objects a shared word of `text` may mean, when nothing else in the
+    text picks one: None when no shared word is said, or the text names the room (the view's own
+    words then decide). With a here cue and the robot in a room that has one: that one alone."""
+    words = shared_words_said(text, home)
+    if not words:
+        return None
+    plain = _plain(text)
+    objs = [o for o in home.matches(words[0])]
+    if any(f" {normalize_word(o.room)} " in plain for o in objs if o.room):
+        return None  # "the lamp in the bedroom": the view's words name it
+    if says_here and here_room is not None:
+        mine = [o for o in objs if o.room == here_room]
+        if len(mine) == 1:
+            return [view_name(home, view, mine[0])]
+    return [view_name(home, view, o) for o in objs]
+
+
+def view_name(home, view, obj) -> str:
+    """The view's name of one of the home's objects."""
+    return view._home_ids[id(obj)].name if hasattr(view, "_home_ids") else home.label(obj)
+
+
+def nearest_first(names: list[str], view, xy: tuple[float, float]) -> list[str]:
+    """`names` (the view's) ordered by the distance from `xy` [m] to each object's footprint."""
+    return sorted(names, key=lambda n: view.find(n).distance_to(*xy) if view.find(n) else math.inf)
