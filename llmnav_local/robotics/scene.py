@@ -22,6 +22,10 @@ Schema (every key checked, errors name the file and the field)::
     yaw_deg = 0.0                    # optional rotation of the footprint
     colour = [0.9, 0.9, 0.95]        # RGB in [0, 1]
     uses = ["drink", "cold food"]    # optional: needs it serves ("I'm thirsty")
+
+A home (several rooms, doorways, each object's `room`) adds `[[rooms]]` and `[[doorways]]`
+tables: see `robotics.rooms`. There a name may repeat across rooms (two lamps); `find` then
+answers None and `matches` every candidate, and "bedroom lamp" picks one.
 """
 from __future__ import annotations
 
@@ -38,6 +42,20 @@ else:  # pragma: no cover
 
 from llmnav_local.errors import SceneError
 from llmnav_local.paths import data_path
+from llmnav_local.robotics.rooms import (
+    Doorway,
+    Room,
+    check_connected,
+    free_point,
+    parse_doorways,
+    parse_rooms,
+    polygon_overlap_m,
+    room_at,
+    wall_rects,
+)
+from llmnav_local.robotics.scene_object import SceneObject
+from llmnav_local.robotics.scene_reader import MAX_TEXT_CHARS, MAX_WORDS  # noqa: F401
+from llmnav_local.robotics.scene_reader import Reader as _Reader
 
 _NAME_RE = re.compile(r"^[a-z0-9_]{1,64}$")
 SCENE_NAME_RE = _NAME_RE  # a scene name, never a path (transcripts and records name scenes this way)
@@ -53,8 +71,6 @@ MAX_GRID_CELLS = 1_000_000  # e.g. 49 x 49 m, or 99 x 24 m
 GRID_BYTES_PER_CELL = 200  # rasterising (float64 coordinate arrays and temporaries) and A* (its dicts)
 MIN_ROOM_M = 1.5  # the Husky (0.99 x 0.67 m) must fit and turn
 MAX_OBJECTS = 200
-MAX_WORDS = 32  # aliases or uses of one object
-MAX_TEXT_CHARS = 80  # a name, title, category, alias or use
 MAX_WALL_THICKNESS_M, MAX_HEIGHT_M = 2.0, 20.0
 # words the goal decision gives a meaning of its own: "none" is the candidate "nothing here matches",
 # "point" starts a point goal, "neither" answers a question; an object called so would be mistaken
@@ -68,62 +84,6 @@ def grid_cells(width: float, depth: float, cell_m: float = GRID_CELL_M) -> int:
 
 
 @dataclass(frozen=True)
-class SceneObject:
-    name: str
-    aliases: tuple[str, ...]
-    category: str
-    shape: str
-    centre: tuple[float, float]  # [m]
-    size: tuple[float, float, float]  # [m] x, y, height (cylinder: diameter, diameter, height)
-    yaw_deg: float = 0.0
-    colour: tuple[float, float, float] = (0.6, 0.6, 0.6)
-    uses: tuple[str, ...] = ()
-
-    @property
-    def words(self) -> tuple[str, ...]:
-        """Every word a person may use for this object: its name first, then its aliases."""
-        return (self.name, *self.aliases)
-
-    def footprint(self) -> list[tuple[float, float]]:
-        """Footprint polygon, counter-clockwise (a cylinder as a 24-gon)."""
-        cx, cy = self.centre
-        if self.shape == "cylinder":
-            r = self.size[0] / 2
-            return [(cx + r * math.cos(2 * math.pi * k / 24), cy + r * math.sin(2 * math.pi * k / 24))
-                    for k in range(24)]
-        hx, hy = self.size[0] / 2, self.size[1] / 2
-        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
-        return [(cx + c * px - s * py, cy + s * px + c * py)
-                for px, py in ((-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy))]
-
-    def distance_array(self, X, Y):
-        """Vectorised `distance_to` over numpy arrays of x and y [m]."""
-        import numpy as np
-
-        cx, cy = self.centre
-        if self.shape == "cylinder":
-            return np.maximum(0.0, np.hypot(X - cx, Y - cy) - self.size[0] / 2)
-        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
-        lx, ly = c * (X - cx) + s * (Y - cy), -s * (X - cx) + c * (Y - cy)
-        return np.hypot(np.maximum(np.abs(lx) - self.size[0] / 2, 0.0),
-                        np.maximum(np.abs(ly) - self.size[1] / 2, 0.0))
-
-    def contains(self, x: float, y: float, margin: float = 0.0) -> bool:
-        """True when (x, y) lies inside the footprint grown by `margin` [m]."""
-        return self.distance_to(x, y) <= margin
-
-    def distance_to(self, x: float, y: float) -> float:
-        """Distance [m] from (x, y) to the footprint (0 inside)."""
-        cx, cy = self.centre
-        if self.shape == "cylinder":
-            return max(0.0, math.hypot(x - cx, y - cy) - self.size[0] / 2)
-        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
-        lx, ly = c * (x - cx) + s * (y - cy), -s * (x - cx) + c * (y - cy)
-        dx, dy = max(abs(lx) - self.size[0] / 2, 0.0), max(abs(ly) - self.size[1] / 2, 0.0)
-        return math.hypot(dx, dy)
-
-
-@dataclass(frozen=True)
 class Scene:
     name: str
     title: str
@@ -134,24 +94,70 @@ class Scene:
     wall_height: float = 1.0  # [m]
     robot_start: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x [m], y [m], yaw [deg]
     source: str = ""
-    _lookup: dict = field(default_factory=dict, repr=False, compare=False)
+    rooms: tuple[Room, ...] = ()  # a home's rooms; () for a single room
+    doorways: tuple[Doorway, ...] = ()
+    walls: tuple[SceneObject, ...] = ()  # a home's interior walls, as boxes (the outer four are `bounds`)
+    _lookup: dict = field(default_factory=dict, repr=False, compare=False)  # word -> objects it may mean
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         """Interior floor rectangle (x_min, y_min, x_max, y_max) [m]."""
         return (-self.width / 2, -self.depth / 2, self.width / 2, self.depth / 2)
 
+    @property
+    def obstacles(self) -> tuple[SceneObject, ...]:
+        """Everything the robot can hit inside the outer walls: the furniture, then the interior walls."""
+        return self.objects + self.walls
+
+    def matches(self, word: str) -> tuple[SceneObject, ...]:
+        """Every object a name or alias may mean ("lamp": one per room that has one); a room
+        before or after it ("bedroom lamp", "lamp in the bedroom") picks that room's."""
+        return self._lookup.get(normalize_word(word), ())
+
     def find(self, word: str) -> SceneObject | None:
-        """The object a name or alias refers to (case, spaces and underscores ignored)."""
-        return self._lookup.get(normalize_word(word))
+        """The one object a word refers to (case, spaces and underscores ignored); None when it
+        names none, or several (a name repeated across rooms: see `matches`)."""
+        found = self.matches(word)
+        return found[0] if len(found) == 1 else None
 
     def object(self, word: str) -> SceneObject:
-        """Like `find`, but an unknown word raises `SceneError` listing the known names."""
-        obj = self.find(word)
-        if obj is None:
-            known = ", ".join(o.name for o in self.objects)
-            raise SceneError(f"no object '{word}' in scene '{self.name}'; objects: {known}")
-        return obj
+        """Like `find`, but an unknown or ambiguous word raises `SceneError` saying which objects exist."""
+        found = self.matches(word)
+        if len(found) == 1:
+            return found[0]
+        if found:
+            raise SceneError(f"'{word}' names {len(found)} objects in scene '{self.name}': "
+                             f"{', '.join(self.label(o) for o in found)}; say which room")
+        known = ", ".join(self.label(o) for o in self.objects)
+        raise SceneError(f"no object '{word}' in scene '{self.name}'; objects: {known}")
+
+    def label(self, obj: SceneObject) -> str:
+        """A name that means `obj` alone: its name, or "<room> <name>" when another room has one too."""
+        if obj.room is None or len(self.matches(obj.name)) == 1:
+            return obj.name
+        return f"{obj.room} {obj.name}"
+
+    def room(self, name: str) -> Room:
+        for room in self.rooms:
+            if room.name == normalize_word(name):
+                return room
+        raise SceneError(f"no room '{name}' in scene '{self.name}'; rooms: {', '.join(r.name for r in self.rooms)}")
+
+    def room_at(self, x: float, y: float) -> Room | None:
+        """The room holding the point (x, y) [m]; None in a wall, a doorway or a single-room scene."""
+        return room_at(self.rooms, x, y)
+
+    def doorways_of(self, room: str) -> tuple[Doorway, ...]:
+        """The doorways into `room`."""
+        name = self.room(room).name
+        return tuple(d for d in self.doorways if name in d.rooms)
+
+    def room_goal(self, room: str, clearance_m: float = 0.45) -> tuple[float, float]:
+        """A point [m] to drive to for "go to the <room>": its centre when `clearance_m` from every
+        obstacle, else the inside of a doorway, else its most open point."""
+        r = self.room(room)
+        near = [o for o in self.obstacles if o.room in (None, r.name)]
+        return free_point(r, self.doorways, near, clearance_m)
 
 
 ARTICLES = ("the ", "a ", "an ")
@@ -170,64 +176,11 @@ def normalize_word(word: str) -> str:
     return " ".join(word.replace("_", " ").replace("-", " ").lower().split())
 
 
-class _Reader:
-    """Typed access to a TOML table that reports `file: field: problem`."""
-
-    def __init__(self, source: str, table: dict, prefix: str = ""):
-        self.source, self.table, self.prefix = source, table, prefix
-
-    def fail(self, key: str, msg: str) -> SceneError:
-        return SceneError(f"{self.source}: {self.prefix}{key}: {msg}")
-
-    def get(self, key, kind, default=...):
-        if key not in self.table:
-            if default is ...:
-                raise self.fail(key, "missing (required)")
-            return default
-        value = self.table[key]
-        if kind is float:
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise self.fail(key, f"expected a number, got {value!r}")
-            return float(value)
-        if kind is str:
-            if not isinstance(value, str) or not value.strip():
-                raise self.fail(key, f"expected a non-empty string, got {value!r}")
-            if len(value.strip()) > MAX_TEXT_CHARS:
-                raise self.fail(key, f"longer than {MAX_TEXT_CHARS} characters ({len(value.strip())})")
-            return value.strip()
-        raise AssertionError(kind)
-
-    def floats(self, key, n, default=..., positive=False, unit=False):
-        if key not in self.table and default is not ...:
-            return default
-        value = self.table.get(key, ...)
-        if value is ...:
-            raise self.fail(key, "missing (required)")
-        if (not isinstance(value, list) or len(value) != n
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            raise self.fail(key, f"expected a list of {n} numbers, got {value!r}")
-        out = tuple(float(v) for v in value)
-        if not all(math.isfinite(v) for v in out):
-            raise self.fail(key, f"numbers must be finite, got {value!r}")
-        if positive and any(v <= 0 for v in out):
-            raise self.fail(key, f"every value must be > 0, got {value!r}")
-        if unit and any(not 0 <= v <= 1 for v in out):
-            raise self.fail(key, f"every value must be in [0, 1], got {value!r}")
-        return out
-
-    def strings(self, key):
-        value = self.table.get(key, [])
-        if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
-            raise self.fail(key, f"expected a list of non-empty strings, got {value!r}")
-        if len(value) > MAX_WORDS:
-            raise self.fail(key, f"at most {MAX_WORDS} entries, got {len(value)}")
-        if any(len(v.strip()) > MAX_TEXT_CHARS for v in value):
-            raise self.fail(key, f"every entry must be at most {MAX_TEXT_CHARS} characters")
-        return tuple(v.strip().lower() for v in value)
-
-
-_SCENE_KEYS = {"name", "title", "size_m", "wall_thickness_m", "wall_height_m", "robot_start", "objects"}
-_OBJECT_KEYS = {"name", "aliases", "category", "shape", "centre_m", "size_m", "yaw_deg", "colour", "uses"}
+_SCENE_KEYS = {"name", "title", "size_m", "wall_thickness_m", "wall_height_m", "robot_start", "objects",
+               "rooms", "doorways"}
+_OBJECT_KEYS = {"name", "aliases", "category", "shape", "centre_m", "size_m", "yaw_deg", "colour", "uses", "room"}
+OVERLAP_TOLERANCE_M = 0.01  # a home's furniture may touch (units in a row), not stand inside each other
+WALL_COLOUR = (0.85, 0.83, 0.8)
 
 
 def parse_scene(data: dict, source: str = "<scene>") -> Scene:
@@ -236,6 +189,20 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
     for key in data:
         if key not in _SCENE_KEYS:
             raise r.fail(key, f"unknown field (allowed: {', '.join(sorted(_SCENE_KEYS))})")
+    head = _parse_header(r)
+    rooms, doors, walls = _parse_home(r, head) if "rooms" in data else ((), (), ())
+    if "doorways" in data and not rooms:
+        raise r.fail("doorways", "doorways need [[rooms]] tables to lead between")
+    objects = _parse_objects(r, data.get("objects"), head, rooms)
+    lookup = _index_words(source, objects, bool(rooms))
+    return Scene(name=head["name"], title=head["title"], width=head["width"], depth=head["depth"],
+                 objects=objects, wall_thickness=head["wall_t"], wall_height=head["wall_h"],
+                 robot_start=head["start"], source=source, rooms=rooms, doorways=doors, walls=walls,
+                 _lookup=lookup)
+
+
+def _parse_header(r: _Reader) -> dict:
+    """The scene's own keys: name, title, size, walls and the robot's start."""
     name = r.get("name", str)
     if not _NAME_RE.match(name):
         raise r.fail("name", f"must match [a-z0-9_]+ (at most 64 characters), got {name!r}")
@@ -258,64 +225,120 @@ def parse_scene(data: dict, source: str = "<scene>") -> Scene:
     start = r.floats("robot_start", 3, default=(0.0, 0.0, 0.0))
     if not (abs(start[0]) < width / 2 and abs(start[1]) < depth / 2):
         raise r.fail("robot_start", f"{start[:2]} is outside the {width} x {depth} m room")
-    raw_objects = data.get("objects")
+    return {"name": name, "title": title, "width": width, "depth": depth, "wall_t": wall_t, "wall_h": wall_h,
+            "start": start}
+
+
+def _parse_home(r: _Reader, head: dict):
+    """A home's rooms, doorways and the interior walls they leave (robotics.rooms)."""
+    home = (-head["width"] / 2, -head["depth"] / 2, head["width"] / 2, head["depth"] / 2)
+    rooms = parse_rooms(r, r.table.get("rooms"), home)
+    doors = parse_doorways(r, r.table.get("doorways"), rooms)
+    start = room_at(rooms, *head["start"][:2])
+    if start is None:
+        raise r.fail("robot_start", f"{list(head['start'][:2])} is in no room (inside a wall or a doorway)")
+    check_connected(r, rooms, doors, start.name)
+    walls = tuple(SceneObject(name="wall", aliases=(), category="wall", shape="box",
+                              centre=((x0 + x1) / 2, (y0 + y1) / 2), size=(x1 - x0, y1 - y0, head["wall_h"]),
+                              colour=WALL_COLOUR)
+                  for x0, y0, x1, y1 in wall_rects(home, rooms, doors))
+    return rooms, doors, walls
+
+
+def _parse_objects(r: _Reader, raw_objects, head: dict, rooms: tuple[Room, ...]) -> tuple[SceneObject, ...]:
     if not isinstance(raw_objects, list) or not raw_objects:
         raise r.fail("objects", "need at least one [[objects]] table")
     if len(raw_objects) > MAX_OBJECTS:
         raise r.fail("objects", f"{len(raw_objects):,} objects; the limit is {MAX_OBJECTS} per scene")
     objects: list[SceneObject] = []
-    lookup: dict[str, SceneObject] = {}
     for k, raw in enumerate(raw_objects):
         if not isinstance(raw, dict):
             raise r.fail(f"objects[{k}]", "must be a table")
-        o = _Reader(source, raw, prefix=f"objects[{k}].")
-        for key in raw:
-            if key not in _OBJECT_KEYS:
-                raise o.fail(key, f"unknown field (allowed: {', '.join(sorted(_OBJECT_KEYS))})")
-        oname = o.get("name", str).lower()
-        o.prefix = f"objects[{k}] ({oname})."
-        if not _OBJ_NAME_RE.match(oname):
-            raise o.fail("name", f"use lower-case words, e.g. 'dining table', got {oname!r}")
-        shape = o.get("shape", str, "box")
-        if shape not in SHAPES:
-            raise o.fail("shape", f"must be one of {SHAPES}, got {shape!r}")
-        size = o.floats("size_m", 3, positive=True)
-        if size[2] > MAX_HEIGHT_M:
-            raise o.fail("size_m", f"the height must be at most {MAX_HEIGHT_M:g} m, got {size[2]:g}")
-        if shape == "cylinder" and size[0] != size[1]:
-            raise o.fail("size_m", f"a cylinder needs equal diameters, got {size[0]} and {size[1]}")
-        centre = o.floats("centre_m", 2)
-        obj = SceneObject(
-            name=oname,
-            aliases=o.strings("aliases"),
-            category=o.get("category", str),
-            shape=shape,
-            centre=centre,
-            size=size,
-            yaw_deg=o.get("yaw_deg", float, 0.0),
-            colour=o.floats("colour", 3, default=(0.6, 0.6, 0.6), unit=True),
-            uses=o.strings("uses"),
-        )
-        xmin, ymin, xmax, ymax = -width / 2, -depth / 2, width / 2, depth / 2
-        for px, py in obj.footprint():
-            if not (xmin - 1e-6 <= px <= xmax + 1e-6 and ymin - 1e-6 <= py <= ymax + 1e-6):
-                raise o.fail("centre_m", f"footprint corner ({px:.2f}, {py:.2f}) is outside the room "
-                                         f"[{xmin}, {xmax}] x [{ymin}, {ymax}]")
+        o = _Reader(r.source, raw, prefix=f"objects[{k}].")
+        obj = _parse_object(o, raw, k, rooms)
+        floor = next((room.bounds for room in rooms if room.name == obj.room), None) or \
+            (-head["width"] / 2, -head["depth"] / 2, head["width"] / 2, head["depth"] / 2)
+        _check_inside(o, obj, floor, f"room '{obj.room}'" if rooms else "the room")
+        if rooms:
+            _check_apart(o, obj, objects)
+        objects.append(obj)
+    return tuple(objects)
+
+
+def _parse_object(o: _Reader, raw: dict, k: int, rooms: tuple[Room, ...]) -> SceneObject:
+    for key in raw:
+        if key not in _OBJECT_KEYS:
+            raise o.fail(key, f"unknown field (allowed: {', '.join(sorted(_OBJECT_KEYS))})")
+    oname = o.get("name", str).lower()
+    o.prefix = f"objects[{k}] ({oname})."
+    if not _OBJ_NAME_RE.match(oname):
+        raise o.fail("name", f"use lower-case words, e.g. 'dining table', got {oname!r}")
+    room = _object_room(o, raw, rooms)
+    shape = o.get("shape", str, "box")
+    if shape not in SHAPES:
+        raise o.fail("shape", f"must be one of {SHAPES}, got {shape!r}")
+    size = o.floats("size_m", 3, positive=True)
+    if size[2] > MAX_HEIGHT_M:
+        raise o.fail("size_m", f"the height must be at most {MAX_HEIGHT_M:g} m, got {size[2]:g}")
+    if shape == "cylinder" and size[0] != size[1]:
+        raise o.fail("size_m", f"a cylinder needs equal diameters, got {size[0]} and {size[1]}")
+    return SceneObject(name=oname, aliases=o.strings("aliases"), category=o.get("category", str), shape=shape,
+                       centre=o.floats("centre_m", 2), size=size, yaw_deg=o.get("yaw_deg", float, 0.0),
+                       colour=o.floats("colour", 3, default=(0.6, 0.6, 0.6), unit=True), uses=o.strings("uses"),
+                       room=room)
+
+
+def _object_room(o: _Reader, raw: dict, rooms: tuple[Room, ...]) -> str | None:
+    if not rooms:
+        if "room" in raw:
+            raise o.fail("room", "only objects of a scene with [[rooms]] name a room")
+        return None
+    room = o.get("room", str).lower()
+    if room not in {r.name for r in rooms}:
+        raise o.fail("room", f"no room '{room}'; rooms: {', '.join(r.name for r in rooms)}")
+    return room
+
+
+def _check_inside(o: _Reader, obj: SceneObject, floor, where: str) -> None:
+    xmin, ymin, xmax, ymax = floor
+    for px, py in obj.footprint():
+        if not (xmin - 1e-6 <= px <= xmax + 1e-6 and ymin - 1e-6 <= py <= ymax + 1e-6):
+            raise o.fail("centre_m", f"footprint corner ({px:.2f}, {py:.2f}) is outside {where} "
+                                     f"[{xmin:g}, {xmax:g}] x [{ymin:g}, {ymax:g}]")
+
+
+def _check_apart(o: _Reader, obj: SceneObject, placed: list[SceneObject]) -> None:
+    """A home's furniture stands apart (touching at most): rooms are checked one object at a time."""
+    mine = obj.footprint()
+    for other in placed:
+        if other.room == obj.room and polygon_overlap_m(mine, other.footprint()) > OVERLAP_TOLERANCE_M:
+            raise o.fail("centre_m", f"the footprint overlaps '{other.name}' in the {obj.room}")
+
+
+def _index_words(source: str, objects: tuple[SceneObject, ...], home: bool) -> dict:
+    """Word -> the objects it may mean. A word names one object per room (per scene without rooms);
+    in a home every word also has room-qualified forms ("bedroom lamp", "lamp in the bedroom")."""
+    lookup: dict[str, tuple[SceneObject, ...]] = {}
+    named: dict[tuple, SceneObject] = {}  # (room, word) -> the object it names there
+    for k, obj in enumerate(objects):
+        o = _Reader(source, {}, prefix=f"objects[{k}] ({obj.name}).")
         for idx, word in enumerate(obj.words):
             key = normalize_word(word)
             field_name = "name" if idx == 0 else "aliases"
             if not key:
                 raise o.fail(field_name, f"{word!r} is empty once '_' and '-' are read as spaces")
-            if key in lookup:
-                raise o.fail(field_name, f"'{word}' already names '{lookup[key].name}'")
+            if (obj.room, key) in named:
+                where = f" in the {obj.room}" if home else ""
+                raise o.fail(field_name, f"'{word}' already names '{named[obj.room, key].name}'{where}")
             if key in RESERVED_WORDS:
                 raise o.fail(field_name, f"'{word}' is a reserved word of the goal decision "
                                          f"({', '.join(sorted(RESERVED_WORDS))}); call the object otherwise")
-            lookup[key] = obj
-        objects.append(obj)
-    return Scene(name=name, title=title, width=width, depth=depth, objects=tuple(objects),
-                 wall_thickness=wall_t, wall_height=wall_h, robot_start=start, source=source,
-                 _lookup=lookup)
+            named[obj.room, key] = obj
+            forms = [key] + ([f"{obj.room} {key}", f"{key} in {obj.room}", f"{key} in the {obj.room}"] if home else [])
+            for form in forms:
+                if obj not in lookup.get(form, ()):
+                    lookup[form] = lookup.get(form, ()) + (obj,)
+    return lookup
 
 
 def load_scene_file(path: str | Path) -> Scene:
