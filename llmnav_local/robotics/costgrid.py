@@ -113,8 +113,17 @@ class CostGrid:
         inscribed = grid.inflation_m if inscribed_m is None else inscribed_m
         inflation_m = max(inflation_m, inscribed)
         dist = distance_field(grid.lethal, grid.resolution, inflation_m)
-        return cls(inflation_cost(dist, inscribed, scaling, inflation_m), dist, grid, inscribed, inflation_m, scaling,
-                   settings)
+        cg = cls(np.zeros(0, np.uint8), dist, grid, inscribed, inflation_m, scaling, settings)
+        cg.cost = cg._costs(dist, grid.doorway)
+        return cg
+
+    def _costs(self, dist: np.ndarray, doorway: np.ndarray | None) -> np.ndarray:
+        """Costs of distances [m]; in a doorway's cells (`doorway` True) with the grid's narrower inscribed radius."""
+        cost = inflation_cost(dist, self.inscribed_m, self.scaling, self.inflation_m)
+        if doorway is not None and doorway.any():
+            narrow = min(self.inscribed_m, self.base.doorway_inflation_m)
+            cost = np.where(doorway, inflation_cost(dist, narrow, self.scaling, self.inflation_m), cost).astype(np.uint8)
+        return cost
 
     @property
     def resolution(self) -> float:
@@ -159,7 +168,8 @@ class CostGrid:
             d = np.hypot(I - ci, J - cj) * res
             sub = self.dist[i0:i1, j0:j1]
             np.minimum(sub, d, out=sub)
-            self.cost[i0:i1, j0:j1] = inflation_cost(sub, self.inscribed_m, self.scaling, self.inflation_m)
+            door = None if self.base.doorway is None else self.base.doorway[i0:i1, j0:j1]
+            self.cost[i0:i1, j0:j1] = self._costs(sub, door)
         return new
 
 

@@ -53,7 +53,7 @@ def point_clearance(scene, X, Y) -> np.ndarray:
     X, Y = np.asarray(X, dtype=float), np.asarray(Y, dtype=float)
     xmin, ymin, xmax, ymax = scene.bounds
     best = np.minimum(np.minimum(X - xmin, xmax - X), np.minimum(Y - ymin, ymax - Y))
-    for o in scene.objects:
+    for o in scene.obstacles:
         best = np.minimum(best, o.distance_array(X, Y))
     return best
 

@@ -29,6 +29,12 @@ DEFAULT_RESOLUTION_M = 0.05
 # the robot as a disc of this radius; turning in place sweeps more, which the controller avoids by
 # driving along the path rather than spinning near furniture.
 DEFAULT_INFLATION_M = 0.45
+# In a doorway the planner may come this close to the frame: half the Husky's width (0.335 m) plus
+# 2.5 cm, so 0.8 m doorways (the least a scene may have) pass. The band it applies in is short
+# (DOORWAY_REACH_M past the opening), so outside it the full inflation of the jambs' corners leaves
+# a funnel that makes the path meet the doorway head on, where the body's half-width is what counts.
+DOORWAY_INFLATION_M = 0.36
+DOORWAY_REACH_M = 0.3  # [m] the reduced inflation's band reaches this far into each room
 
 
 def world_to_grid(pos, resolution: float = DEFAULT_RESOLUTION_M, origin=(0.0, 0.0)) -> tuple[int, int]:
@@ -53,6 +59,8 @@ class OccupancyGrid:
     resolution: float  # [m / cell]
     origin: tuple[float, float]  # world (x, y) [m] of the corner of cell (0, 0)
     inflation_m: float = DEFAULT_INFLATION_M
+    doorway: np.ndarray | None = None  # bool (rows, cols): cells where DOORWAY_INFLATION_M applies
+    doorway_inflation_m: float = DOORWAY_INFLATION_M
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -116,6 +124,8 @@ class OccupancyGrid:
             # run-length rows keep the file small: "0x12,1x3,..."
             "cells": [_rle(r) for r in self.cells],
             "lethal": [_rle(r) for r in self.lethal],
+            **({} if self.doorway is None else {"doorway_inflation_m": self.doorway_inflation_m,
+                                                "doorway": [_rle(r) for r in self.doorway.astype(np.uint8)]}),
         }
 
     @classmethod
@@ -126,8 +136,14 @@ class OccupancyGrid:
             lethal = np.array([_unrle(r, cols) for r in data["lethal"]], np.uint8)
             if cells.shape != (rows, cols) or lethal.shape != (rows, cols):
                 raise ValueError(f"expected {rows}x{cols} cells")
+            doorway = None
+            if "doorway" in data:
+                doorway = np.array([_unrle(r, cols) for r in data["doorway"]], np.uint8).astype(bool)
+                if doorway.shape != (rows, cols):
+                    raise ValueError(f"expected {rows}x{cols} doorway cells")
             return cls(cells, lethal, float(data["resolution_m"]), tuple(map(float, data["origin_m"])),
-                       float(data.get("inflation_m", DEFAULT_INFLATION_M)))
+                       float(data.get("inflation_m", DEFAULT_INFLATION_M)), doorway,
+                       float(data.get("doorway_inflation_m", DOORWAY_INFLATION_M)))
         except (KeyError, ValueError, TypeError) as exc:
             raise UserError(f"not a grid map JSON: {exc}") from None
 
@@ -185,7 +201,8 @@ def build_occupancy(scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
     """Rasterise walls and furniture footprints, then inflate by `inflation_m`.
 
     The grid covers the interior plus one cell of wall on each side. A cell is lethal when its
-    centre lies inside a footprint or outside the interior.
+    centre lies inside a footprint (furniture or a home's interior wall) or outside the interior.
+    In a home's doorways (and DOORWAY_REACH_M beyond) the inflation is DOORWAY_INFLATION_M.
     """
     if not 0.005 <= resolution <= 0.5:
         raise UserError(f"resolution must be in [0.005, 0.5] m, got {resolution}")
@@ -199,7 +216,7 @@ def build_occupancy(scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
     ys = origin[1] + (np.arange(rows) + 0.5) * resolution
     X, Y = np.meshgrid(xs, ys)
     lethal = ~((X > xmin) & (X < xmax) & (Y > ymin) & (Y < ymax))
-    for obj in scene.objects:
+    for obj in scene.obstacles:
         cx, cy = obj.centre
         # only the cells of the object's bounding box (one cell of slack) can be inside it; the
         # test per cell is the same as over the whole grid
@@ -216,7 +233,16 @@ def build_occupancy(scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
             lx, ly = c * (Xw - cx) + s * (Yw - cy), -s * (Xw - cx) + c * (Yw - cy)
             out |= (np.abs(lx) <= obj.size[0] / 2) & (np.abs(ly) <= obj.size[1] / 2)
     lethal = lethal.astype(np.uint8)
-    return OccupancyGrid(inflate(lethal, inflation_m / resolution), lethal, resolution, origin, inflation_m)
+    cells = inflate(lethal, inflation_m / resolution)
+    doorway = None
+    if scene.doorways:
+        doorway = np.zeros(lethal.shape, bool)
+        for d in scene.doorways:
+            x0, y0, x1, y1 = d.zone(DOORWAY_REACH_M)
+            doorway |= (X > x0) & (X < x1) & (Y > y0) & (Y < y1)
+        narrow = min(inflation_m, DOORWAY_INFLATION_M)
+        cells = np.where(doorway, inflate(lethal, narrow / resolution), cells)
+    return OccupancyGrid(cells, lethal, resolution, origin, inflation_m, doorway)
 
 
 # --- reachability: connected free regions, labelled once per distinct grid ----------------------

@@ -53,7 +53,12 @@ from llmnav_local.robotics.rooms import (
     room_at,
     wall_rects,
 )
-from llmnav_local.robotics.scene_object import SceneObject
+from llmnav_local.robotics.scene_object import (  # noqa: F401
+    ARTICLES,
+    SceneObject,
+    normalize_word,
+    strip_article,
+)
 from llmnav_local.robotics.scene_reader import MAX_TEXT_CHARS, MAX_WORDS  # noqa: F401
 from llmnav_local.robotics.scene_reader import Reader as _Reader
 
@@ -158,22 +163,6 @@ class Scene:
         r = self.room(room)
         near = [o for o in self.obstacles if o.room in (None, r.name)]
         return free_point(r, self.doorways, near, clearance_m)
-
-
-ARTICLES = ("the ", "a ", "an ")
-
-
-def strip_article(words: str) -> str:
-    """`The couch ` -> "couch": lower case, one leading article dropped (goal texts, relations)."""
-    words = words.strip().lower()
-    for article in ARTICLES:
-        if words.startswith(article):
-            return words[len(article):].strip()
-    return words
-
-
-def normalize_word(word: str) -> str:
-    return " ".join(word.replace("_", " ").replace("-", " ").lower().split())
 
 
 _SCENE_KEYS = {"name", "title", "size_m", "wall_thickness_m", "wall_height_m", "robot_start", "objects",

@@ -60,3 +60,19 @@ class SceneObject:
         lx, ly = c * (x - cx) + s * (y - cy), -s * (x - cx) + c * (y - cy)
         dx, dy = max(abs(lx) - self.size[0] / 2, 0.0), max(abs(ly) - self.size[1] / 2, 0.0)
         return math.hypot(dx, dy)
+
+
+ARTICLES = ("the ", "a ", "an ")
+
+
+def strip_article(words: str) -> str:
+    """`The couch ` -> "couch": lower case, one leading article dropped (goal texts, relations)."""
+    words = words.strip().lower()
+    for article in ARTICLES:
+        if words.startswith(article):
+            return words[len(article):].strip()
+    return words
+
+
+def normalize_word(word: str) -> str:
+    return " ".join(word.replace("_", " ").replace("-", " ").lower().split())

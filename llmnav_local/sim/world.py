@@ -125,16 +125,16 @@ class World:
         self._box((0, -d2 - t / 2), (w2 + t, t / 2, h / 2), 0, grey, "wall")
         self._box((w2 + t / 2, 0), (t / 2, d2 + t, h / 2), 0, grey, "wall")
         self._box((-w2 - t / 2, 0), (t / 2, d2 + t, h / 2), 0, grey, "wall")
-        for o in s.objects:
+        for o in s.obstacles:  # the furniture, then a home's interior walls
             if o.shape == "cylinder":
                 r, hz = o.size[0] / 2, o.size[2]
                 col = pb.createCollisionShape(pb.GEOM_CYLINDER, radius=r, height=hz, physicsClientId=c)
                 vis = pb.createVisualShape(pb.GEOM_CYLINDER, radius=r, length=hz,
                                            rgbaColor=[*o.colour, 1], physicsClientId=c)
                 body = pb.createMultiBody(0, col, vis, [o.centre[0], o.centre[1], hz / 2], physicsClientId=c)
-                self.obstacles[body] = o.name
+                self.obstacles[body] = s.label(o)
             else:
-                self._box(o.centre, (o.size[0] / 2, o.size[1] / 2, o.size[2] / 2), o.yaw_deg, o.colour, o.name)
+                self._box(o.centre, (o.size[0] / 2, o.size[1] / 2, o.size[2] / 2), o.yaw_deg, o.colour, s.label(o))
 
     # --- state ------------------------------------------------------------------------
     def get_husky_position(self) -> Pose:

@@ -36,16 +36,31 @@ def draw_scene(ax, scene: Scene, grid: OccupancyGrid | None = None, labels: bool
     t = scene.wall_thickness
     ax.add_patch(Polygon([(xmin - t, ymin - t), (xmax + t, ymin - t), (xmax + t, ymax + t), (xmin - t, ymax + t)],
                          closed=True, fill=False, lw=3, ec="#555"))
+    _draw_rooms(ax, scene)
+    small = 7 if len(scene.objects) <= 40 else 5  # a home's hundred labels must not cover each other
     for o in scene.objects:
         ax.add_patch(Polygon(o.footprint(), closed=True, fc=o.colour, ec="k", lw=0.8, alpha=0.9))
         if labels:
-            ax.text(o.centre[0], o.centre[1], o.name, ha="center", va="center", fontsize=7,
+            ax.text(o.centre[0], o.centre[1], o.name, ha="center", va="center", fontsize=small,
                     bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.7))
     ax.set_xlim(xmin - 0.3, xmax + 0.3)
     ax.set_ylim(ymin - 0.3, ymax + 0.3)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
+
+
+def _draw_rooms(ax, scene: Scene) -> None:
+    """A home's interior walls (dark), its doorways (a green bar across each opening) and room names."""
+    for w in scene.walls:
+        ax.add_patch(Polygon(w.footprint(), closed=True, fc="#555", ec="#555", lw=0.5))
+    for d in scene.doorways:
+        x0, y0, x1, y1 = d.opening
+        ax.add_patch(Polygon([(x0, y0), (x1, y0), (x1, y1), (x0, y1)], closed=True, fc="#2ca02c", ec="none",
+                             alpha=0.6))
+    for room in scene.rooms:
+        x0, y0, x1, y1 = room.bounds
+        ax.text(x0 + 0.1, y1 - 0.1, room.name, ha="left", va="top", fontsize=9, style="italic", color="#333")
 
 
 def plot_run(path: str | Path, scene: Scene, grid: OccupancyGrid | None, *, astar=None, shortened=None,
