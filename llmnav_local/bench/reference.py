@@ -30,9 +30,11 @@ the origin, see `llmnav_local.scene`).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
+from llmnav_local.robotics.grid import DOORWAY_INFLATION_M
 from llmnav_local.robotics.scene import Scene, SceneObject
 
 ARC_STEP_RAD = math.radians(15.0)  # largest arc angle one polygon segment stands for [rad]
@@ -46,8 +48,30 @@ _GRAPHS: dict = {}  # (obstacles, radius) -> (nodes, all-pairs distances, next h
 
 def _graph_key(scene: Scene, radius_m: float) -> tuple:
     objs = tuple((o.shape, tuple(map(float, o.centre)), tuple(map(float, o.size)), float(o.yaw_deg))
-                 for o in scene.objects)
+                 for o in scene.obstacles)
     return (tuple(map(float, scene.bounds)), objs, float(radius_m))
+
+
+def home_walls(scene: Scene, radius_m: float) -> tuple[SceneObject, ...]:
+    """A home's interior walls for a disc of `radius_m`: each end at a doorway's jamb cut back so
+    that the disc passes the doorway as the planner's grid lets it (DOORWAY_INFLATION_M from the
+    frame, not radius_m). Shortest paths may then hug those ends as closely: a lower bound still."""
+    trim = max(0.0, radius_m - DOORWAY_INFLATION_M)
+    out = []
+    for w in scene.walls:
+        x0, y0 = w.centre[0] - w.size[0] / 2, w.centre[1] - w.size[1] / 2
+        x1, y1 = x0 + w.size[0], y0 + w.size[1]
+        for d in scene.doorways:
+            ox0, oy0, ox1, oy1 = d.opening
+            if d.axis == "x" and x0 < ox1 and ox0 < x1:  # jambs above and below the opening
+                y1 = y1 - trim if abs(y1 - oy0) < 1e-6 else y1
+                y0 = y0 + trim if abs(y0 - oy1) < 1e-6 else y0
+            elif d.axis == "y" and y0 < oy1 and oy0 < y1:  # jambs left and right of it
+                x1 = x1 - trim if abs(x1 - ox0) < 1e-6 else x1
+                x0 = x0 + trim if abs(x0 - ox1) < 1e-6 else x0
+        if x1 - x0 > 1e-6 and y1 - y0 > 1e-6:
+            out.append(replace(w, centre=((x0 + x1) / 2, (y0 + y1) / 2), size=(x1 - x0, y1 - y0, w.size[2])))
+    return tuple(out)
 
 
 def grown_polygon(obj: SceneObject, radius_m: float) -> np.ndarray:
@@ -108,7 +132,7 @@ class ReferencePlanner:
         # shrunk room (x_min, y_min, x_max, y_max) [m]; empty when the room is narrower than 2r
         self.room = (xmin + r, ymin + r, xmax - r, ymax - r)
         self._room_empty = self.room[0] > self.room[2] or self.room[1] > self.room[3]
-        self.obstacles: list[np.ndarray] = [grown_polygon(o, r) for o in scene.objects]
+        self.obstacles: list[np.ndarray] = [grown_polygon(o, r) for o in scene.objects + home_walls(scene, r)]
         self._planes = [_half_planes(p) for p in self.obstacles]
         self._bbox = np.array([[p[:, 0].min(), p[:, 1].min(), p[:, 0].max(), p[:, 1].max()]
                                for p in self.obstacles]).reshape(-1, 4)

@@ -65,7 +65,7 @@ class Trial:
     goal_xy: tuple[float, float]  # point trials: the random target; object trials: approach point
     reachable: bool
     shortest_m: float | None  # reference shortest length [m]; None when there is no path
-    object: str | None = None  # object trials: the object's name
+    object: str | None = None  # object trials: the object's name (in a home, "<room> <name>" where it repeats)
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -235,7 +235,7 @@ def generate_trials(scene: Scene, seed: int = 0, n_starts: int = N_STARTS, n_tar
         length = _length(ref, start[:2], goal) if goal else None
         obj_trials.append(Trial(f"{scene.name}-o{k:03d}", scene.name, "object", s, start,
                                 tuple(round(v, 4) for v in goal) if goal else (math.nan, math.nan),
-                                goal is not None and length is not None, length, obj.name))
+                                goal is not None and length is not None, length, scene.label(obj)))
     return SceneTrials(scene.name, seed, starts, point, obj_trials, wall_margin_m,
                        {"n_starts": n_starts, "n_targets": n_targets, "inflation_m": grid.inflation_m,
                         "resolution_m": grid.resolution, "start_clearance_m": round(footprint.RADIUS_M + START_MARGIN_M, 4)})

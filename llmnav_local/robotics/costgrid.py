@@ -232,10 +232,126 @@ def shorten_on_cost(path, cg: CostGrid, lookahead: int | None = None,
                     max_cost: int | None = None) -> list[tuple[int, int]]:
     """The robust planner's shortening (the grid's settings.shortening picks which): "any-angle"
     (default) or the look-ahead one ("lookahead", `shorten_lookahead`). Unset arguments take the
-    grid's settings."""
-    if cg.settings.shortening == "lookahead":
-        return shorten_lookahead(path, cg, lookahead, max_cost)
-    return shorten_any_angle(path, cg, lookahead, max_cost)
+    grid's settings. In a home, each doorway a segment crosses is then lined up (`through_doorways`)."""
+    def shorten(cells):
+        if cg.settings.shortening == "lookahead":
+            return shorten_lookahead(cells, cg, lookahead, max_cost)
+        return shorten_any_angle(cells, cg, lookahead, max_cost)
+
+    if not cg.base.doorways:
+        return shorten(path)
+    out: list = []
+    for kind, cells in through_doorways(path, cg):
+        for c in (shorten(cells) if kind == "free" else cells):
+            if not out or tuple(c) != out[-1]:
+                out.append(tuple(c))
+    return out
+
+
+# [m] along the passage from a doorway's centre: waypoints on its centre line, from far enough
+# before it that the body (its front 0.5 m ahead of the base) is straight before it reaches the
+# frame, to far enough after it that the rear is through before the next turn. A 0.8 m doorway
+# leaves the Husky (0.696 m over its wheels) 5.2 cm a side; a shortcut crossing it at a slant
+# touched a jamb in 23 of 30 random crossings, these lines in 2 of 30 (the follower's own
+# 0.3 m waypoint tolerance; a 0.1 m one made it steer harder and touch more: 44).
+DOORWAY_LINE_M = (-1.0, -0.6, -0.3, 0.0, 0.35, 0.7)
+DOORWAY_LINE_SLACK_M = 0.1  # a line point this close (along the passage) to a kept waypoint is left out
+
+
+def through_doorways(path, cg: CostGrid) -> list[tuple[str, list]]:
+    """Split a cell path at the doorways it goes through: ("free", cells) pieces to shorten, and
+    between them ("line", cells): a doorway's centre-line points (DOORWAY_LINE_M, the traversable
+    ones ahead of the path's start and before its end) that replace the path's cells in that
+    stretch, where the straight steps onto and off the line stay traversable."""
+    path = [tuple(c) for c in path]
+    pieces, start, head, k = [], 0, [], 0
+    while k < len(path):
+        door = _door_at(cg, path[k])
+        if door is None:
+            k += 1
+            continue
+        exit_k = k
+        while exit_k + 1 < len(path) and _door_at(cg, path[exit_k + 1]) is door:
+            exit_k += 1
+        cut = _line_cut(path, start, k, exit_k, door, cg)
+        if cut is None:
+            k = exit_k + 1
+            continue
+        k_in, line, k_out = cut
+        pieces += [("free", _dedup(head + path[start:k_in + 1] + [line[0]])), ("line", line)]
+        head, start, k = [line[-1]], k_out, k_out + 1
+    pieces.append(("free", _dedup(head + path[start:])))
+    return pieces
+
+
+def _dedup(cells):
+    return [c for n, c in enumerate(cells) if n == 0 or c != cells[n - 1]]
+
+
+def _door_at(cg: CostGrid, cell):
+    x, y = cg.to_world(cell)
+    for d in cg.base.doorways:
+        x0, y0, x1, y1 = d.opening
+        if x0 <= x <= x1 and y0 <= y <= y1:
+            return d
+    return None
+
+
+def _line_cut(path, start: int, k: int, exit_k: int, door, cg: CostGrid):
+    """(index the path leaves for the line, the line's cells, index where it rejoins) for the
+    doorway the path is in from k to exit_k; None when no straight line fits."""
+    axis = 0 if door.axis == "x" else 1
+    sign = 1.0 if cg.to_world(path[exit_k])[axis] >= cg.to_world(path[max(start, k - 1)])[axis] else -1.0
+
+    def along(c):  # [m] ahead of the doorway's centre, in the direction of travel
+        return sign * (cg.to_world(c)[axis] - door.centre[axis])
+
+    first, last = along(path[start]), along(path[-1])
+    line = []
+    for off in DOORWAY_LINE_M:
+        p = list(door.centre)
+        p[axis] += sign * off
+        c = cg.to_cell(p)
+        if first + DOORWAY_LINE_SLACK_M < off < last - DOORWAY_LINE_SLACK_M and cg.in_bounds(c) \
+                and cg.cost[c] < INSCRIBED:
+            line.append(c)
+    if len(line) < 2:
+        return None
+    k_in = k
+    while k_in > start and along(path[k_in]) > along(line[0]):
+        k_in -= 1
+    k_out = exit_k
+    while k_out < len(path) - 1 and along(path[k_out]) < along(line[-1]):
+        k_out += 1
+    if not (_traversable(cg, path[k_in], line[0]) and _traversable(cg, line[-1], path[k_out])):
+        return None
+    return k_in, line, k_out
+
+
+def _traversable(cg: CostGrid, a, b) -> bool:
+    for c in segment_cells(a, b):
+        if not cg.in_bounds(c) or cg.cost[c] >= INSCRIBED:
+            return False
+    return True
+
+
+def _crosses(pa, pb, rect) -> bool:
+    """Does the segment pa -> pb [m] meet the rectangle (Liang-Barsky clipping)?"""
+    t0, t1 = 0.0, 1.0
+    dx, dy = pb[0] - pa[0], pb[1] - pa[1]
+    for p, q in ((-dx, pa[0] - rect[0]), (dx, rect[2] - pa[0]), (-dy, pa[1] - rect[1]), (dy, rect[3] - pa[1])):
+        if abs(p) < 1e-12:
+            if q < 0:
+                return False
+            continue
+        t = q / p
+        if p < 0:
+            t0 = max(t0, t)
+        else:
+            t1 = min(t1, t)
+        if t0 > t1:
+            return False
+    return True
 
 
 def _settings(cg: CostGrid, lookahead, max_cost, cost_penalty):

@@ -61,6 +61,7 @@ class OccupancyGrid:
     inflation_m: float = DEFAULT_INFLATION_M
     doorway: np.ndarray | None = None  # bool (rows, cols): cells where DOORWAY_INFLATION_M applies
     doorway_inflation_m: float = DOORWAY_INFLATION_M
+    doorways: tuple = ()  # a home's robotics.rooms.Doorway list: the robust planner lines its paths up with them
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -242,7 +243,7 @@ def build_occupancy(scene: Scene, resolution: float = DEFAULT_RESOLUTION_M,
             doorway |= (X > x0) & (X < x1) & (Y > y0) & (Y < y1)
         narrow = min(inflation_m, DOORWAY_INFLATION_M)
         cells = np.where(doorway, inflate(lethal, narrow / resolution), cells)
-    return OccupancyGrid(cells, lethal, resolution, origin, inflation_m, doorway)
+    return OccupancyGrid(cells, lethal, resolution, origin, inflation_m, doorway, doorways=tuple(scene.doorways))
 
 
 # --- reachability: connected free regions, labelled once per distinct grid ----------------------
