@@ -306,7 +306,11 @@ def _line_cut(path, start: int, k: int, exit_k: int, door, cg: CostGrid):
     def along(c):  # [m] ahead of the doorway's centre, in the direction of travel
         return sign * (cg.to_world(c)[axis] - door.centre[axis])
 
-    first, last = along(path[start]), along(path[-1])
+    # how far the path itself goes before and after the doorway, near it (a goal just past the
+    # doorway, or a start just before it, leaves out the line points beyond)
+    window = int(math.ceil(1.5 * (max(abs(v) for v in DOORWAY_LINE_M) + 0.3) / cg.resolution))
+    first = min(along(path[m]) for m in range(max(start, k - window), k + 1))
+    last = max(along(path[m]) for m in range(exit_k, min(len(path), exit_k + window)))
     line = []
     for off in DOORWAY_LINE_M:
         p = list(door.centre)
