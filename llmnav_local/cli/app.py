@@ -15,6 +15,7 @@ from llmnav_local.cli.cache import CacheDirOpt, NoCacheOpt, ThreadsOpt
 from llmnav_local.cli.env import check_env
 from llmnav_local.cli.asking import EXIT_UNSURE, ask_person, report
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
+from llmnav_local.cli.homes import plan_scaling
 from llmnav_local.cli.lexicon import lexicon
 from llmnav_local.cli.live import (LiveHostOpt, LiveOpt, LivePortOpt, LiveWaitOpt, RealTimeOpt, check_live, live_layout,
                                    live_stream)
@@ -61,6 +62,7 @@ def scenes() -> None:
 
 app.command()(lexicon)
 app.command("live-layout")(friendly(live_layout))
+app.command("plan-scaling")(plan_scaling)
 
 
 @app.command()

@@ -251,3 +251,15 @@ def test_no_two_objects_of_a_shipped_home_overlap(home):
         for b in home.objects[k + 1:]:
             if a.room == b.room:
                 assert polygon_overlap_m(a.footprint(), b.footprint()) <= 0.01, (a.name, b.name)
+
+
+def test_plan_scaling_prints_a_row_per_scene_with_its_cell_count():
+    from typer.testing import CliRunner
+
+    from llmnav_local.cli.app import app
+
+    r = CliRunner().invoke(app, ["plan-scaling", "--scene", "bedroom", "--repeats", "1"])
+    assert r.exit_code == 0, r.output
+    lines = r.output.strip().splitlines()
+    assert lines[0].startswith("| scene | rooms | objects | grid cells |") and len(lines) == 3
+    assert lines[2].startswith("| bedroom | 1 | 9 | 12,444 |")
