@@ -180,6 +180,7 @@ def scene_markers(t: float, scene: Scene) -> dict:
     w2, d2 = scene.width / 2, scene.depth / 2
     walls = [((0, d2 + th / 2), (scene.width + 2 * th, th)), ((0, -d2 - th / 2), (scene.width + 2 * th, th)),
              ((w2 + th / 2, 0), (th, scene.depth + 2 * th)), ((-w2 - th / 2, 0), (th, scene.depth + 2 * th))]
+    walls += [(w.centre, w.size[:2]) for w in scene.walls]  # a home's interior walls
     for k, ((cx, cy), (sx, sy)) in enumerate(walls):
         markers.append(_marker(hdr, "walls", k, 1, pose(cx, cy, h / 2), (sx, sy, h), (0.85, 0.83, 0.8, 1.0)))
     for k, o in enumerate(scene.objects):
