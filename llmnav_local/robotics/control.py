@@ -152,6 +152,8 @@ class PathFollower:
 
     waypoints: list[tuple[float, float]]
     params: ControllerParams = field(default_factory=ControllerParams)
+    # [m] per waypoint, instead of params.waypoint_tol (None: that one for all)
+    tolerances: list[float] | None = None
 
     def __post_init__(self):
         p = self.params
@@ -180,7 +182,8 @@ class PathFollower:
             if last:
                 reached = e_d < p.goal_tol
             else:
-                reached = e_d < p.waypoint_tol and abs(active) < p.heading_tol and abs(speed) < p.speed_tol
+                tol = p.waypoint_tol if self.tolerances is None else self.tolerances[self.index]
+                reached = e_d < tol and abs(active) < p.heading_tol and abs(speed) < p.speed_tol
             if not reached:
                 break
             self.index += 1

@@ -332,6 +332,38 @@ def _line_cut(path, start: int, k: int, exit_k: int, door, cg: CostGrid):
     return k_in, line, k_out
 
 
+# Where a path turns sharply onto a doorway's line (a side door off a 1.5 m hall), the follower's
+# usual 0.3 m waypoint tolerance lets it start the turn early and meet the doorway at a slant;
+# reaching that point within 0.1 m puts it on the line first. Measured on four flat trials that
+# touched jambs: 19 contacts -> 12; house, hall to kids room: 6 -> 0; random 0.8 m crossings: 2 -> 2.
+# A 0.1 m tolerance at every line point made it worse (44 contacts in 30 crossings).
+DOORWAY_ENTRY_TURN_RAD = math.radians(45)  # [rad] a turn onto a doorway's line at least this sharp ...
+DOORWAY_ENTRY_TOL_M = 0.1  # [m] ... is begun this close to the line's first point (robust drive)
+
+
+def doorway_entries(cg: CostGrid, waypoints) -> list[bool]:
+    """For each waypoint [m]: is it the first of a run of points on one doorway's centre line
+    (where the robot turns onto the line, so it must stand on it, not 0.3 m beside it)?"""
+    def line_of(p):
+        for n, d in enumerate(cg.base.doorways):
+            k = 0 if d.axis == "x" else 1
+            if abs(p[1 - k] - d.centre[1 - k]) <= cg.resolution and \
+                    abs(p[k] - d.centre[k]) <= max(abs(v) for v in DOORWAY_LINE_M) + cg.resolution:
+                return n
+        return None
+
+    lines = [line_of(p) for p in waypoints]
+    out = []
+    for i, n in enumerate(lines):
+        entry = n is not None and 0 < i < len(waypoints) - 1 and lines[i - 1] != n
+        if entry:  # only where the path turns onto the line (a side door off a hall), not where it runs along it
+            (ax, ay), (bx, by), (cx, cy) = waypoints[i - 1], waypoints[i], waypoints[i + 1]
+            turn = abs(math.remainder(math.atan2(cy - by, cx - bx) - math.atan2(by - ay, bx - ax), math.tau))
+            entry = turn > DOORWAY_ENTRY_TURN_RAD
+        out.append(entry)
+    return out
+
+
 def _traversable(cg: CostGrid, a, b) -> bool:
     for c in segment_cells(a, b):
         if not cg.in_bounds(c) or cg.cost[c] >= INSCRIBED:

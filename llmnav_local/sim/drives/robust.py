@@ -35,7 +35,7 @@ import zlib
 import numpy as np
 
 from llmnav_local.robotics.control import ControllerParams, PathFollower, robust_params, wrap_angle
-from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid
+from llmnav_local.robotics.costgrid import DOORWAY_ENTRY_TOL_M, INSCRIBED, CostGrid, doorway_entries
 from llmnav_local.robotics.grid import build_occupancy
 from llmnav_local.robotics.planners import cost_grid_of
 from llmnav_local.robotics.polyline import point_to_polyline
@@ -206,7 +206,11 @@ class RobustDrive:
             waypoints = [waypoints[0]] + waypoints[2:]
         self.waypoints = waypoints
         self._ahead: dict[int, float] = {}  # follower index -> path length from that waypoint on
-        self.follower = PathFollower(waypoints, self.params)
+        tols = None
+        if self.cg.base.doorways:  # a home: where the path turns onto a doorway's line, on it
+            tols = [DOORWAY_ENTRY_TOL_M if entry else self.params.waypoint_tol
+                    for entry in doorway_entries(self.cg, waypoints)]
+        self.follower = PathFollower(waypoints, self.params, tols)
         self.path_no += 1
         self.best_remaining = math.inf
         self.t_best = None
