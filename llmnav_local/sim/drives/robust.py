@@ -35,7 +35,8 @@ import zlib
 import numpy as np
 
 from llmnav_local.robotics.control import ControllerParams, PathFollower, robust_params, wrap_angle
-from llmnav_local.robotics.costgrid import DOORWAY_ENTRY_TOL_M, INSCRIBED, CostGrid, doorway_entries
+from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid
+from llmnav_local.robotics.doorway_lines import DOORWAY_ENTRY_TOL_M, doorway_entries
 from llmnav_local.robotics.grid import build_occupancy
 from llmnav_local.robotics.planners import cost_grid_of
 from llmnav_local.robotics.polyline import point_to_polyline
