@@ -34,12 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from llmnav_local.robotics.astar import Plan, plan, search_tree, tree_path
+from llmnav_local.robotics.costs import FREE, INSCRIBED, LETHAL  # noqa: F401  (other modules import them from here)
+from llmnav_local.robotics.doorway_lines import through_doorways
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid
 from llmnav_local.robotics.shortcut import segment_cells
-
-LETHAL = 254
-INSCRIBED = 253
-FREE = 0
 
 
 @dataclass(frozen=True)
@@ -240,8 +238,6 @@ def shorten_on_cost(path, cg: CostGrid, lookahead: int | None = None,
 
     if not cg.base.doorways:
         return shorten(path)
-    from llmnav_local.robotics.doorway_lines import through_doorways  # it uses this module's costs
-
     out: list = []
     for kind, cells in through_doorways(path, cg):
         for c in (shorten(cells) if kind == "free" else cells):

@@ -5,12 +5,13 @@ doorway straight and centred. `through_doorways` splits an A* cell path at each 
 through; the pieces between are shortened as usual (costgrid.shorten_on_cost) and the doorway's
 stretch is replaced by points on its centre line. `doorway_entries` marks the first of those
 points where the path turns onto the line sharply, for the drive to reach closely.
+Each takes the robust planner's cost grid (`costgrid.CostGrid`) as `cg`.
 """
 from __future__ import annotations
 
 import math
 
-from llmnav_local.robotics.costgrid import INSCRIBED, CostGrid
+from llmnav_local.robotics.costs import INSCRIBED
 from llmnav_local.robotics.shortcut import segment_cells
 
 
@@ -24,7 +25,7 @@ DOORWAY_LINE_M = (-1.0, -0.6, -0.3, 0.0, 0.35, 0.7)
 DOORWAY_LINE_SLACK_M = 0.1  # a line point this close (along the passage) to a kept waypoint is left out
 
 
-def through_doorways(path, cg: CostGrid) -> list[tuple[str, list]]:
+def through_doorways(path, cg) -> list[tuple[str, list]]:
     """Split a cell path at the doorways it goes through: ("free", cells) pieces to shorten, and
     between them ("line", cells): a doorway's centre-line points (DOORWAY_LINE_M, the traversable
     ones ahead of the path's start and before its end) that replace the path's cells in that
@@ -54,7 +55,7 @@ def _dedup(cells):
     return [c for n, c in enumerate(cells) if n == 0 or c != cells[n - 1]]
 
 
-def _door_at(cg: CostGrid, cell):
+def _door_at(cg, cell):
     x, y = cg.to_world(cell)
     for d in cg.base.doorways:
         x0, y0, x1, y1 = d.opening
@@ -63,7 +64,7 @@ def _door_at(cg: CostGrid, cell):
     return None
 
 
-def _line_cut(path, start: int, k: int, exit_k: int, door, cg: CostGrid):
+def _line_cut(path, start: int, k: int, exit_k: int, door, cg):
     """(index the path leaves for the line, the line's cells, index where it rejoins) for the
     doorway the path is in from k to exit_k; None when no straight line fits."""
     axis = 0 if door.axis == "x" else 1
@@ -107,7 +108,7 @@ DOORWAY_ENTRY_TURN_RAD = math.radians(45)  # [rad] a turn onto a doorway's line 
 DOORWAY_ENTRY_TOL_M = 0.1  # [m] ... is begun this close to the line's first point (robust drive)
 
 
-def doorway_entries(cg: CostGrid, waypoints) -> list[bool]:
+def doorway_entries(cg, waypoints) -> list[bool]:
     """For each waypoint [m]: is it the first of a run of points on one doorway's centre line
     (where the robot turns onto the line, so it must stand on it, not 0.3 m beside it)?"""
     def line_of(p):
@@ -130,7 +131,7 @@ def doorway_entries(cg: CostGrid, waypoints) -> list[bool]:
     return out
 
 
-def _traversable(cg: CostGrid, a, b) -> bool:
+def _traversable(cg, a, b) -> bool:
     for c in segment_cells(a, b):
         if not cg.in_bounds(c) or cg.cost[c] >= INSCRIBED:
             return False
