@@ -101,11 +101,13 @@ def _line_cut(path, start: int, k: int, exit_k: int, door, cg):
 
 # Where a path turns sharply onto a doorway's line (a side door off a 1.5 m hall), the follower's
 # usual 0.3 m waypoint tolerance lets it start the turn early and meet the doorway at a slant;
-# reaching that point within 0.1 m puts it on the line first. Measured on four flat trials that
-# touched jambs: 19 contacts -> 12; house, hall to kids room: 6 -> 0; random 0.8 m crossings: 2 -> 2.
-# A 0.1 m tolerance at every line point made it worse (44 contacts in 30 crossings).
+# reaching that point within 0.2 m puts it on the line first. Measured on four flat trials that
+# touched jambs (0.9 m doorways): 19 contacts with 0.3 m, 12 with 0.1 m; with the 1.0 m hall
+# doorways now shipped, 0 with 0.2 m or 0.15 m, and 0.1 m made the robot circle the point and
+# touch once on the way to the fridge. A 0.1 m tolerance at every line point: 44 contacts in 30
+# random crossings of a 0.8 m doorway, against 2 with this rule.
 DOORWAY_ENTRY_TURN_RAD = math.radians(45)  # [rad] a turn onto a doorway's line at least this sharp ...
-DOORWAY_ENTRY_TOL_M = 0.1  # [m] ... is begun this close to the line's first point (robust drive)
+DOORWAY_ENTRY_TOL_M = 0.2  # [m] ... is begun this close to the line's first point (robust drive)
 
 
 def doorway_entries(cg, waypoints) -> list[bool]:
