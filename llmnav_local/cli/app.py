@@ -14,6 +14,7 @@ from llmnav_local.cli.agents import GuiOpt, OutOpt, check_gui, slug
 from llmnav_local.cli.chat import chat
 from llmnav_local.cli.env import check_env
 from llmnav_local.cli.errors import PASS_THROUGH, friendly, unexpected
+from llmnav_local.cli.homes import plan_scaling
 from llmnav_local.cli.lexicon import lexicon
 from llmnav_local.cli.live import (LiveHostOpt, LiveOpt, LivePortOpt, LiveWaitOpt, RealTimeOpt, check_live, live_layout,
                                    live_stream)
@@ -56,6 +57,7 @@ def scenes() -> None:
 
 app.command()(lexicon)
 app.command("live-layout")(friendly(live_layout))
+app.command("plan-scaling")(plan_scaling)
 
 
 @app.command()

@@ -34,12 +34,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from llmnav_local.robotics.astar import Plan, plan, search_tree, tree_path
+from llmnav_local.robotics.costs import FREE, INSCRIBED, LETHAL  # noqa: F401  (other modules import them from here)
+from llmnav_local.robotics.doorway_lines import through_doorways
 from llmnav_local.robotics.grid import DEFAULT_INFLATION_M, OccupancyGrid
 from llmnav_local.robotics.shortcut import segment_cells
-
-LETHAL = 254
-INSCRIBED = 253
-FREE = 0
 
 
 @dataclass(frozen=True)
@@ -113,8 +111,17 @@ class CostGrid:
         inscribed = grid.inflation_m if inscribed_m is None else inscribed_m
         inflation_m = max(inflation_m, inscribed)
         dist = distance_field(grid.lethal, grid.resolution, inflation_m)
-        return cls(inflation_cost(dist, inscribed, scaling, inflation_m), dist, grid, inscribed, inflation_m, scaling,
-                   settings)
+        cg = cls(np.zeros(0, np.uint8), dist, grid, inscribed, inflation_m, scaling, settings)
+        cg.cost = cg._costs(dist, grid.doorway)
+        return cg
+
+    def _costs(self, dist: np.ndarray, doorway: np.ndarray | None) -> np.ndarray:
+        """Costs of distances [m]; in a doorway's cells (`doorway` True) with the grid's narrower inscribed radius."""
+        cost = inflation_cost(dist, self.inscribed_m, self.scaling, self.inflation_m)
+        if doorway is not None and doorway.any():
+            narrow = min(self.inscribed_m, self.base.doorway_inflation_m)
+            cost = np.where(doorway, inflation_cost(dist, narrow, self.scaling, self.inflation_m), cost).astype(np.uint8)
+        return cost
 
     @property
     def resolution(self) -> float:
@@ -159,7 +166,8 @@ class CostGrid:
             d = np.hypot(I - ci, J - cj) * res
             sub = self.dist[i0:i1, j0:j1]
             np.minimum(sub, d, out=sub)
-            self.cost[i0:i1, j0:j1] = inflation_cost(sub, self.inscribed_m, self.scaling, self.inflation_m)
+            door = None if self.base.doorway is None else self.base.doorway[i0:i1, j0:j1]
+            self.cost[i0:i1, j0:j1] = self._costs(sub, door)
         return new
 
 
@@ -222,10 +230,20 @@ def shorten_on_cost(path, cg: CostGrid, lookahead: int | None = None,
                     max_cost: int | None = None) -> list[tuple[int, int]]:
     """The robust planner's shortening (the grid's settings.shortening picks which): "any-angle"
     (default) or the look-ahead one ("lookahead", `shorten_lookahead`). Unset arguments take the
-    grid's settings."""
-    if cg.settings.shortening == "lookahead":
-        return shorten_lookahead(path, cg, lookahead, max_cost)
-    return shorten_any_angle(path, cg, lookahead, max_cost)
+    grid's settings. In a home, each doorway a segment crosses is then lined up (`through_doorways`)."""
+    def shorten(cells):
+        if cg.settings.shortening == "lookahead":
+            return shorten_lookahead(cells, cg, lookahead, max_cost)
+        return shorten_any_angle(cells, cg, lookahead, max_cost)
+
+    if not cg.base.doorways:
+        return shorten(path)
+    out: list = []
+    for kind, cells in through_doorways(path, cg):
+        for c in (shorten(cells) if kind == "free" else cells):
+            if not out or tuple(c) != out[-1]:
+                out.append(tuple(c))
+    return out
 
 
 def _settings(cg: CostGrid, lookahead, max_cost, cost_penalty):
