@@ -319,7 +319,8 @@ class Agent:
             t0 = time.perf_counter()
             said = self.ask(question[:1].upper() + question[1:], list(decision.offered))
             self.asked_s += time.perf_counter() - t0
-            choice = read_answer(said, decision.offered, self.session.scene, self.chooser, prompt) if said else None
+            choice = (read_answer(said, decision.offered, self.session.scene, self.chooser, prompt, self.session.home)
+                      if said else None)
             if choice is not None and choice not in decision.offered and choice != "none":
                 # a new goal named in the answer: the person's word, no longer unsure
                 return self.chooser.answer(_with_offered(decision, choice), choice)

@@ -51,18 +51,31 @@ def _plain(text: str) -> str:
     return " " + normalize_word(re.sub(r"[^\w\s-]", " ", text)) + " "
 
 
-def room_said(text: str, home) -> str | None:
-    """The room a text names as whole words where no object word says it ("kitchen island" names
-    the island, not the kitchen); the longest name when several."""
+def rooms_said(text: str, home) -> list[str]:
+    """The rooms a text names: those whose whole name it says where no object word says it
+    ("kitchen island" names the island, not the kitchen), else those whose name holds a phrase it
+    says ("the bedroom": the main and the small bedroom). Longest names first."""
     plain = _plain(text)
     words = {normalize_word(w) for o in home.objects for w in o.words}
-    for name in sorted((r.name for r in home.rooms), key=len, reverse=True):
-        for start in _starts(plain, name):
-            end = start + len(name)
-            if not any(w != name and name in w and any(s <= start and end <= s + len(w) for s in _starts(plain, w))
-                       for w in words):
-                return name
-    return None
+
+    def said(phrase: str) -> bool:
+        return any(not any(w != phrase and phrase in w and any(s <= start <= start + len(phrase) <= s + len(w)
+                                                               for s in _starts(plain, w)) for w in words)
+                   for start in _starts(plain, phrase))
+
+    names = sorted((r.name for r in home.rooms), key=len, reverse=True)
+    whole = [n for n in names if said(n)]
+    if whole:
+        return whole[:1]
+    parts = {" ".join(n.split()[i:j]) for n in names for i in range(len(n.split())) for j in range(i + 1, len(n.split()) + 1)}
+    heard = [p for p in sorted(parts, key=len, reverse=True) if len(p) > 2 and said(p)]
+    return [n for n in names if heard and f" {heard[0]} " in f" {n} "]
+
+
+def room_said(text: str, home) -> str | None:
+    """The one room a text names in full, or the first of those its words point at."""
+    rooms = rooms_said(text, home)
+    return rooms[0] if rooms else None
 
 
 def _starts(plain: str, phrase: str) -> list[int]:
@@ -85,19 +98,17 @@ def shared_words_said(text: str, home) -> list[str]:
 
 def same_named(text: str, home, view, here_room: str | None, says_here: bool) -> list[str] | None:
     """The view's names of the objects a shared word of `text` may mean, when nothing else in the
-    text picks one: None when no shared word is said, or the text names the room (the view's own
-    words then decide). With a here cue and the robot in a room that has one: that one alone."""
+    text picks one: None when no shared word is said. A room said keeps that room's; a here cue,
+    the robot's room's."""
     words = shared_words_said(text, home)
     if not words:
         return None
-    plain = _plain(text)
-    objs = [o for o in home.matches(words[0])]
-    if any(f" {normalize_word(o.room)} " in plain for o in objs if o.room):
-        return None  # "the lamp in the bedroom": the view's words name it
+    objs = list(home.matches(words[0]))
+    rooms = rooms_said(text, home)
+    if rooms:  # "the lamp in the main bedroom", "the small bedroom's lamp"; with two bedrooms, theirs
+        objs = [o for o in objs if o.room in rooms] or objs
     if says_here and here_room is not None:
-        mine = [o for o in objs if o.room == here_room]
-        if len(mine) == 1:
-            return [view_name(home, view, mine[0])]
+        objs = [o for o in objs if o.room == here_room] or objs
     return [view_name(home, view, o) for o in objs]
 
 

@@ -53,6 +53,7 @@ class Session:
     params: ControllerParams = field(default_factory=ControllerParams)
     on_drive: Callable[["Session", PathRecord, Any], None] | None = None  # e.g. write a PNG
     home: Scene | None = None  # the scene as loaded; `scene` is what the agent reads (agent.rooms.agent_view)
+    room_goals: dict[str, str] = field(default_factory=dict)  # a point goal's label -> the room it stands for
 
     def __post_init__(self):
         if self.home is None:
@@ -99,14 +100,15 @@ class Session:
             if goal.get("failed"):
                 outcome[goal["label"]] = f"No path to {_name(goal['label'])}: {goal['failed']}."
         for drive in drives:
-            outcome[drive["goal"]] = _drive_report(drive)
+            outcome[drive["goal"]] = _drive_report(drive, self.room_goals.get(drive["goal"]))
         return " ".join(outcome.values()) or "Nothing was planned or driven."
 
 
-def _drive_report(drive: dict) -> str:
+def _drive_report(drive: dict, room: str | None = None) -> str:
     """One drive in a sentence. A point goal the planner moved out of furniture is said as such,
-    with the distance from the point that was asked, not from the point driven to."""
-    where = _name(drive["goal"])
+    with the distance from the point that was asked, not from the point driven to; a room's point
+    goal ("go to the kitchen") by its room."""
+    where = f"the {room} {_name(drive['goal'])}" if room else _name(drive["goal"])
     if drive.get("goal_moved") and drive.get("goal_object") is None and drive.get("goal_asked") \
             and not drive.get("reached", False):
         ax, ay = drive["goal_asked"]

@@ -31,4 +31,5 @@ def room_decision(session, lang, reading, t0: float):
     if room is None:
         return None
     x, y = home.room_goal(room)
+    session.room_goals[f"{x:.2f}, {y:.2f}"] = room
     return done(f"{POINT_WORD}{x:.2f}, {y:.2f}", trace={"room": room, "point": [round(x, 2), round(y, 2)]})
