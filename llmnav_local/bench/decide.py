@@ -44,10 +44,12 @@ class DecisionCase:
 
 
 def oov_cases(split: str, scenes: list[str] | None = None) -> list[DecisionCase]:
-    """The split's written cases (bench.oov): in-vocabulary kinds are "in", the rest "out"."""
-    from llmnav_local.bench.oov import IN_KINDS
+    """The split's written cases (bench.oov): in-vocabulary kinds (a home's included: its rooms and
+    objects by their own names) are "in", the rest "out"."""
+    from llmnav_local.bench.oov import HOME_KINDS, IN_KINDS
 
-    return [DecisionCase(split, c.scene, "in" if c.kind in IN_KINDS else "out", c.kind, c.text, c.target, c.also)
+    return [DecisionCase(split, c.scene, "in" if c.kind in IN_KINDS + HOME_KINDS else "out", c.kind, c.text, c.target,
+                         c.also)
             for c in load_cases(split) if scenes is None or c.scene in scenes]
 
 
@@ -104,9 +106,13 @@ def judge(case: DecisionCase, stated: str | None, absent: bool, scene, plan: lis
         a, b = (scene.find(n) for n in target_objects(case.target))
         xy = _stated_point(stated, scene)
         return xy is not None and math.dist(xy, relation_point("between", a, b, viewer_xy=(0.0, 0.0))) <= 0.05
+    if case.target.startswith("room:"):
+        xy = _stated_point(stated, scene)
+        room = scene.room_at(*xy) if xy is not None else None
+        return room is not None and room.name == case.target[len("room:"):].strip()
     if not case.target.startswith("point "):
         obj = scene.find(stated)
-        return obj is not None and obj.name == case.target
+        return obj is not None and scene.label(obj) == case.target
     tx, ty = (float(v) for v in case.target[len("point "):].split(","))
     xy = _stated_point(stated, scene)
     return xy is not None and math.dist(xy, (tx, ty)) <= 0.05

@@ -36,14 +36,17 @@ KINDS = ("paraphrase", "synonym", "absent", "negation", "typo")
 # out-of-vocabulary ones, and structure said with other words
 IN_KINDS = ("object", "alias", "use")
 STRUCTURE_KINDS = ("sequence", "between", "correction")
-DECIDE_KINDS = IN_KINDS + KINDS + ("absent_related", "two") + STRUCTURE_KINDS
+# a home's rooms: a room said alone, a shared name with its room, said alone (ask), with a here cue
+HOME_KINDS = ("room", "room_object", "shared", "here")
+DECIDE_KINDS = IN_KINDS + KINDS + ("absent_related", "two") + STRUCTURE_KINDS + HOME_KINDS
 ABSENT_KINDS = ("absent", "absent_related")
 NONE = "none"  # the target of an absent object: the right answer is to say there is none
-SPLITS = ("dev", "calibration", "test")
+SPLITS = ("dev", "calibration", "test", "homes")
 # dev: tune on it (the first out-of-vocabulary set and the old test set, whose texts were read);
 # calibration: fit the calibration on it; test: sealed, run once (instructions/decide/KINDS.md)
 SPLIT_FILES = {"dev": ("oov/dev.toml", "oov/dev_more.toml"), "calibration": ("decide/calibration.toml",),
-               "test": ("decide/test.toml",)}
+               "test": ("decide/test.toml",), "homes": ("decide/homes_dev.toml",)}
+ROOM = "room:"  # a room's target: "room: kitchen" (its free point, or any point in it)
 _SPLIT_RE = re.compile(r"^[a-z0-9_]{1,64}$")
 _KEYS = ("scene", "kind", "text", "target")
 _OPTIONAL = ("also",)
@@ -130,7 +133,8 @@ def parse_cases(data: dict, source: str = "<cases>") -> list[Case]:
             raise UserError(f"{where}: kind: must be one of {', '.join(DECIDE_KINDS)}, got {case.kind!r}")
         if case.scene not in scenes:
             try:
-                scenes[case.scene] = frozenset(o.name for o in load_scene_name(case.scene).objects)
+                sc = load_scene_name(case.scene)
+                scenes[case.scene] = frozenset([sc.label(o) for o in sc.objects] + [f"{ROOM} {r.name}" for r in sc.rooms])
             except UserError as exc:
                 raise UserError(f"{where}: scene: {exc}") from None
         _check_target(where, case, scenes[case.scene])
@@ -147,6 +151,8 @@ def target_objects(target: str) -> list[str]:
     "between: sink | stove", [] for NONE."""
     if target == NONE:
         return []
+    if target.startswith(ROOM):
+        return [f"{ROOM} {target[len(ROOM):].strip()}"]
     for lead in ("seq:", "between:"):
         if target.startswith(lead):
             return [p.strip() for p in target[len(lead):].split("|")]

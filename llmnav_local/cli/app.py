@@ -52,7 +52,11 @@ def scenes() -> None:
             typer.secho(f"{name:<14} invalid: {exc}", fg=typer.colors.RED)
             continue
         typer.echo(f"{s.name:<14} {s.width:g} x {s.depth:g}{'':<3} {len(s.objects):>7}  {path}")
-        typer.echo(f"{'':<14} objects: {', '.join(o.name for o in s.objects)}")
+        if s.rooms:  # a home: its rooms and how much each holds; `scenes` is a listing, not the whole house
+            counts = {r.name: sum(o.room == r.name for o in s.objects) for r in s.rooms}
+            typer.echo(f"{'':<14} rooms: {', '.join(f'{n} ({k})' for n, k in counts.items())}")
+        else:
+            typer.echo(f"{'':<14} objects: {', '.join(o.name for o in s.objects)}")
 
 
 app.command()(lexicon)

@@ -86,8 +86,10 @@ def test_scenes_command():
     assert r.returncode == 0
     rows = {l.split()[0]: l for l in r.stdout.splitlines()[1:] if not l.startswith(" ")}
     assert set(rows) == {"bathroom", "bedroom", "kitchen", "living_room", "office", "dining_room", "garage",
-                         "kids_room", "home_gym", "hallway"}
+                         "kids_room", "home_gym", "hallway", "flat", "house"}
     assert "10 x 8" in rows["living_room"]
+    rooms = r.stdout.split("\nflat ")[1].splitlines()[1]
+    assert rooms.split("rooms: ")[1].startswith("living room (") and "small bedroom (" in rooms
 
 
 def test_bad_scene_file_is_a_clear_error(tmp_path):
