@@ -20,3 +20,20 @@ def test_every_relative_link_and_picture_resolves():
     assert local, "no relative links found"
     missing = [l for l in local if not (ROOT / l).exists()]
     assert not missing, missing
+
+
+def test_the_results_page_is_today_s_and_results_is_small():
+    """docs/results.md holds today's tables (≤ 400 lines), results/ only their records (≤ 10 MB),
+    and the page's table of results/ names every folder there."""
+    page = (ROOT / "docs" / "results.md").read_text(encoding="utf-8")
+    assert len(page.splitlines()) <= 400
+    size = sum(p.stat().st_size for p in (ROOT / "results").rglob("*") if p.is_file())
+    assert size <= 10 * 1024**2, f"results/ holds {size / 1024**2:.1f} MB"
+    table = page.split("What is in `results/`", 1)[1].split("\n## ", 1)[0]
+    for folder in sorted(p.name for p in (ROOT / "results").iterdir() if p.is_dir()):
+        assert f"`{folder}/" in table, f"results/{folder} is not in docs/results.md's table"
+
+
+def test_nothing_under_results_is_code():
+    """The records' commands are CLI commands: no script under results/ (none can call a private name)."""
+    assert sorted(p.relative_to(ROOT) for p in (ROOT / "results").rglob("*.py")) == []

@@ -15,7 +15,7 @@ from llmnav_local.llm.config import EMBEDDED_MODEL
 def decide(
     model: Annotated[str, typer.Option("--model", "-m", help="A models.toml name or a .gguf path.")] = EMBEDDED_MODEL,
     split: Annotated[str, typer.Option(help="dev (tune on it), calibration (fit the calibration on it) or test "
-                                            "(sealed: run once, report it).")] = "dev",
+                                            "(sealed: run once, report it); homes (dev cases in the homes: rooms, shared names).")] = "dev",
     vocab: Annotated[str, typer.Option(help="Comma list: in (the benchmark's own families, words from the scene "
                                             "files), out (instructions/oov/: words not in the scene files).")] = "in,out",
     scene: Annotated[str, typer.Option("--scene", "-s", help="`all` or a comma list of scene names.")] = "all",
@@ -41,8 +41,10 @@ def decide(
     from llmnav_local.bench.runner import resolve_scenes
     from llmnav_local.errors import UserError
 
-    if split not in SPLITS:
-        raise UserError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    from llmnav_local.bench.oov import SPLITS as CASE_SPLITS
+
+    if split not in CASE_SPLITS:
+        raise UserError(f"--split must be one of {', '.join(CASE_SPLITS)}, got {split!r}")
     kinds = [v.strip() for v in vocab.split(",") if v.strip()]
     if not kinds or set(kinds) - {"in", "out"}:
         raise UserError(f"--vocab must be a comma list of in, out; got {vocab!r}")

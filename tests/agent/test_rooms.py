@@ -93,3 +93,9 @@ def test_a_room_said_alone_is_its_free_point_and_the_report_names_it():
     assert res.result.startswith(f"Arrived at the kitchen ({x:.2f}, {y:.2f})")
     assert FLAT.room_at(*session.drives[-1]["goal_point"]).name == "kitchen"
     assert math.dist(session.drives[-1]["goal_point"], (x, y)) < 0.05
+
+
+def test_a_here_cue_that_says_room_names_no_room():
+    session = at("living room")
+    d, _ = agent(session).decide_goal("Go to the lamp in this room.")
+    assert d.stated == "living room lamp" and not d.offered

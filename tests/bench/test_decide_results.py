@@ -23,7 +23,7 @@ def _rows(folder: str) -> list[dict]:
     return [json.loads(line) for line in (RESULTS / folder / "decisions.jsonl").read_text().splitlines() if line]
 
 
-@pytest.mark.parametrize("folder", ["decide-calibration", "decide-test-calibrated"])
+@pytest.mark.parametrize("folder", ["decide-calibration", "decide-test-calibrated", "decide-homes"])
 def test_the_committed_summary_is_rebuilt_from_the_rows(folder):
     rows = _rows(folder)
     assert {r["model"] for r in rows} == set(FITS)

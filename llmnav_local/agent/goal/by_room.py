@@ -16,18 +16,23 @@ def room_decision(session, lang, reading, t0: float):
     home, view = session.home, session.scene
     if not getattr(home, "rooms", ()) or reading.point is not None or reading.relations:
         return None
-    pose = session.world.get_husky_position()
-    here = home.room_at(pose.x, pose.y)
-    names = same_named(reading.said, home, view, here.name if here else None, bool(lang.cue_spans("here", reading.said)))
+    # a decision made without a simulator (`bench decide`) stands where the scene starts the robot
+    x0, y0 = ((p := session.world.get_husky_position()).x, p.y) if session.world is not None else home.robot_start[:2]
+    here = home.room_at(x0, y0)
+    spans = lang.cue_spans("here", reading.said)
+    said = reading.said  # without its here cues: "in this room" names no room
+    for a, b in spans:
+        said = said[:a] + " " * (b - a) + said[b:]
+    names = same_named(said, home, view, here.name if here else None, bool(spans))
 
     def done(stated: str, **kw) -> Decision:
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0), **kw)
 
     if names is not None:
-        names = nearest_first(names, view, (pose.x, pose.y))
-        trace = {"same_name": shared_words_said(reading.said, home)[0], "nearest_first": names}
+        names = nearest_first(names, view, (x0, y0))
+        trace = {"same_name": shared_words_said(said, home)[0], "nearest_first": names}
         return done(names[0], offered=names if len(names) > 1 else None, trace=trace)
-    room = room_said(reading.said, home) if not reading.named else None
+    room = room_said(said, home) if not reading.named else None
     if room is None:
         return None
     x, y = home.room_goal(room)
