@@ -51,7 +51,7 @@ def many_objects(n: int, first: str = "living_room") -> Scene:
                       size=size, yaw_deg=0.0)
         objects.append(obj)
         for word in obj.words:
-            lookup[normalize_word(word)] = obj
+            lookup[normalize_word(word)] = (obj,)
     start = (0.5 * CELL_M - width / 2, 0.5 * CELL_M - width / 2, 0.0)
     return Scene(name=f"many_{n}", title=f"Room of {n} objects", width=width, depth=width, objects=tuple(objects),
                  robot_start=start, source=f"<synthetic: {n} objects>", _lookup=lookup)

@@ -75,7 +75,7 @@ GRID_CELL_M = 0.05  # = robotics.grid.DEFAULT_RESOLUTION_M
 MAX_GRID_CELLS = 1_000_000  # e.g. 49 x 49 m, or 99 x 24 m
 GRID_BYTES_PER_CELL = 200  # rasterising (float64 coordinate arrays and temporaries) and A* (its dicts)
 MIN_ROOM_M = 1.5  # the Husky (0.99 x 0.67 m) must fit and turn
-MAX_OBJECTS = 200
+MAX_OBJECTS = 400  # a whole house is well under it; the goal decision shortlists past 12
 MAX_WALL_THICKNESS_M, MAX_HEIGHT_M = 2.0, 20.0
 # words the goal decision gives a meaning of its own: "none" is the candidate "nothing here matches",
 # "point" starts a point goal, "neither" answers a question; an object called so would be mistaken

@@ -242,7 +242,7 @@ def test_bad_case_files_are_user_errors(data, message):
 
 
 def test_unknown_split_is_a_user_error():
-    with pytest.raises(UserError, match="available: calibration, dev, test"):
+    with pytest.raises(UserError, match="available: calibration, dev, homes, test"):
         load_cases("train")
     with pytest.raises(UserError, match="must be a name"):
         load_cases("../scenes/kitchen")
