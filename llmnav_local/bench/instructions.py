@@ -43,12 +43,13 @@ else:  # pragma: no cover
 
 import numpy as np
 
-from llmnav_local.errors import UserError
-from llmnav_local.robotics.grid import OccupancyGrid
-from llmnav_local.paths import data_path
-from llmnav_local.robotics.scene import Scene, normalize_word
+from llmnav_local.agent.rooms import agent_view
 from llmnav_local.bench.reference import ReferencePlanner
 from llmnav_local.bench.trialset import ApproachPoints, SceneTrials, scene_rng
+from llmnav_local.errors import UserError
+from llmnav_local.paths import data_path
+from llmnav_local.robotics.grid import OccupancyGrid
+from llmnav_local.robotics.scene import Scene, normalize_word
 
 KINDS: dict[str, frozenset[str]] = {
     "coordinates": frozenset({"x", "y"}),
@@ -193,7 +194,8 @@ class TaskBuilder:
     """Builds the tasks of any family for one scene, sharing the planners and trial sets."""
 
     def __init__(self, scene: Scene, trials: SceneTrials, grid: OccupancyGrid, ref: ReferencePlanner):
-        self.scene, self.trials, self.grid, self.ref = scene, trials, grid, ref
+        # a home's tasks say each object by a name of its own ("the kitchen sink"), as the agent reads it
+        self.scene, self.trials, self.grid, self.ref = agent_view(scene), trials, grid, ref
         self.approach = ApproachPoints(grid)
 
     def build(self, family: Family, n: int | None = None) -> list[Task]:
