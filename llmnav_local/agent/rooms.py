@@ -91,9 +91,13 @@ def shared_words_said(text: str, home) -> list[str]:
     """The words of the home's objects that the text says as whole words and that several
     objects share ("lamp" with a lamp in two rooms), longest first, none inside a longer one said."""
     plain = _plain(text)
-    said = sorted({normalize_word(w) for o in home.objects for w in o.words
-                   if len(home.matches(w)) > 1 and f" {normalize_word(w)} " in plain}, key=len, reverse=True)
-    return [w for k, w in enumerate(said) if not any(f" {w} " in f" {longer} " for longer in said[:k])]
+    words = {normalize_word(w) for o in home.objects for w in o.words}
+    said = sorted(w for w in words if len(home.matches(w)) > 1 and f" {w} " in plain)
+    # a shared word said only inside a longer object word ("lamp" in "desk lamp") is that word's
+    return sorted((w for w in said if any(not any(s <= at and at + len(w) <= s + len(longer)
+                                                   for longer in words if longer != w and f" {w} " in f" {longer} "
+                                                   for s in _starts(plain, longer))
+                                          for at in _starts(plain, w))), key=len, reverse=True)
 
 
 def same_named(text: str, home, view, here_room: str | None, says_here: bool) -> list[str] | None:

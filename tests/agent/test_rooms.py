@@ -99,3 +99,14 @@ def test_a_here_cue_that_says_room_names_no_room():
     session = at("living room")
     d, _ = agent(session).decide_goal("Go to the lamp in this room.")
     assert d.stated == "living room lamp" and not d.offered
+
+
+def test_a_shared_word_inside_a_longer_object_word_is_that_object_s():
+    assert same_named("Take me to the desk lamp in the small bedroom.", FLAT, VIEW, None, False) is None
+    assert same_named("Take me to the lamp by the desk.", FLAT, VIEW, None, False) is not None  # "lamp" said alone
+
+
+def test_a_sequence_in_a_home_keeps_its_order():
+    session = at("living room")
+    d, _ = agent(session).decide_goal("First visit the main bedroom mirror and then go to the small bedroom lamp.")
+    assert d.stated == "main bedroom mirror"  # the first goal as said; the next follows after the arrival

@@ -14,8 +14,8 @@ def room_decision(session, lang, reading, t0: float):
     with a here cue, every object it may mean (offered, nearest first) when nothing picks one, or
     a room said with no object (its free point). None: not a home, or nothing of this is said."""
     home, view = session.home, session.scene
-    if not getattr(home, "rooms", ()) or reading.point is not None or reading.relations:
-        return None
+    if not getattr(home, "rooms", ()) or reading.point is not None or reading.relations or len(reading.parts) > 1:
+        return None  # a point, a relation or a sequence: its parts are grounded by the view's words
     # a decision made without a simulator (`bench decide`) stands where the scene starts the robot
     x0, y0 = ((p := session.world.get_husky_position()).x, p.y) if session.world is not None else home.robot_start[:2]
     here = home.room_at(x0, y0)
