@@ -22,5 +22,5 @@ def test_the_scaling_table_is_rebuilt_from_its_rows(model):
 @pytest.mark.parametrize("path", sorted((RESULTS / "memory").glob("*.json")), ids=lambda p: p.stem)
 def test_a_memory_record_s_growth_is_its_samples(path):
     rec = json.loads(path.read_text())
-    assert len(rec["samples"]) == 31  # the state after loading, then 30 instructions
+    assert len(rec["samples"]) == rec.get("instructions", 30) + 1  # the state after loading, then each instruction
     assert growth(rec["samples"]) == rec["growth"]
