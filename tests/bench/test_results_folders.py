@@ -26,7 +26,7 @@ def _folders() -> list[Path]:
 
 def test_the_committed_results_folders_are_the_ones_the_docs_cite():
     names = [str(p.relative_to(RESULTS)) for p in _folders()]
-    assert names == ["bench-agent/qwen", "bench-agent/smollm2", "bench-conventional/paper",
+    assert names == ["bench-agent/qwen", "bench-agent/smollm2", "bench-agent-homes", "bench-conventional/paper",
                      "bench-conventional/robust"]
 
 
