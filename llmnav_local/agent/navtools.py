@@ -181,8 +181,11 @@ def motion_control(session: Session,
     waypoints = list(rec.waypoints)
     if math.dist((pose.x, pose.y), waypoints[0]) > 0.3:
         waypoints[0] = (pose.x, pose.y)  # the robot moved since planning: start from where it is
-    params = ControllerParams(**{**session.params.__dict__, "max_speed": max_speed,
-                                 "v0": max_speed / 1.2})
+    # the world's own drive's controller (the robust drive's waypoint tolerance keeps it on a
+    # doorway's line), with the model's speed; a world without a drive of its own: the session's
+    driver = getattr(session.world, "driver", None)
+    base = driver.default_params() if driver is not None else session.params
+    params = ControllerParams(**{**base.__dict__, "max_speed": max_speed, "v0": max_speed / 1.2})
     drive = session.world.drive(waypoints, params, goal=rec.plan.goal_used)
     rec.driven = True
     goal = rec.plan.goal_used
