@@ -51,5 +51,5 @@ def _by_room(text: str, offered: list[str], scene, home) -> str | None:
     if home is None or not getattr(home, "rooms", ()):
         return None
     rooms = rooms_said(text, home)
-    found = [o for o in offered if o != "none" and scene.find(o) is not None and scene.find(o).room in rooms]
+    found = [o for o in offered if o != "none" and getattr(scene.find(o), "room", None) in rooms]
     return found[0] if len(found) == 1 else None

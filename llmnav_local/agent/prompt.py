@@ -82,12 +82,18 @@ def object_listing(scene: Scene) -> str:
         rooms.setdefault(getattr(o, "room", None), []).append(o.name)
     listed = {room: fold_copies(names) for room, names in rooms.items()}
     parts = [(f"{room}: " if room else "") + ", ".join(names) for room, names in listed.items()]
-    folded = any(len(listed[room]) < len(names) for room, names in rooms.items())
-    return ("; ".join(parts) + " (" + ('"lamp x3" means lamp, lamp 2 and lamp 3; ' if folded else "")
-            + "get_scene_info gives each object's details)")
+    # the note explains the folding with the room's own first folded name, not a fixed example
+    folded = next((_FOLDED.match(n) for room, names in rooms.items() for n in listed[room] if n not in names), None)
+    note = ""
+    if folded is not None:
+        base, k = folded.group(1), int(folded.group(2))
+        copies = [base] + [f"{base} {i}" for i in range(2, k + 1)]
+        note = f'"{base} x{k}" means {", ".join(copies[:-1])} and {copies[-1]}; '
+    return "; ".join(parts) + " (" + note + "get_scene_info gives each object's details)"
 
 
 _COPY = re.compile(r"^(.*\S) (\d+)$")
+_FOLDED = re.compile(r"^(.*\S) x(\d+)$")
 
 
 def fold_copies(names: list[str]) -> list[str]:

@@ -37,14 +37,11 @@ def agent_view(scene):
             words += [f"{obj.room} {w}", f"{w} in the {obj.room}", f"{w} in {obj.room}"]
         aliases = tuple(dict.fromkeys(normalize_word(w) for w in words if normalize_word(w) != label))
         renamed.append(replace(obj, name=label, aliases=aliases))
-    by_id = {id(o): r for o, r in zip(scene.objects, renamed)}
     lookup = {}
     for r in renamed:
         for w in r.words:
             lookup.setdefault(normalize_word(w), (r,))
-    view = replace(scene, objects=tuple(renamed), _lookup=lookup)
-    object.__setattr__(view, "_home_ids", by_id)
-    return view
+    return replace(scene, objects=tuple(renamed), _lookup=lookup)
 
 
 def _plain(text: str) -> str:
@@ -100,7 +97,7 @@ def shared_words_said(text: str, home) -> list[str]:
                                           for at in _starts(plain, w))), key=len, reverse=True)
 
 
-def same_named(text: str, home, view, here_room: str | None, says_here: bool) -> list[str] | None:
+def same_named(text: str, home, here_room: str | None, says_here: bool) -> list[str] | None:
     """The view's names of the objects a shared word of `text` may mean, when nothing else in the
     text picks one: None when no shared word is said. A room said keeps that room's; a here cue,
     the robot's room's."""
@@ -113,12 +110,7 @@ def same_named(text: str, home, view, here_room: str | None, says_here: bool) ->
         objs = [o for o in objs if o.room in rooms] or objs
     if says_here and here_room is not None:
         objs = [o for o in objs if o.room == here_room] or objs
-    return [view_name(home, view, o) for o in objs]
-
-
-def view_name(home, view, obj) -> str:
-    """The view's name of one of the home's objects."""
-    return view._home_ids[id(obj)].name if hasattr(view, "_home_ids") else home.label(obj)
+    return [home.label(o) for o in objs]  # the view names each object by its label
 
 
 def nearest_first(names: list[str], view, xy: tuple[float, float]) -> list[str]:

@@ -48,7 +48,7 @@ def test_the_view_names_each_object_of_a_home_alone_and_leaves_a_single_room_as_
     ("take me to the fridge", None, None),  # one fridge: not a shared word
 ])
 def test_a_shared_name_means_the_objects_the_rest_of_the_text_leaves(said, here, want):
-    got = same_named(said, FLAT, VIEW, here, "here" in said)
+    got = same_named(said, FLAT, here, "here" in said)
     assert (sorted(got) if got else got) == (sorted(want) if want else want)
 
 
@@ -102,8 +102,8 @@ def test_a_here_cue_that_says_room_names_no_room():
 
 
 def test_a_shared_word_inside_a_longer_object_word_is_that_object_s():
-    assert same_named("Take me to the desk lamp in the small bedroom.", FLAT, VIEW, None, False) is None
-    assert same_named("Take me to the lamp by the desk.", FLAT, VIEW, None, False) is not None  # "lamp" said alone
+    assert same_named("Take me to the desk lamp in the small bedroom.", FLAT, None, False) is None
+    assert same_named("Take me to the lamp by the desk.", FLAT, None, False) is not None  # "lamp" said alone
 
 
 def test_a_sequence_in_a_home_keeps_its_order():

@@ -23,7 +23,7 @@ def room_decision(session, lang, reading, t0: float):
     said = reading.said  # without its here cues: "in this room" names no room
     for a, b in spans:
         said = said[:a] + " " * (b - a) + said[b:]
-    names = same_named(said, home, view, here.name if here else None, bool(spans))
+    names = same_named(said, home, here.name if here else None, bool(spans))
 
     def done(stated: str, **kw) -> Decision:
         return Decision(stated, Completion(text=stated, seconds=time.perf_counter() - t0), **kw)
